@@ -1,0 +1,86 @@
+"""Planar rigid motion in REP-103 (x forward, y left, yaw counter-clockwise), numpy only.
+
+A pose or a displacement is an array ``(..., 3)`` of ``(x, y, yaw)``; every function works on
+one pose or on stacks of them. ``relative(a, b)`` is the displacement the network predicts:
+pose ``b`` expressed in the frame of pose ``a``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrap_angle(angle):
+    """Angles mapped to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def _split(p):
+    p = np.asarray(p, dtype=np.float64)
+    if p.shape[-1] != 3:
+        raise ValueError(f"expected (..., 3) poses, got shape {p.shape}")
+    return p[..., 0], p[..., 1], p[..., 2]
+
+
+def relative(a, b) -> np.ndarray:
+    """Pose ``b`` in the frame of pose ``a``: the displacement from ``a`` to ``b``."""
+    ax, ay, ayaw = _split(a)
+    bx, by, byaw = _split(b)
+    c, s = np.cos(ayaw), np.sin(ayaw)
+    ex, ey = bx - ax, by - ay
+    return np.stack([c * ex + s * ey, -s * ex + c * ey, wrap_angle(byaw - ayaw)], axis=-1)
+
+
+def compose(a, d) -> np.ndarray:
+    """The pose reached by applying displacement ``d`` (in ``a``'s frame) to pose ``a``."""
+    ax, ay, ayaw = _split(a)
+    dx, dy, dyaw = _split(d)
+    c, s = np.cos(ayaw), np.sin(ayaw)
+    return np.stack([ax + c * dx - s * dy, ay + s * dx + c * dy, wrap_angle(ayaw + dyaw)], axis=-1)
+
+
+def inverse(d) -> np.ndarray:
+    """The displacement that undoes ``d``: ``compose(compose(a, d), inverse(d)) == a``."""
+    dx, dy, dyaw = _split(d)
+    c, s = np.cos(dyaw), np.sin(dyaw)
+    return np.stack([-c * dx - s * dy, s * dx - c * dy, wrap_angle(-dyaw)], axis=-1)
+
+
+def integrate(deltas, start=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """The trajectory ``(N + 1, 3)`` that starts at ``start`` and follows ``deltas (N, 3)``."""
+    deltas = np.asarray(deltas, dtype=np.float64).reshape(-1, 3)
+    poses = np.empty((len(deltas) + 1, 3))
+    poses[0] = start
+    for k, d in enumerate(deltas):
+        poses[k + 1] = compose(poses[k], d)
+    return poses
+
+
+def displacements(poses) -> np.ndarray:
+    """The displacements ``(N - 1, 3)`` between consecutive poses ``(N, 3)``."""
+    poses = np.asarray(poses, dtype=np.float64)
+    return relative(poses[:-1], poses[1:])
+
+
+def habitat_to_rep103(d_habitat) -> np.ndarray:
+    """Habitat's ``(dz, dx, dyaw)`` (z backward, x right) as REP-103 ``(dx, dy, dyaw)``."""
+    dz, dx, dyaw = _split(d_habitat)
+    return np.stack([-dz, -dx, dyaw], axis=-1)
+
+
+def rep103_to_habitat(d) -> np.ndarray:
+    """REP-103 ``(dx, dy, dyaw)`` as Habitat's ``(dz, dx, dyaw)``."""
+    x, y, yaw = _split(d)
+    return np.stack([-x, -y, yaw], axis=-1)
+
+
+def yaw_to_quaternion(yaw) -> np.ndarray:
+    """Quaternions ``(..., 4)`` as ``(x, y, z, w)`` of rotations by ``yaw`` about z."""
+    half = np.asarray(yaw, dtype=np.float64) / 2.0
+    zeros = np.zeros_like(half)
+    return np.stack([zeros, zeros, np.sin(half), np.cos(half)], axis=-1)
+
+
+def quaternion_to_yaw(x, y, z, w):
+    """The yaw of a quaternion (the rotation about z of its z-y-x Euler decomposition)."""
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))

@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+
+from cvo_ros import geometry as g
+
+
+def random_trajectory(rng, n):
+    poses = np.zeros((n, 3))
+    poses[:, :2] = np.cumsum(rng.normal(0, 0.3, (n, 2)), axis=0)
+    poses[:, 2] = g.wrap_angle(np.cumsum(rng.normal(0, 0.6, n)))
+    return poses
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_composing_displacements_gives_trajectory_back(seed):
+    rng = np.random.default_rng(seed)
+    poses = random_trajectory(rng, 50)
+    rebuilt = g.integrate(g.displacements(poses), start=poses[0])
+    np.testing.assert_allclose(rebuilt[:, :2], poses[:, :2], atol=1e-9)
+    np.testing.assert_allclose(g.wrap_angle(rebuilt[:, 2] - poses[:, 2]), 0.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_inverse_undoes_and_relative_inverts(seed):
+    rng = np.random.default_rng(seed)
+    a, b = random_trajectory(rng, 2)
+    d = g.relative(a, b)
+    np.testing.assert_allclose(g.compose(a, d), b, atol=1e-9)
+    np.testing.assert_allclose(g.compose(g.compose(a, d), g.inverse(d)), a, atol=1e-9)
+    np.testing.assert_allclose(g.relative(b, a), g.inverse(d), atol=1e-9)
+
+
+def test_forward_step_in_rotated_frame():
+    a = np.array([1.0, 2.0, np.pi / 2])  # facing +y in map
+    b = np.array([1.0, 2.25, np.pi / 2 + 0.1])
+    np.testing.assert_allclose(g.relative(a, b), [0.25, 0.0, 0.1], atol=1e-12)
+
+
+def test_habitat_mapping_round_trip_and_sign():
+    # Habitat: -z is forward, +x is right. A forward step of 0.25 is dz = -0.25.
+    np.testing.assert_allclose(g.habitat_to_rep103([-0.25, 0.1, 0.3]), [0.25, -0.1, 0.3])
+    d = np.random.default_rng(0).normal(size=(7, 3))
+    np.testing.assert_allclose(g.rep103_to_habitat(g.habitat_to_rep103(d)), d)
+
+
+def test_quaternion_yaw_round_trip():
+    yaw = np.linspace(-3.1, 3.1, 13)
+    q = g.yaw_to_quaternion(yaw)
+    np.testing.assert_allclose(g.quaternion_to_yaw(*q.T), yaw, atol=1e-12)
+
+
+def test_bad_shape_is_rejected():
+    with pytest.raises(ValueError, match="shape"):
+        g.relative(np.zeros(2), np.zeros(2))
