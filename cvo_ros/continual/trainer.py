@@ -1,0 +1,250 @@
+"""The one trainer: every model in cvo_ros (joint, per experience, live learner) trains here.
+
+Per batch, exactly::
+
+    batch = strategy.extra_batch(batch)
+    out = model(batch.x, batch.action)
+    loss = strategy.loss(batch, out)
+    optimizer.zero_grad(); loss.backward(); optimizer.step()
+    strategy.after_step(batch, out)
+
+``strategy=None`` is plain ``pose_loss``. The trainer owns the optimiser (Adam); a strategy
+adds batches and loss terms and never calls ``backward``. ``fit`` runs epochs with early
+stopping on the validation loss and restores the best weights; ``evaluate`` is the paper's
+loss (eq. 1) and component errors (eq. 2) on a store.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ..config import TrainConfig
+from ..types import Action
+
+log = logging.getLogger(__name__)
+
+COMPONENTS = ("dx", "dy", "dyaw")
+
+
+def pose_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Paper eq. 1: per sample the squared error summed over (dx, dy, dyaw); mean over samples.
+
+    out, target: (B, 3) -> scalar.
+    """
+    return ((out - target) ** 2).sum(dim=1).mean()
+
+
+@dataclass(frozen=True)
+class EpochLog:
+    epoch: int
+    train_loss: float
+    val_loss: float
+    seconds: float
+    samples: int
+
+
+@dataclass(frozen=True)
+class FitResult:
+    epochs: int                  # epochs run
+    best_epoch: int              # 1-based epoch whose weights were restored (0: none ran)
+    best_val: float
+    history: tuple[EpochLog, ...]
+    seconds: float
+    samples_seen: int            # training samples through forward + backward (after extra_batch)
+
+
+@dataclass(frozen=True)
+class GroupResult:
+    count: int
+    loss: float
+    mae: np.ndarray              # (3,)
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    loss: float                  # paper eq. 1
+    mae: np.ndarray              # (3,) paper eq. 2, (dx, dy, dyaw)
+    by_action: dict[str, GroupResult]
+    by_collision: dict[str, GroupResult]
+    predictions: np.ndarray      # (N, 3)
+    rmse: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    count: int = 0
+
+
+def _seed(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+
+
+class Trainer:
+    """Adam on ``model`` with the settings of ``config`` (a ``TrainConfig``)."""
+
+    def __init__(self, model: torch.nn.Module, *, config: TrainConfig | None = None, strategy=None,
+                 progress: bool = True, on_epoch: Callable[[EpochLog], None] | None = None):
+        self.model = model
+        self.config = config or TrainConfig()
+        self.strategy = strategy
+        self.progress = progress
+        self.on_epoch = on_epoch
+        self.device = torch.device(self.config.device)
+        if self.config.threads:
+            torch.set_num_threads(int(self.config.threads))
+        self.model.to(self.device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+        self._fits = 0
+
+    def reset_optimizer(self) -> None:
+        """A fresh Adam (its moment estimates forgotten)."""
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
+
+    def _loss(self, batch, out) -> torch.Tensor:
+        if self.strategy is None:
+            return pose_loss(out, batch.target)
+        return self.strategy.loss(batch, out)
+
+    def train_epoch(self, store, rng: np.random.Generator, *, epoch: int = 0) -> tuple[float, int]:
+        """One pass over ``store`` in a random order -> (mean loss, samples seen)."""
+        cfg = self.config
+        self.model.train()
+        order = rng.permutation(len(store))
+        starts = range(0, len(order), cfg.batch_size)
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(order), desc=f"epoch {epoch}", unit="pair", leave=False)
+        total, seen, weight = 0.0, 0, 0
+        augment = rng if cfg.augment else None
+        for start in starts:
+            idx = order[start:start + cfg.batch_size]
+            batch = store.batch(idx, device=self.device, augment=augment)
+            if self.strategy is not None:
+                batch = self.strategy.extra_batch(batch)
+            out = self.model(batch.x, batch.action)
+            loss = self._loss(batch, out)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+            if self.strategy is not None:
+                self.strategy.after_step(batch, out)
+            n = len(idx)
+            total += float(loss.detach()) * n
+            weight += n
+            seen += len(batch)
+            if bar is not None:
+                bar.update(n)
+                bar.set_postfix(loss=f"{total / weight:.3e}", refresh=False)
+        if bar is not None:
+            bar.close()
+        return (total / weight if weight else float("nan")), seen
+
+    def fit(self, train, val=None) -> FitResult:
+        """Train on ``train`` until ``config.epochs`` or early stopping on ``val``'s loss.
+
+        The best weights (lowest validation loss; the last epoch when ``val`` is empty) are
+        restored at the end.
+        """
+        cfg = self.config
+        _seed(cfg.seed + self._fits)
+        rng = np.random.default_rng(cfg.seed + self._fits)
+        self._fits += 1
+        started = time.perf_counter()
+        history, best_val, best_epoch, best_state, stale, seen = [], float("inf"), 0, None, 0, 0
+        if len(train) == 0:
+            return FitResult(0, 0, float("nan"), (), 0.0, 0)
+        for epoch in range(1, cfg.epochs + 1):
+            t0 = time.perf_counter()
+            train_loss, n = self.train_epoch(train, rng, epoch=epoch)
+            seen += n
+            if val is not None and len(val):
+                val_loss = evaluate(self.model, val, batch_size=cfg.eval_batch_size, device=self.device,
+                                    predictions=False).loss
+            else:
+                val_loss = float("nan")
+            record = EpochLog(epoch, train_loss, val_loss, time.perf_counter() - t0, n)
+            history.append(record)
+            log.info("epoch %d/%d: train loss %.4e, val loss %.4e, %.1f s, %d samples",
+                     epoch, cfg.epochs, train_loss, val_loss, record.seconds, n)
+            if self.on_epoch is not None:
+                self.on_epoch(record)
+            score = val_loss if not np.isnan(val_loss) else None
+            if score is None:
+                best_epoch, best_val, best_state = epoch, val_loss, None
+                continue
+            if score < best_val:
+                best_val, best_epoch, stale = score, epoch, 0
+                best_state = copy.deepcopy(self.model.state_dict())
+            else:
+                stale += 1
+                if stale >= cfg.patience:
+                    log.info("early stop after epoch %d (best %d)", epoch, best_epoch)
+                    break
+        if best_state is not None:
+            self.model.load_state_dict(best_state)
+        return FitResult(len(history), best_epoch, best_val, tuple(history), time.perf_counter() - started, seen)
+
+
+def _group(err: np.ndarray, mask: np.ndarray) -> GroupResult:
+    e = err[mask]
+    if not len(e):
+        return GroupResult(0, float("nan"), np.full(3, np.nan))
+    return GroupResult(int(len(e)), float((e ** 2).sum(1).mean()), np.abs(e).mean(0))
+
+
+def summarise(predictions: np.ndarray, target: np.ndarray, action: np.ndarray,
+              collision: np.ndarray) -> EvalResult:
+    """Eq. 1 / eq. 2 figures of ``predictions`` (N, 3) against ``target`` (N, 3), overall and
+    by action and by collision; shared by the network and the baselines of ``cvo eval``."""
+    predictions = np.asarray(predictions, np.float64).reshape(-1, 3)
+    err = predictions - np.asarray(target, np.float64).reshape(-1, 3)
+    n = len(err)
+    action = np.asarray(action)
+    collision = np.asarray(collision, bool)
+    by_action = {a.name.lower(): _group(err, action == int(a)) for a in Action if (action == int(a)).any()}
+    by_collision = {"collision": _group(err, collision), "free": _group(err, ~collision)}
+    if n:
+        loss, mae, rmse = float((err ** 2).sum(1).mean()), np.abs(err).mean(0), np.sqrt((err ** 2).mean(0))
+    else:
+        loss, mae, rmse = float("nan"), np.full(3, np.nan), np.full(3, np.nan)
+    return EvalResult(loss=loss, mae=mae, by_action=by_action, by_collision=by_collision,
+                      predictions=predictions.astype(np.float32), rmse=rmse, count=n)
+
+
+def predict(model: torch.nn.Module, store, *, batch_size: int = 64, device="cpu",
+            progress: bool = False) -> np.ndarray:
+    """The model's outputs (N, 3) on every pair of ``store``, in eval mode."""
+    was_training = model.training
+    model.eval()
+    out = np.zeros((len(store), 3), np.float32)
+    starts = range(0, len(store), batch_size)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="eval", unit="batch", leave=False)
+    try:
+        with torch.inference_mode():
+            for start in starts:
+                idx = np.arange(start, min(start + batch_size, len(store)))
+                batch = store.batch(idx, device=device)
+                out[idx] = model(batch.x, batch.action).float().cpu().numpy()
+    finally:
+        model.train(was_training)
+    return out
+
+
+def evaluate(model: torch.nn.Module, store, *, batch_size: int = 64, device="cpu",
+             predictions: bool = True, progress: bool = False) -> EvalResult:
+    """Loss (eq. 1), MAE (eq. 2), RMSE, by action and by collision of ``model`` on ``store``."""
+    pred = predict(model, store, batch_size=batch_size, device=device, progress=progress)
+    result = summarise(pred, store.target, store.action, store.collision)
+    if not predictions:
+        result = EvalResult(result.loss, result.mae, result.by_action, result.by_collision,
+                            np.zeros((0, 3), np.float32), result.rmse, result.count)
+    return result

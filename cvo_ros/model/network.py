@@ -1,0 +1,197 @@
+"""The visual odometry network of Zhao et al. (2021), the whole of it in one file.
+
+Top down: ``VONet`` = ``Encoder`` (a GroupNorm ResNet at half width) -> ``Compression``
+(3x3 conv to ``C`` channels, so that the flattened features stay near 2048 at any resolution)
+-> ``Head`` (dropout, 512 hidden, dropout, 3 outputs). The action enters either as one more
+constant input plane (``action="channel"``) or as a learned embedding concatenated to the
+flattened features (``action="embedding"``). ``build_model`` is the one public factory.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+ACTION_MODES = ("none", "channel", "embedding")
+BACKBONES = ("resnet18", "resnet50")
+GROUPS = 16               # GroupNorm groups in the encoder
+BASE_WIDTH = 32           # half of ResNet's 64
+STRIDE = 32               # total stride of the encoder
+FEATURES = 2048           # target size of the flattened features
+HIDDEN = 512
+DROPOUT = 0.2
+EMBEDDING_ACTIONS = 5     # stop, forward, left, right, and one spare id for "unknown"
+EMBEDDING_DIM = 32
+IMAGE_CHANNELS = 8        # [rgb_{k-1}, depth_{k-1}, rgb_k, depth_k]
+RESNET50_WIDTH = 64       # the paper's ResNet-50 runs at full width (see compression_channels)
+
+# The constant input plane per action id (design.md: forward 0, left -1, right +1).
+ACTION_PLANE = (0.0, 0.0, -1.0, 1.0)
+
+
+def compression_channels(width: int, height: int) -> int:
+    """C = round(2048 / cells): keeps the flattened features near 2048 at any resolution."""
+    cells = math.ceil(width / STRIDE) * math.ceil(height / STRIDE)
+    return max(1, int(round(FEATURES / cells)))
+
+
+def feature_cells(width: int, height: int) -> int:
+    return math.ceil(width / STRIDE) * math.ceil(height / STRIDE)
+
+
+def _conv3x3(cin: int, cout: int, stride: int = 1) -> nn.Conv2d:
+    return nn.Conv2d(cin, cout, 3, stride=stride, padding=1, bias=False)
+
+
+class BasicBlock(nn.Module):
+    expansion = 1
+
+    def __init__(self, cin: int, planes: int, stride: int = 1):
+        super().__init__()
+        cout = planes * self.expansion
+        self.conv1 = _conv3x3(cin, planes, stride)
+        self.norm1 = nn.GroupNorm(GROUPS, planes)
+        self.conv2 = _conv3x3(planes, cout)
+        self.norm2 = nn.GroupNorm(GROUPS, cout)
+        self.relu = nn.ReLU(inplace=True)
+        self.shortcut = _shortcut(cin, cout, stride)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.relu(self.norm1(self.conv1(x)))
+        out = self.norm2(self.conv2(out))
+        return self.relu(out + self.shortcut(x))
+
+
+class Bottleneck(nn.Module):
+    expansion = 4
+
+    def __init__(self, cin: int, planes: int, stride: int = 1):
+        super().__init__()
+        cout = planes * self.expansion
+        self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
+        self.norm1 = nn.GroupNorm(GROUPS, planes)
+        self.conv2 = _conv3x3(planes, planes, stride)
+        self.norm2 = nn.GroupNorm(GROUPS, planes)
+        self.conv3 = nn.Conv2d(planes, cout, 1, bias=False)
+        self.norm3 = nn.GroupNorm(GROUPS, cout)
+        self.relu = nn.ReLU(inplace=True)
+        self.shortcut = _shortcut(cin, cout, stride)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.relu(self.norm1(self.conv1(x)))
+        out = self.relu(self.norm2(self.conv2(out)))
+        out = self.norm3(self.conv3(out))
+        return self.relu(out + self.shortcut(x))
+
+
+def _shortcut(cin: int, cout: int, stride: int) -> nn.Module:
+    if stride == 1 and cin == cout:
+        return nn.Identity()
+    return nn.Sequential(nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.GroupNorm(GROUPS, cout))
+
+
+class Encoder(nn.Module):
+    """GroupNorm ResNet: stem (7x7/2 conv, GN, ReLU, 3x3/2 max-pool) and four stages."""
+
+    def __init__(self, in_channels: int, *, block: type[nn.Module], layers: tuple[int, ...], base: int):
+        super().__init__()
+        self.stem = nn.Sequential(
+            nn.Conv2d(in_channels, base, 7, stride=2, padding=3, bias=False),
+            nn.GroupNorm(GROUPS, base),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, stride=2, padding=1),
+        )
+        stages, cin = [], base
+        for i, blocks in enumerate(layers):
+            planes = base * 2**i
+            stage = []
+            for j in range(blocks):
+                stage.append(block(cin, planes, 2 if (i > 0 and j == 0) else 1))
+                cin = planes * block.expansion
+            stages.append(nn.Sequential(*stage))
+        self.stages = nn.Sequential(*stages)
+        self.out_channels = cin
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (B, in, H, W) -> (B, out_channels, ceil(H/32), ceil(W/32))."""
+        return self.stages(self.stem(x))
+
+
+class Compression(nn.Module):
+    def __init__(self, cin: int, cout: int):
+        super().__init__()
+        self.conv = _conv3x3(cin, cout)
+        self.norm = nn.GroupNorm(1, cout)
+        self.relu = nn.ReLU(inplace=True)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x: (B, cin, h, w) -> (B, C * h * w) flattened."""
+        return torch.flatten(self.relu(self.norm(self.conv(x))), 1)
+
+
+class Head(nn.Module):
+    def __init__(self, features: int):
+        super().__init__()
+        self.net = nn.Sequential(
+            nn.Dropout(DROPOUT), nn.Linear(features, HIDDEN), nn.ReLU(inplace=True),
+            nn.Dropout(DROPOUT), nn.Linear(HIDDEN, 3),
+        )
+        # A small, well-conditioned start for the regression output (Zhao et al.).
+        nn.init.orthogonal_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+
+    def forward(self, f: torch.Tensor) -> torch.Tensor:
+        """f: (B, features) -> (B, 3) = (dx, dy, dyaw)."""
+        return self.net(f)
+
+
+class VONet(nn.Module):
+    """Displacement of frame k in frame k-1 from an RGB-D pair (and the commanded action)."""
+
+    def __init__(self, width: int, height: int, *, action: str = "none", backbone: str = "resnet18"):
+        super().__init__()
+        if action not in ACTION_MODES:
+            raise ValueError(f"action must be one of {ACTION_MODES}, got {action!r}")
+        if backbone not in BACKBONES:
+            raise ValueError(f"backbone must be one of {BACKBONES}, got {backbone!r}")
+        if width < 1 or height < 1:
+            raise ValueError(f"resolution must be positive, got {width}x{height}")
+        self.width, self.height, self.action_mode, self.backbone = width, height, action, backbone
+        self.in_channels = IMAGE_CHANNELS + (1 if action == "channel" else 0)
+        if backbone == "resnet18":
+            self.encoder = Encoder(self.in_channels, block=BasicBlock, layers=(2, 2, 2, 2), base=BASE_WIDTH)
+        else:
+            self.encoder = Encoder(self.in_channels, block=Bottleneck, layers=(3, 4, 6, 3), base=RESNET50_WIDTH)
+        channels = compression_channels(width, height)
+        self.compression = Compression(self.encoder.out_channels, channels)
+        features = channels * feature_cells(width, height)
+        self.embedding = None
+        if action == "embedding":
+            self.embedding = nn.Embedding(EMBEDDING_ACTIONS, EMBEDDING_DIM)
+            features += EMBEDDING_DIM
+        self.head = Head(features)
+        self.register_buffer("action_plane", torch.tensor(ACTION_PLANE + (0.0,)), persistent=False)
+
+    def forward(self, x: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
+        """x: float (B, 8, H, W); action: long (B,) action ids -> float (B, 3) (dx, dy, dyaw)."""
+        if self.action_mode != "none" and action is None:
+            raise ValueError(f"a model with action={self.action_mode!r} needs the action ids")
+        if self.action_mode == "channel":
+            plane = self.action_plane[action.clamp(0, len(ACTION_PLANE))]
+            plane = plane.to(x.dtype).view(-1, 1, 1, 1).expand(-1, 1, x.shape[2], x.shape[3])
+            x = torch.cat([x, plane], dim=1)
+        f = self.compression(self.encoder(x))
+        if self.embedding is not None:
+            f = torch.cat([f, self.embedding(action.clamp(0, EMBEDDING_ACTIONS - 1))], dim=1)
+        return self.head(f)
+
+
+def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18") -> VONet:
+    """The VO network for ``width`` x ``height`` inputs; see ``VONet.forward`` for shapes."""
+    return VONet(width, height, action=action, backbone=backbone)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

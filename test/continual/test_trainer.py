@@ -1,0 +1,116 @@
+"""The shared trainer: loss, hooks in order, early stopping, best weights, seeding."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from cvo_ros.config import TrainConfig
+from cvo_ros.continual.trainer import Trainer, evaluate, pose_loss, summarise
+from cvo_ros.model import build_model
+from cvo_ros.model.synthetic import synthetic_store
+
+W, H = 32, 16
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def stores():
+    return synthetic_store(96, width=W, height=H, seed=0), synthetic_store(32, width=W, height=H, seed=1)
+
+
+def test_pose_loss_is_summed_squares_mean_over_samples():
+    out = torch.tensor([[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]])
+    target = torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    assert pose_loss(out, target).item() == pytest.approx((1 + 4 + 9 + 3) / 2)
+
+
+def test_fit_lowers_validation_loss_and_restores_best(stores):
+    train, val = stores
+    torch.manual_seed(0)
+    model = build_model(W, H)
+    before = evaluate(model, val).loss
+    result = Trainer(model, config=TrainConfig(epochs=4, patience=4, batch_size=16), progress=False).fit(train, val)
+    after = evaluate(model, val)
+    assert result.best_val < before / 2
+    assert after.loss == pytest.approx(result.best_val, rel=1e-5)
+    assert result.best_val == min(h.val_loss for h in result.history)
+    assert result.samples_seen == len(train) * result.epochs
+    assert after.predictions.shape == (len(val), 3)
+    assert sum(g.count for g in after.by_action.values()) == len(val)
+
+
+def test_early_stopping_after_patience(stores):
+    train, val = stores
+    model = build_model(W, H)
+    # lr 0: the validation loss never improves after epoch 1, so training stops at 1 + patience.
+    result = Trainer(model, config=TrainConfig(lr=0.0, epochs=10, patience=2, batch_size=32),
+                     progress=False).fit(train, val)
+    assert result.epochs == 3 and result.best_epoch == 1
+
+
+def test_seeded_fits_are_identical(stores):
+    train, val = stores
+    weights = []
+    for _ in range(2):
+        torch.manual_seed(1)
+        model = build_model(W, H)
+        Trainer(model, config=TrainConfig(epochs=1, batch_size=32, seed=3), progress=False).fit(train, val)
+        weights.append(torch.cat([p.detach().flatten() for p in model.parameters()]))
+    assert torch.equal(weights[0], weights[1])
+
+
+class Recorder:
+    """A strategy that logs its hooks and doubles every batch (as replay would)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def extra_batch(self, batch):
+        self.calls.append("extra")
+        from cvo_ros.model import Batch
+
+        return Batch.cat(batch, batch)
+
+    def loss(self, batch, out):
+        self.calls.append(("loss", len(batch), tuple(out.shape)))
+        return pose_loss(out, batch.target)
+
+    def after_step(self, batch, out):
+        self.calls.append(("after", out.requires_grad))
+
+
+def test_strategy_hooks_run_in_order(stores):
+    train, val = stores
+    strategy = Recorder()
+    cfg = TrainConfig(epochs=1, batch_size=64)
+    result = Trainer(build_model(W, H), config=cfg, strategy=strategy, progress=False).fit(train, val)
+    batches = -(-len(train) // 64)
+    assert len(strategy.calls) == 3 * batches
+    assert strategy.calls[0] == "extra" and strategy.calls[1] == ("loss", 128, (128, 3))
+    assert strategy.calls[2] == ("after", True)
+    assert result.samples_seen == 2 * len(train)
+
+
+def test_augmented_training_runs(stores):
+    train, val = stores
+    cfg = dataclasses.replace(TrainConfig(epochs=1, batch_size=32), augment=True)
+    result = Trainer(build_model(W, H), config=cfg, progress=False).fit(train, val)
+    assert np.isfinite(result.best_val)
+
+
+def test_summarise_groups():
+    target = np.zeros((4, 3))
+    pred = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 0], [0, 0, 2.0]])
+    r = summarise(pred, target, np.array([1, 1, 2, 3]), np.array([True, False, False, False]))
+    assert r.loss == pytest.approx((1 + 1 + 0 + 4) / 4)
+    assert r.by_action["forward"].count == 2 and r.by_action["forward"].loss == pytest.approx(1.0)
+    assert r.by_collision["collision"].count == 1
+    np.testing.assert_allclose(r.mae, [0.25, 0.25, 0.5])
