@@ -1,0 +1,31 @@
+"""Default topic names of the cvo_ros ROS interface (design.md); every one is remappable."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Topics:
+    """Topic names a bag or a live graph uses; build one with keyword overrides to remap."""
+
+    rgb: str = "rgb/image"
+    rgb_compressed: str = "rgb/image/compressed"
+    depth: str = "depth/image"
+    depth_compressed: str = "depth/image/compressedDepth"
+    camera_info: str = "rgb/camera_info"
+    action: str = "action"
+    pose: str = "ground_truth/pose"
+    scene: str = "cvo/scene_change"
+    collision: str = "sim/collision"
+    displacement: str = "cvo/displacement"
+    odom: str = "odom"
+    model_updated: str = "cvo/model_updated"
+
+    def matches(self, name: str, bag_topic: str) -> bool:
+        """Whether ``bag_topic`` is this set's topic ``name``, with or without a leading slash.
+
+        Bags recorded from a live graph carry absolute names ("/rgb/image"); the defaults are
+        relative, so both spellings are accepted.
+        """
+        return bag_topic.lstrip("/") == getattr(self, name).lstrip("/")
