@@ -1,0 +1,143 @@
+"""Checkpoints: one file with the weights and everything needed to run them.
+
+The file is a ``torch.save`` of ``{"format": "cvo_ros.checkpoint", "version": N, "meta": {...},
+"state_dict": {...}}`` holding only tensors, numbers, strings, lists and dicts, so that it
+loads with ``torch.load(weights_only=True)``. ``meta`` holds: width, height, action, backbone,
+channels, normalisation, trained_on, version (the model's own version, e.g. a learner's
+update counter), val_mae / val_rmse per component, action_prior, and anything a caller adds.
+Weights may be stored as float16 (``half=True``) to halve the file; they load back as float32.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from ..errors import CheckpointError
+from .network import ACTION_MODES, BACKBONES, build_model
+
+FORMAT = "cvo_ros.checkpoint"
+FORMAT_VERSION = 1
+REQUIRED_META = ("width", "height", "action", "backbone")
+
+
+def _plain(value):
+    """meta made of plain types (weights_only=True refuses arbitrary objects)."""
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise CheckpointError(f"checkpoint meta: cannot store {type(value).__name__} {value!r}")
+
+
+def model_meta(model) -> dict:
+    """The meta a checkpoint needs to rebuild ``model`` (a ``VONet``)."""
+    from .preprocess import NORMALISATION
+
+    return {"width": model.width, "height": model.height, "action": model.action_mode,
+            "backbone": model.backbone, "channels": model.in_channels, "normalisation": NORMALISATION}
+
+
+def save_checkpoint(path, model, *, meta: dict | None = None, half: bool = False) -> Path:
+    """Write ``model`` and ``meta`` to ``path`` atomically (temp file + os.replace)."""
+    import torch
+
+    path = Path(path)
+    full = {**model_meta(model), **(meta or {})}
+    state = {k: (v.detach().cpu().half() if half and v.is_floating_point() else v.detach().cpu().clone())
+             for k, v in model.state_dict().items()}
+    doc = {"format": FORMAT, "version": FORMAT_VERSION, "meta": _plain(full), "state_dict": state}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(doc, f)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _read(path):
+    import pickle
+    import zipfile
+
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    try:
+        doc = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError) as err:
+        raise CheckpointError(f"{path}: not a readable checkpoint: {err}") from err
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a cvo_ros checkpoint (no {FORMAT!r} header)")
+    version = doc.get("version")
+    if not isinstance(version, int) or version > FORMAT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint format version {version} is newer than this "
+                              f"cvo_ros reads ({FORMAT_VERSION}); update cvo_ros")
+    meta = doc.get("meta")
+    missing = [k for k in REQUIRED_META if not isinstance(meta, dict) or k not in meta]
+    if missing:
+        raise CheckpointError(f"{path}: checkpoint meta lacks {missing}")
+    if meta["action"] not in ACTION_MODES or meta["backbone"] not in BACKBONES:
+        raise CheckpointError(f"{path}: unknown action mode {meta['action']!r} or backbone {meta['backbone']!r}")
+    return doc
+
+
+def read_meta(path) -> dict:
+    """A checkpoint's meta, checked, without building the model."""
+    return dict(_read(path)["meta"])
+
+
+def load_checkpoint(path, *, width: int | None = None, height: int | None = None,
+                    action: str | None = None):
+    """``(model, meta)`` from ``path``; the model is float32, on the CPU, in eval mode.
+
+    ``width`` / ``height`` / ``action``, when given, are the use the caller has in mind: a
+    checkpoint made for another raises ``CheckpointError`` saying so.
+    """
+    doc = _read(path)
+    meta = dict(doc["meta"])
+    wanted = {"width": width, "height": height, "action": action}
+    for key, value in wanted.items():
+        if value is not None and meta[key] != value:
+            raise CheckpointError(f"{path}: checkpoint has {key}={meta[key]!r}, but {value!r} was requested "
+                                  f"(it was trained at {meta['width']}x{meta['height']}, action={meta['action']!r})")
+    try:
+        model = build_model(int(meta["width"]), int(meta["height"]), meta["action"], meta["backbone"])
+    except ValueError as err:
+        raise CheckpointError(f"{path}: cannot build the model its meta describes: {err}") from err
+    if "channels" in meta and int(meta["channels"]) != model.in_channels:
+        raise CheckpointError(f"{path}: meta says {meta['channels']} input channels, the model takes {model.in_channels}")
+    state = {k: (v.float() if v.is_floating_point() else v) for k, v in doc["state_dict"].items()}
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: weights do not fit a {meta['backbone']} model at "
+                              f"{meta['width']}x{meta['height']} with action={meta['action']!r}: {err}") from err
+    model.eval()
+    return model, meta
+
+
+def pretrained_path() -> Path:
+    """The pretrained checkpoint shipped with the package (``cvo_ros/data/pretrained.pt``)."""
+    from importlib.resources import files
+
+    path = Path(str(files("cvo_ros").joinpath("data", "pretrained.pt")))
+    if not path.is_file():
+        raise CheckpointError(f"{path}: the pretrained checkpoint is not installed")
+    return path
