@@ -1,0 +1,280 @@
+"""The continual-learning engine: learn experience after experience with one strategy.
+
+Used unchanged by the offline experiment (``cvo continual``) and the live learner node::
+
+    learner = ContinualLearner(model, meta, train=TrainConfig(...), strategy=StrategyConfig(name="replay", memory=1024))
+    result = learner.learn(Experience("apt_003", learner.experiences, train_store, val_store))
+    losses = learner.evaluate({"apt_003": test_store})          # {id: trainer.EvalResult}
+    learner.save_state("state/")                                 # atomic; resume with
+    learner = ContinualLearner.load_state("state/")              # ... everything restored
+    learner.export_checkpoint("model.pt", {"scene": "apt_003"})  # what the VO node loads
+
+``learn`` blocks while it trains (seconds to hours): a node runs it in a worker thread and
+must not touch the model meanwhile (``export_checkpoint`` after ``learn`` returns is the hand
+over). Each experience gets a fresh Adam (Avalanche's default: moment estimates do not carry
+over between experiences), so the optimiser is not part of the saved state; the strategy's
+memory, anchors or teacher are.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..config import StrategyConfig, TrainConfig, from_dict, to_dict
+from ..errors import CheckpointError
+from .strategies import make_strategy
+
+STATE_POINTER = "CURRENT"
+STATE_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class Experience:
+    """One apartment to learn: ``id`` (its name), ``index`` (0-based position in the
+    sequence), ``train`` and ``val`` ``PairStore``s (early stopping uses ``val``), and
+    optionally ``test``."""
+
+    id: str
+    index: int
+    train: object
+    val: object
+    test: object = None
+
+
+@dataclass(frozen=True)
+class LearnResult:
+    """What learning one experience did."""
+
+    experience: str
+    index: int
+    epochs: int
+    best_epoch: int
+    best_val: float
+    seconds: float                # wall time of trainer.fit (the strategy's end-of-experience work excluded)
+    samples_seen: int             # samples through forward + backward, replayed ones included
+    strategy_seconds: float = 0.0  # the strategy's before/after-experience work (Fisher, memory update)
+    history: list = field(default_factory=list)   # [{"epoch", "train_loss", "val_loss", "seconds", "samples"}]
+    val_mae: list | None = None   # (3,) on the experience's val split after learning
+    val_rmse: list | None = None
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+class ContinualLearner:
+    """A model, a strategy and the experiences learned so far.
+
+    ``meta`` is the checkpoint metadata of ``model`` (width, height, action, backbone, ...:
+    see ``cvo_ros.model.save_checkpoint``); it is kept and extended in every export.
+    """
+
+    def __init__(self, model, meta: dict, *, train: TrainConfig, strategy: StrategyConfig, progress: bool = False):
+        self.model = model
+        self.meta = dict(meta)
+        self.train_config = train
+        self.strategy_config = strategy
+        self.strategy = make_strategy(strategy)
+        self.progress = progress
+        self.seen: list[str] = []
+        self.results: list[LearnResult] = []
+
+    @property
+    def experiences(self) -> int:
+        """Experiences learned so far: the ``index`` of the next one."""
+        return len(self.seen)
+
+    @property
+    def version(self) -> int:
+        return len(self.seen)
+
+    def _trainer(self, index: int):
+        from .trainer import Trainer
+
+        # A distinct seed per experience: batches are not shuffled identically every time.
+        config = dataclasses.replace(self.train_config, seed=self.train_config.seed + index)
+        return Trainer(self.model, config=config, strategy=self.strategy, progress=self.progress)
+
+    def learn(self, exp: Experience) -> LearnResult:
+        """Train on ``exp.train`` with early stopping on ``exp.val``, through the strategy."""
+        from .trainer import evaluate
+
+        trainer = self._trainer(exp.index)
+        t0 = time.perf_counter()
+        self.strategy.before_experience(exp, trainer)
+        t1 = time.perf_counter()
+        fit = trainer.fit(exp.train, exp.val)
+        t2 = time.perf_counter()
+        self.strategy.after_experience(exp, trainer)
+        t3 = time.perf_counter()
+        val_mae = val_rmse = None
+        if exp.val is not None and len(exp.val):
+            ev = evaluate(self.model, exp.val, batch_size=self.train_config.eval_batch_size,
+                          device=self.train_config.device, predictions=False)
+            val_mae, val_rmse = [float(v) for v in ev.mae], [float(v) for v in ev.rmse]
+        result = LearnResult(
+            experience=exp.id, index=exp.index, epochs=fit.epochs, best_epoch=fit.best_epoch,
+            best_val=float(fit.best_val), seconds=float(fit.seconds), samples_seen=int(fit.samples_seen),
+            strategy_seconds=float((t1 - t0) + (t3 - t2)),
+            history=[dataclasses.asdict(h) for h in fit.history], val_mae=val_mae, val_rmse=val_rmse)
+        self.seen.append(exp.id)
+        self.results.append(result)
+        return result
+
+    def evaluate(self, stores: dict, *, predictions: bool = False) -> dict:
+        """``{name: trainer.EvalResult}`` of the current model on each ``PairStore``."""
+        from .trainer import evaluate
+
+        return {name: evaluate(self.model, store, batch_size=self.train_config.eval_batch_size,
+                               device=self.train_config.device, predictions=predictions)
+                for name, store in stores.items()}
+
+    # -- checkpoints for the VO node -----------------------------------------------------
+    def checkpoint_meta(self, extra_meta: dict | None = None) -> dict:
+        meta = dict(self.meta)
+        meta.update({"trained_on": list(self.seen), "version": self.version, "strategy": self.strategy_config.name})
+        if self.results and self.results[-1].val_mae is not None:
+            meta["val_mae"] = self.results[-1].val_mae
+            meta["val_rmse"] = self.results[-1].val_rmse
+        meta.update(extra_meta or {})
+        return meta
+
+    def export_checkpoint(self, path, extra_meta: dict | None = None) -> Path:
+        """Write the current model as a checkpoint the VO node / ``cvo eval`` load (atomic)."""
+        from ..model import save_checkpoint
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        save_checkpoint(path, self.model, meta=self.checkpoint_meta(extra_meta))
+        return path
+
+    # -- whole state ---------------------------------------------------------------------
+    def save_state(self, directory) -> Path:
+        """Save model, strategy state (memory included), configs and history to ``directory``.
+
+        Atomic: the state goes to a new ``state-NNNN`` folder, then the ``CURRENT`` file is
+        replaced (``os.replace``) to name it; a crash leaves the previous state intact.
+        Returns the folder written.
+        """
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        serial = 1 + max([int(p.name.split("-")[1]) for p in directory.glob("state-[0-9]*") if p.is_dir()
+                          and p.name.split("-")[1].isdigit()] or [0])
+        final = directory / f"state-{serial:04d}"
+        tmp = directory / f".tmp-state-{serial:04d}-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        try:
+            self.export_checkpoint(tmp / "model.pt")
+            _save_tree(self.strategy.state_dict(), tmp, "strategy")
+            doc = {"format": STATE_FORMAT, "meta": self.meta, "train": to_dict(self.train_config),
+                   "strategy": to_dict(self.strategy_config), "seen": self.seen,
+                   "results": [r.to_dict() for r in self.results]}
+            (tmp / "learner.json").write_text(json.dumps(_jsonable(doc), indent=1))
+            os.replace(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        pointer = directory / (STATE_POINTER + ".tmp")
+        pointer.write_text(final.name + "\n")
+        os.replace(pointer, directory / STATE_POINTER)
+        # Only now that CURRENT names the new state may the older ones go.
+        for old in directory.glob("state-*"):
+            if old != final:
+                shutil.rmtree(old, ignore_errors=True)
+        return final
+
+    @classmethod
+    def load_state(cls, directory, *, progress: bool = False) -> ContinualLearner:
+        """The learner ``save_state(directory)`` saved, ready to ``learn`` the next experience."""
+        from ..model import load_checkpoint
+
+        directory = Path(directory)
+        state_dir = _current(directory)
+        if state_dir is None:
+            raise CheckpointError(f"{directory}: no saved learner state (no {STATE_POINTER} file)")
+        try:
+            doc = json.loads((state_dir / "learner.json").read_text())
+        except (OSError, ValueError) as err:
+            raise CheckpointError(f"{state_dir}: unreadable learner state: {err}") from err
+        if int(doc.get("format", 0)) > STATE_FORMAT:
+            raise CheckpointError(f"{state_dir}: learner state format {doc['format']} is newer than {STATE_FORMAT}")
+        model, _ = load_checkpoint(state_dir / "model.pt")
+        learner = cls(model, doc["meta"], train=from_dict(TrainConfig, doc["train"]),
+                      strategy=from_dict(StrategyConfig, doc["strategy"]), progress=progress)
+        learner.strategy.load_state_dict(_load_tree(state_dir, "strategy"))
+        learner.seen = list(doc["seen"])
+        learner.results = [LearnResult(**r) for r in doc["results"]]
+        return learner
+
+
+def _current(directory: Path) -> Path | None:
+    pointer = directory / STATE_POINTER
+    if not pointer.exists():
+        return None
+    path = directory / pointer.read_text().strip()
+    return path if path.is_dir() else None
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        return obj.item()
+    return obj
+
+
+def _save_tree(tree: dict, directory: Path, name: str) -> None:
+    """``torch.save`` a state tree, each ``PairStore`` in it moved to its own .npz file."""
+    import torch
+
+    from ..model import PairStore
+
+    stores = []
+
+    def strip(obj):
+        if isinstance(obj, PairStore):
+            file = f"{name}-store-{len(stores)}.npz"
+            obj.save(directory / file)
+            stores.append(file)
+            return {"__pairstore__": file}
+        if isinstance(obj, dict):
+            return {k: strip(v) for k, v in obj.items()}
+        if isinstance(obj, (list, tuple)):
+            return [strip(v) for v in obj]
+        return obj
+
+    torch.save(strip(tree), directory / f"{name}.pt")
+
+
+def _load_tree(directory: Path, name: str) -> dict:
+    import torch
+
+    from ..model import PairStore
+
+    try:
+        tree = torch.load(directory / f"{name}.pt", weights_only=True)
+    except (OSError, RuntimeError) as err:
+        raise CheckpointError(f"{directory}: unreadable {name} state: {err}") from err
+
+    def restore(obj):
+        if isinstance(obj, dict):
+            if set(obj) == {"__pairstore__"}:
+                return PairStore.load(directory / obj["__pairstore__"])
+            return {k: restore(v) for k, v in obj.items()}
+        if isinstance(obj, list):
+            return [restore(v) for v in obj]
+        return obj
+
+    return restore(tree)

@@ -1,0 +1,323 @@
+"""The paper's protocol end to end: a sequence of apartments, scratch models, joint training.
+
+``run_experiment(config, out_dir)``:
+
+1. data: the configuration's data set folder (generated with ``cvo_ros.sim.generate_dataset``
+   from the configured seed when it is missing); each apartment's bag is read once into
+   ``PairStore``s at the model resolution (and cached as .npz in the cache folder);
+2. the sequence: a ``ContinualLearner`` learns the apartments in order; after each
+   experience every test split is evaluated (the K x K loss matrix, including the future
+   apartments, for past / current / future curves); strategy "joint" instead trains one
+   model on all training splits shuffled together (the upper bound) and evaluates once;
+3. scratch: a model from the same initialisation trained on each apartment alone (for FWT),
+   cached in ``cache_dir`` under a hash of the data, model and training sections, so every
+   strategy of one configuration reuses it;
+4. ``results.json`` (design.md's contract plus extra fields), PNG plots and a markdown table
+   in ``out_dir``.
+
+Every model starts from the weights ``torch.manual_seed(train.seed)`` gives, so runs of one
+configuration differ only by their strategy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import ExperimentConfig, save_config, to_dict
+from ..errors import ConfigError
+from . import metrics as M
+from .engine import ContinualLearner, Experience
+
+log = logging.getLogger(__name__)
+
+SPLITS = ("train", "val", "test")
+CACHE_VERSION = 1
+RESULTS_FILE = "results.json"
+
+
+@dataclass(frozen=True)
+class SequenceData:
+    """The apartments of a run, in order, each as ``{"train", "val", "test"}`` PairStores."""
+
+    ids: tuple[str, ...]
+    stores: dict
+
+    def split(self, name: str) -> dict:
+        return {a: self.stores[a][name] for a in self.ids}
+
+
+def label_of(config: ExperimentConfig) -> str:
+    """The method's name in tables: "Naive", "EWC", "LwF", "Replay 1024", "DER++ 1024", "Joint"."""
+    s = config.strategy
+    names = {"naive": "Naive", "ewc": "EWC", "lwf": "LwF", "replay": "Replay", "derpp": "DER++", "joint": "Joint"}
+    label = names.get(s.name, s.name)
+    if s.name in ("replay", "derpp"):
+        size = s.memory
+        label += f" {int(size)}" if float(size) >= 1 else f" {100 * float(size):g}%"
+    if config.model.backbone != "resnet18":
+        label += f" ({config.model.backbone})"
+    return label
+
+
+def _digest(*parts) -> str:
+    text = json.dumps([p for p in parts], sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _atomic_json(path: Path, doc) -> None:
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps(doc, indent=1, allow_nan=False))
+    os.replace(tmp, path)
+
+
+# -- data ---------------------------------------------------------------------------------
+def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = True) -> SequenceData:
+    """The run's apartments as PairStores; generates the data set first when it is missing."""
+    from ..dataset import DATASET_FILE, load_dataset
+    from ..model import PairStore, load_apartment
+
+    d = config.data
+    root = Path(d.path)
+    if not (root / DATASET_FILE).exists():
+        from ..sim import generate_dataset
+
+        log.info("generating data set %s (seed %d)", root, d.seed)
+        generate_dataset(root, apartments=d.apartments, frames_per_apartment=d.frames_per_apartment, seed=d.seed,
+                         width=d.width, height=d.height, noise=d.noise, held_out=d.held_out, progress=progress)
+    dataset = load_dataset(root)
+    ids = dataset.sequence[: d.limit] if d.limit else dataset.sequence
+    if not ids:
+        raise ConfigError(f"{root}: no apartments to learn from")
+    w, h = config.model.width, config.model.height
+    cache = None
+    if cache_dir is not None:
+        cache = Path(cache_dir) / f"stores-{_digest(to_dict(d), w, h, CACHE_VERSION)}"
+        cache.mkdir(parents=True, exist_ok=True)
+    stores = {}
+    for apt in ids:
+        files = {s: cache / f"{apt}-{s}.npz" for s in SPLITS} if cache else None
+        if files and all(f.exists() for f in files.values()):
+            stores[apt] = {s: PairStore.load(f) for s, f in files.items()}
+            continue
+        stores[apt] = load_apartment(dataset, apt, width=w, height=h, progress=progress)
+        if files:
+            for s, f in files.items():
+                stores[apt][s].save(f)
+    return SequenceData(ids=tuple(ids), stores=stores)
+
+
+# -- models -------------------------------------------------------------------------------
+def fresh_model(config: ExperimentConfig):
+    """The initial model of every run of ``config`` (seeded) and its checkpoint metadata."""
+    import torch
+
+    from ..model import build_model
+    from ..model.checkpoint import model_meta
+
+    torch.manual_seed(config.train.seed)
+    m = config.model
+    model = build_model(m.width, m.height, action=m.action, backbone=m.backbone)
+    return model, model_meta(model)
+
+
+def _row(results: dict, ids) -> tuple[list, dict]:
+    loss = [float(results[a].loss) for a in ids]
+    mae = {c: [float(results[a].mae[i]) for a in ids] for i, c in enumerate(M.COMPONENTS)}
+    return loss, mae
+
+
+def _variability(learner: ContinualLearner, data: SequenceData) -> dict:
+    tests = data.split("test")
+    ev = learner.evaluate(tests, predictions=True)
+    pred = np.concatenate([ev[a].predictions for a in data.ids])
+    target = np.concatenate([tests[a].target for a in data.ids])
+    action = np.concatenate([tests[a].action for a in data.ids])
+    return M.prediction_variability(pred, target, action)
+
+
+def scratch_losses(config: ExperimentConfig, data: SequenceData, *, cache_dir=None,
+                   progress: bool = True) -> dict:
+    """``{apartment: {"loss", "mae", "seconds"}}`` of a model trained from scratch on each
+    apartment alone, evaluated on its test split; cached per configuration in ``cache_dir``."""
+    from .trainer import Trainer, evaluate
+
+    key = _digest(to_dict(config.data), to_dict(config.model), to_dict(config.train), CACHE_VERSION)
+    file = Path(cache_dir) / f"scratch-{key}.json" if cache_dir is not None else None
+    done = json.loads(file.read_text()) if file is not None and file.exists() else {}
+    for apt in data.ids:
+        if apt in done:
+            continue
+        model, _ = fresh_model(config)
+        trainer = Trainer(model, config=config.train, progress=progress)
+        fit = trainer.fit(data.stores[apt]["train"], data.stores[apt]["val"])
+        ev = evaluate(model, data.stores[apt]["test"], batch_size=config.train.eval_batch_size,
+                      device=config.train.device, predictions=False)
+        done[apt] = {"loss": float(ev.loss), "mae": [float(v) for v in ev.mae], "seconds": float(fit.seconds),
+                     "epochs": fit.epochs}
+        log.info("scratch %s: test loss %.4e", apt, ev.loss)
+        if file is not None:
+            file.parent.mkdir(parents=True, exist_ok=True)
+            _atomic_json(file, done)
+    return {a: done[a] for a in data.ids}
+
+
+def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool = True,
+                 state_dir=None) -> dict:
+    """Learn ``data``'s apartments in order with ``config.strategy``; the K x K matrices."""
+    model, meta = fresh_model(config)
+    learner = ContinualLearner(model, meta, train=config.train, strategy=config.strategy, progress=progress)
+    tests = data.split("test")
+    loss_matrix, mae = [], {c: [] for c in M.COMPONENTS}
+    learned, eval_seconds = [], []
+    for index, apt in enumerate(data.ids):
+        s = data.stores[apt]
+        result = learner.learn(Experience(apt, index, s["train"], s["val"], s["test"]))
+        t0 = time.perf_counter()
+        row, row_mae = _row(learner.evaluate(tests), data.ids)
+        eval_seconds.append(time.perf_counter() - t0)
+        loss_matrix.append(row)
+        for c in M.COMPONENTS:
+            mae[c].append(row_mae[c])
+        learned.append(result)
+        log.info("%s %d/%d %s: %d epochs, %.1f s, current test loss %.4e, mean %.4e", config.strategy.name,
+                 index + 1, len(data.ids), apt, result.epochs, result.seconds, row[index], np.mean(row))
+    if state_dir is not None:
+        learner.save_state(state_dir)
+    return {
+        "experiences": list(data.ids),
+        "loss_matrix": loss_matrix,
+        "component_mae": mae,
+        "train_seconds": [r.seconds + r.strategy_seconds for r in learned],
+        "samples_seen": [r.samples_seen for r in learned],
+        "epochs": [r.epochs for r in learned],
+        "best_epochs": [r.best_epoch for r in learned],
+        "eval_seconds": eval_seconds,
+        "history": [r.history for r in learned],
+        "prediction_variability": _variability(learner, data),
+    }
+
+
+def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = True) -> dict:
+    """One model on all training splits shuffled together (the upper bound), evaluated once.
+
+    ``strategy.options`` may set ``batch_size``, ``epochs`` and ``patience`` for it (the
+    paper: batch 128, 40 epochs). ``loss_matrix`` is then one row (1 x K).
+    """
+    from ..model import PairStore
+
+    opts = config.strategy.options
+    train_cfg = dataclasses.replace(config.train, **{k: opts[k] for k in ("batch_size", "epochs", "patience", "lr")
+                                                    if k in opts})
+    model, meta = fresh_model(config)
+    learner = ContinualLearner(model, meta, train=train_cfg, strategy=dataclasses.replace(config.strategy, name="naive"),
+                               progress=progress)
+    train = PairStore.concat([data.stores[a]["train"] for a in data.ids])
+    val = PairStore.concat([data.stores[a]["val"] for a in data.ids])
+    result = learner.learn(Experience("joint", 0, train, val))
+    row, row_mae = _row(learner.evaluate(data.split("test")), data.ids)
+    return {
+        "experiences": list(data.ids),
+        "loss_matrix": [row],
+        "component_mae": {c: [row_mae[c]] for c in M.COMPONENTS},
+        "train_seconds": [result.seconds],
+        "samples_seen": [result.samples_seen],
+        "epochs": [result.epochs],
+        "best_epochs": [result.best_epoch],
+        "history": [result.history],
+        "prediction_variability": _variability(learner, data),
+    }
+
+
+def joint_metrics(loss_row) -> dict:
+    final = float(np.mean(loss_row))
+    return {"bwt": [], "fr": [], "fwt": [], "average": final, "final": final, "average_seen": final,
+            "average_curve": [final], "seen_curve": [final]}
+
+
+def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progress: bool = True,
+                   plots: bool = True) -> dict:
+    """Run ``config`` into ``out_dir`` (results.json, plots, table); returns the results.
+
+    ``cache_dir`` (default: ``out_dir``'s parent's ``.cache``) holds the loaded PairStores
+    and the scratch losses shared by the runs of one configuration.
+    """
+    import torch
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cache_dir = Path(cache_dir) if cache_dir is not None else out_dir.resolve().parent / ".cache"
+    if config.train.threads:
+        torch.set_num_threads(int(config.train.threads))
+    save_config(config, out_dir / "config.yaml")
+    started = time.perf_counter()
+    data = prepare_data(config, cache_dir=cache_dir, progress=progress)
+    name = config.strategy.name
+    if name == "joint":
+        body = run_joint(config, data, progress=progress)
+    else:
+        body = run_sequence(config, data, progress=progress,
+                            state_dir=out_dir / "state" if config.strategy.options.get("save_state") else None)
+    scratch = scratch_losses(config, data, cache_dir=cache_dir, progress=progress) if config.scratch else {}
+    scratch_loss = [scratch[a]["loss"] if a in scratch else None for a in data.ids]
+    if name == "joint":
+        metrics = joint_metrics(body["loss_matrix"][0])
+    else:
+        metrics = M.summary(body["loss_matrix"], scratch_loss if config.scratch else None)
+    results = {
+        "config": to_dict(config),
+        "strategy": name,
+        "label": label_of(config),
+        "action": config.model.action != "none",
+        **{k: body[k] for k in ("experiences", "loss_matrix", "component_mae")},
+        "scratch_loss": scratch_loss,
+        "scratch_component_mae": {c: [scratch[a]["mae"][i] if a in scratch else None for a in data.ids]
+                                  for i, c in enumerate(M.COMPONENTS)},
+        "metrics": metrics,
+        "train_seconds": body["train_seconds"],
+        "samples_seen": body["samples_seen"],
+        **{k: v for k, v in body.items() if k not in ("experiences", "loss_matrix", "component_mae",
+                                                       "train_seconds", "samples_seen")},
+        "total_seconds": time.perf_counter() - started,
+    }
+    results = _finite(results)
+    _atomic_json(out_dir / RESULTS_FILE, results)
+    from .report import run_table
+
+    (out_dir / "table.md").write_text(run_table(results))
+    if plots:
+        from .plots import plot_run
+
+        plot_run(results, out_dir)
+    return results
+
+
+def _finite(obj):
+    """JSON has no NaN: non-finite floats become None."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def load_results(path) -> dict:
+    """A run's results.json (``path`` is the file or its folder)."""
+    path = Path(path)
+    file = path / RESULTS_FILE if path.is_dir() else path
+    try:
+        return json.loads(file.read_text())
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"{file}: not a results file: {err}") from err

@@ -1,0 +1,104 @@
+"""Markdown tables laid out like the paper's: losses in units of 1e-3.
+
+- "Intermediate and final performance": one row per method, Average and Final test loss
+  without and with the action input;
+- "Continual learning metrics": BWT, FR, FWT after the last experience (BWT and FWT in 1e-3,
+  FR in per cent), without and with the action input;
+- per run, the curve behind them: after each experience, the loss on past, current and
+  future apartments, the average, and BWT / FR / FWT.
+"""
+
+from __future__ import annotations
+
+SCALE = 1e3
+
+
+def _f(value, scale: float = SCALE, digits: int = 2) -> str:
+    return "" if value is None else f"{value * scale:.{digits}f}"
+
+
+def _last(values):
+    values = [v for v in (values or []) if v is not None]
+    return values[-1] if values else None
+
+
+def _md(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def _by_label(runs):
+    """``{label: {False: results, True: results}}`` in order of first appearance (last run wins)."""
+    out = {}
+    for r in runs:
+        out.setdefault(r.get("label", r["strategy"]), {})[bool(r.get("action"))] = r
+    return out
+
+
+def performance_table(runs) -> str:
+    """The paper's "Intermediate and final performance" (loss x 1e-3) plus training time."""
+    rows = []
+    for label, sides in _by_label(runs).items():
+        row = [label]
+        for action in (False, True):
+            r = sides.get(action)
+            joint = r is not None and r["strategy"] == "joint"
+            row += ["" if r is None or joint else _f(r["metrics"]["average"]),
+                    "" if r is None else _f(r["metrics"]["final"]),
+                    "" if r is None else f"{sum(r['train_seconds']):.0f}"]
+        rows.append(row)
+    return _md(["Method", "Average (no action)", "Final (no action)", "Train s (no action)",
+                "Average (action)", "Final (action)", "Train s (action)"], rows)
+
+
+def metrics_table(runs) -> str:
+    """The paper's "Continual learning metrics" after the last experience."""
+    rows = []
+    for label, sides in _by_label(runs).items():
+        if all(r["strategy"] == "joint" for r in sides.values()):
+            continue
+        row = [label]
+        for action in (False, True):
+            r = sides.get(action)
+            m = r["metrics"] if r is not None else {}
+            row += [_f(_last(m.get("bwt"))), _f(_last(m.get("fr")), 100.0, 1), _f(_last(m.get("fwt")))]
+        rows.append(row)
+    return _md(["Method", "BWT (no action)", "FR % (no action)", "FWT (no action)",
+                "BWT (action)", "FR % (action)", "FWT (action)"], rows)
+
+
+def curve_table(results) -> str:
+    """Per experience: past / current / future / average loss (1e-3) and BWT, FR, FWT."""
+    m = results["metrics"]
+    if results["strategy"] == "joint":
+        return _md(["apartment", "test loss"], [[a, _f(v)] for a, v in zip(results["experiences"],
+                                                                           results["loss_matrix"][0])])
+    rows = []
+    for k, apt in enumerate(results["experiences"]):
+        rows.append([k + 1, apt, _f(m["past"][k]), _f(m["current"][k]), _f(m["future"][k]),
+                     _f(m["average_curve"][k]), _f(m["bwt"][k]), _f(m["fr"][k], 100.0, 1), _f(m["fwt"][k]),
+                     _f(results["scratch_loss"][k]) if results.get("scratch_loss") else "",
+                     f"{results['train_seconds'][k]:.1f}"])
+    return _md(["k", "apartment", "past", "current", "future", "average", "BWT", "FR %", "FWT", "scratch",
+                "train s"], rows)
+
+
+def run_table(results) -> str:
+    """The markdown report of one run."""
+    side = "action" if results.get("action") else "no action"
+    parts = [f"# {results.get('label', results['strategy'])} ({side})\n",
+             "Losses in units of 1e-3 (paper eq. 1); Average = mean over experiences of the mean test loss over "
+             "all apartments of the sequence; Final = that mean after the last experience.\n",
+             "## Intermediate and final performance\n", performance_table([results]),
+             "\n## Continual learning metrics (after the last experience)\n", metrics_table([results]) if
+             results["strategy"] != "joint" else "(joint training: no sequence)\n",
+             "\n## Per experience\n", curve_table(results)]
+    return "\n".join(parts)
+
+
+def compare_report(runs) -> str:
+    """Several runs side by side: the paper's two tables."""
+    return "\n".join(["# Comparison\n", "Losses in units of 1e-3; FR in per cent; metrics after the last experience.\n",
+                      "## Intermediate and final performance\n", performance_table(runs),
+                      "\n## Continual learning metrics\n", metrics_table(runs)])

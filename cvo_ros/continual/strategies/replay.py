@@ -1,0 +1,65 @@
+"""Experience replay: past apartments' samples mixed into the current data.
+
+The memory (``cvo_ros.continual.memory.ReplayMemory``) holds ``StrategyConfig.memory`` pairs
+(a count, or a fraction of the first apartment's training split when below 1: the paper's
+1024 / 5120 / 13888 are about 10 / 50 / 100 % of one apartment), split equally among the
+apartments seen, drawn at random. Each training batch is extended with memory rows at the
+rate that shuffling the memory into the current data would give (every memory pair about
+once per epoch), so a larger memory costs proportionally more training time, as in the
+paper; ``options: {replay_batch: N}`` draws a fixed N per batch instead. Replayed rows count
+in the pose loss like current ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..memory import MemorySampler, ReplayMemory, resolve_capacity
+from .base import Strategy
+
+
+class Replay(Strategy):
+    name = "replay"
+
+    def __init__(self, config=None):
+        super().__init__(config)
+        self.memory = ReplayMemory(0, seed=int(self.config.options.get("seed", 0)))
+        self.sampler = None
+        self.rng = np.random.default_rng(int(self.config.options.get("seed", 0)) + 1)
+
+    def _ensure_capacity(self, exp) -> None:
+        if self.memory.capacity == 0 and self.config.memory:
+            self.memory.capacity = resolve_capacity(self.config.memory, len(exp.train))
+
+    def before_experience(self, exp, trainer) -> None:
+        self._ensure_capacity(exp)
+        per_batch = self.config.options.get("replay_batch")
+        self.sampler = MemorySampler(len(self.memory), len(exp.train), rng=self.rng, per_batch=per_batch)
+
+    def _memory_batch(self, batch, *, with_outputs: bool = False):
+        if self.sampler is None or len(self.memory) == 0:
+            return None
+        idx = self.sampler.draw(batch.x.shape[0])
+        if len(idx) == 0:
+            return None
+        return self.memory.batch(idx, device=batch.x.device, with_outputs=with_outputs)
+
+    def extra_batch(self, batch):
+        from ...model import Batch
+
+        mem = self._memory_batch(batch)
+        return batch if mem is None else Batch.cat(batch, mem)
+
+    def after_experience(self, exp, trainer) -> None:
+        self._ensure_capacity(exp)
+        self.memory.add(exp.id, exp.train)
+        self.sampler = None
+        super().after_experience(exp, trainer)
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "memory": self.memory.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        if "memory" in state:
+            self.memory.load_state_dict(state["memory"])
