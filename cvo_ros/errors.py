@@ -22,6 +22,7 @@ class MessageError(BagError):
     def __init__(self, message: str, *, topic: str | None = None, stamp: int | None = None):
         self.topic = topic
         self.stamp = stamp
+        self.reason = message  # the message without the location, to re-raise with a better one
         where = ", ".join(p for p in (topic and f"topic {topic}", stamp is not None and f"stamp {stamp}") if p)
         super().__init__(f"{message} ({where})" if where else message)
 
