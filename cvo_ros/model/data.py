@@ -313,3 +313,34 @@ def load_apartment(dataset, apartment_id: str, *, width: int, height: int,
         # A bag without a scene_change message carries no scene: the apartment id is it.
         store.scene = np.where(store.scene == "", apartment_id, store.scene)
     return stores
+
+
+def load_apartments(dataset, apartment_ids, *, width: int, height: int, cache_dir=None,
+                    progress: bool = False) -> dict[str, dict[str, PairStore]]:
+    """``load_apartment`` for several apartments, optionally cached as .npz in ``cache_dir``.
+
+    A cached store is reused only when it is newer than the apartment's bag and dataset.yaml.
+    """
+    from ..dataset import DATASET_FILE, Dataset, load_dataset
+
+    if not isinstance(dataset, Dataset):
+        dataset = load_dataset(dataset)
+    out = {}
+    for apt in apartment_ids:
+        files = {}
+        if cache_dir is not None:
+            cache = Path(cache_dir)
+            files = {n: cache / f"{apt}_{width}x{height}_{n}.npz" for n in ("train", "val", "test")}
+            bag = dataset.bag_path(apt)
+            sources = [dataset.root / DATASET_FILE, *(bag.rglob("*") if bag.is_dir() else [bag])]
+            newest = max((p.stat().st_mtime for p in sources if p.exists()), default=0.0)
+            if all(f.is_file() and f.stat().st_mtime > newest for f in files.values()):
+                try:
+                    out[apt] = {n: PairStore.load(f) for n, f in files.items()}
+                    continue
+                except DatasetError:
+                    pass  # unreadable cache: rebuild it
+        out[apt] = load_apartment(dataset, apt, width=width, height=height, progress=progress)
+        for name, f in files.items():
+            out[apt][name].save(f)
+    return out

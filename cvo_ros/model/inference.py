@@ -89,6 +89,23 @@ class Estimator:
             out = self.model(x, act)
         return out.float().cpu().numpy().astype(np.float64)
 
+    def estimate_store(self, store, *, batch_size: int = 64, progress: bool = False) -> np.ndarray:
+        """Every pair of a ``PairStore`` (at the model resolution) -> float64 (N, 3)."""
+        if (store.width, store.height) != (self.width, self.height) and len(store):
+            raise CheckpointError(f"store is {store.width}x{store.height}, the model takes {self.width}x{self.height}")
+        out = np.zeros((len(store), 3))
+        starts = range(0, len(store), batch_size)
+        if progress:
+            from tqdm import tqdm
+
+            starts = tqdm(starts, desc="estimate", unit="batch", leave=False)
+        for start in starts:
+            sl = slice(start, start + batch_size)
+            p, c = store.prev[sl], store.curr[sl]
+            out[sl] = self.estimate_stored(store.rgb[p], store.depth[p], store.rgb[c], store.depth[c],
+                                           store.action[sl].astype(np.int64))
+        return out
+
     def covariance(self) -> np.ndarray:
         """Diagonal variances (3,) from the checkpoint's validation RMSE (NaN when unknown)."""
         rmse = self.meta.get("val_rmse")

@@ -65,3 +65,49 @@ def synthetic_store(n: int, *, width: int = 32, height: int = 16, seed: int = 0,
 
     return PairStore.from_pairs(synthetic_pairs(n, width=width, height=height, seed=seed, **kwargs),
                                 width=width, height=height)
+
+
+def write_synthetic_dataset(root, *, apartments: int = 2, pairs: int = 40, width: int = 32, height: int = 16,
+                            seed: int = 0, episode_length: int = 10, compressed: bool = False):
+    """A data set folder of ``synthetic_pairs`` bags (one per apartment), in the simulator's
+    bag layout, with poses integrated from the targets and splits by episode. -> Dataset."""
+    from pathlib import Path
+
+    from ..bagio import BagWriter, write_frame, write_scene
+    from ..dataset import Dataset, save_dataset, split_episodes
+    from ..geometry import compose
+    from ..types import ApartmentInfo
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    period = 10**8
+    infos = []
+    for a in range(apartments):
+        apt = f"apt_{a:03d}"
+        ps = synthetic_pairs(pairs, width=width, height=height, seed=seed * 1000 + a,
+                             episode_length=episode_length, scene=apt)
+        stamp = 10**9
+        with BagWriter(root / apt) as writer:
+            write_scene(writer, apt, stamp_ns=stamp - period)
+            episodes, pose, last = {}, None, None
+            for p in ps:
+                if p.prev is not last:  # a new episode: its first frame, with no action
+                    stamp += 10 * period
+                    pose = np.zeros(3)
+                    write_frame(writer, stamp_ns=stamp, rgb=p.prev.rgb, depth_m=p.prev.depth, period_ns=period,
+                                intrinsics=p.prev.intrinsics, pose=pose, collision=False, compressed=compressed)
+                stamp += period
+                pose = compose(pose, p.target)
+                write_frame(writer, stamp_ns=stamp, rgb=p.curr.rgb, depth_m=p.curr.depth, period_ns=period,
+                            action=p.action, intrinsics=p.curr.intrinsics, pose=pose, collision=p.collision,
+                            compressed=compressed)
+                episodes[p.episode] = episodes.get(p.episode, 0) + 1
+                last = p.curr
+        sizes = [episodes[e] for e in sorted(episodes)]
+        infos.append(ApartmentInfo(id=apt, bag=apt, split=split_episodes(sizes, rng), episodes=len(sizes),
+                                   frames=pairs + len(sizes)))
+    dataset = Dataset(root=root, apartments=tuple(infos), seed=seed, generator="cvo_ros.model.synthetic",
+                      width=width, height=height)
+    save_dataset(dataset)
+    return dataset

@@ -1,0 +1,117 @@
+"""The joint baseline: one model trained on every training apartment at once, shuffled.
+
+``train_joint(config, out_dir)`` is what ``cvo train`` runs: it makes the data set when
+``config.data.path`` does not exist yet (``cvo_ros.sim.generate_dataset``), loads the
+sequence's apartments, trains with the shared ``Trainer``, evaluates on each apartment's test
+split beside the baselines, and writes ``model.pt``, ``config.yaml`` and ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import DataConfig, ExperimentConfig, save_config, to_dict
+from ..continual.trainer import COMPONENTS, FitResult, Trainer, predict
+from ..dataset import DATASET_FILE, Dataset, load_dataset
+from ..errors import DatasetError
+from .data import PairStore, load_apartments
+from .evaluate import action_prior, combine, evaluate_store, format_table, prior_to_meta, report_json
+
+log = logging.getLogger(__name__)
+
+
+def ensure_dataset(data: DataConfig, *, progress: bool = True) -> Dataset:
+    """The data set at ``data.path``, generated with the simulator first if it is not there."""
+    root = Path(data.path)
+    if (root / DATASET_FILE).is_file():
+        return load_dataset(root)
+    if root.exists() and any(root.iterdir()):
+        raise DatasetError(f"{root}: exists but holds no {DATASET_FILE}; refusing to generate into it")
+    from ..sim import generate_dataset
+
+    log.info("generating data set %s: %d apartments x %d frames, seed %d, %dx%d", root, data.apartments,
+             data.frames_per_apartment, data.seed, data.width, data.height)
+    return generate_dataset(root, apartments=data.apartments, frames_per_apartment=data.frames_per_apartment,
+                            seed=data.seed, width=data.width, height=data.height, noise=data.noise,
+                            held_out=data.held_out, progress=progress)
+
+
+def sequence_of(dataset: Dataset, data: DataConfig) -> tuple[str, ...]:
+    seq = dataset.sequence
+    return seq[: data.limit] if data.limit else seq
+
+
+@dataclass(frozen=True)
+class JointResult:
+    checkpoint: Path
+    fit: FitResult
+    summary: dict
+
+
+def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, half: bool = False) -> JointResult:
+    import torch
+
+    from .checkpoint import save_checkpoint
+    from .network import build_model
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    save_config(config, out / "config.yaml")
+    dataset = ensure_dataset(config.data, progress=progress)
+    ids = sequence_of(dataset, config.data)
+    if not ids:
+        raise DatasetError(f"{dataset.root}: no apartments to train on")
+    m = config.model
+    t0 = time.perf_counter()
+    stores = load_apartments(dataset, ids, width=m.width, height=m.height,
+                             cache_dir=dataset.root / ".cache", progress=progress)
+    train = PairStore.concat([stores[a]["train"] for a in ids])
+    val = PairStore.concat([stores[a]["val"] for a in ids])
+    log.info("loaded %d apartments in %.1f s: %d train, %d val pairs (%.0f MB)", len(ids),
+             time.perf_counter() - t0, len(train), len(val), (train.nbytes + val.nbytes) / 1e6)
+
+    if config.train.threads:
+        torch.set_num_threads(int(config.train.threads))
+    torch.manual_seed(config.train.seed)
+    model = build_model(m.width, m.height, m.action, m.backbone)
+    fit = Trainer(model, config=config.train, progress=progress).fit(train, val)
+
+    prior = action_prior(train)
+    val_pred = predict(model, val, batch_size=config.train.eval_batch_size)
+    val_err = val_pred.astype(np.float64) - val.target
+    reports = []
+    for apt in ids:
+        test = stores[apt]["test"]
+        pred = predict(model, test, batch_size=config.train.eval_batch_size)
+        reports.append(evaluate_store(pred, test, prior, apartment=apt, split="test"))
+    overall = combine(reports, [stores[a]["test"] for a in ids])
+    table = format_table(reports, overall)
+    log.info("test splits:\n%s", table)
+
+    meta = {
+        "trained_on": {"dataset": str(dataset.root), "seed": dataset.seed, "generator": dataset.generator,
+                       "apartments": list(ids), "pairs": len(train)},
+        "version": 0,
+        "val_mae": dict(zip(COMPONENTS, np.abs(val_err).mean(0).tolist())),
+        "val_rmse": dict(zip(COMPONENTS, np.sqrt((val_err ** 2).mean(0)).tolist())),
+        "val_loss": fit.best_val,
+        "action_prior": prior_to_meta(prior),
+        "strategy": "joint",
+        "config": to_dict(config),
+    }
+    checkpoint = save_checkpoint(out / "model.pt", model, meta=meta, half=half)
+    summary = {
+        "checkpoint": str(checkpoint), "epochs": fit.epochs, "best_epoch": fit.best_epoch,
+        "best_val": fit.best_val, "seconds": fit.seconds, "samples_seen": fit.samples_seen,
+        "history": [vars(h) for h in fit.history], "val_mae": meta["val_mae"], "val_rmse": meta["val_rmse"],
+        **report_json(reports, overall=overall),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "test_table.txt").write_text(table + "\n")
+    return JointResult(checkpoint, fit, summary)

@@ -1,0 +1,97 @@
+"""Bags -> stores -> `cvo train` -> `cvo eval`, on a tiny synthetic data set."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from cvo_ros.bagio import iter_pairs, read_frames
+from cvo_ros.cli import main
+from cvo_ros.config import DataConfig, ExperimentConfig, ModelConfig, TrainConfig, save_config
+from cvo_ros.model import Estimator, PairStore, load_apartment, load_checkpoint
+from cvo_ros.model.data import load_apartments
+from cvo_ros.model.evaluate import action_prior
+from cvo_ros.model.synthetic import synthetic_pairs, write_synthetic_dataset
+
+W, H = 32, 16
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    return write_synthetic_dataset(tmp_path_factory.mktemp("ds") / "sim", apartments=2, pairs=40, width=W,
+                                   height=H, compressed=True)
+
+
+def test_load_apartment_follows_the_splits(dataset):
+    stores = load_apartment(dataset, "apt_001", width=W, height=H)
+    split = dataset.apartment("apt_001").split
+    for name in ("train", "val", "test"):
+        assert set(stores[name].episode.tolist()) == set(getattr(split, name))
+        assert stores[name].scenes == ("apt_001",)
+    ref = PairStore.from_pairs(synthetic_pairs(40, width=W, height=H, seed=1, scene="apt_001"), width=W, height=H)
+    train = stores["train"]
+    np.testing.assert_allclose(train.target, ref.target[np.isin(ref.episode, split.train)], atol=1e-6)
+    assert train.intrinsics is not None and train.intrinsics.width == W
+
+
+def test_cache_is_reused(dataset, tmp_path):
+    first = load_apartments(dataset, ["apt_000"], width=16, height=8, cache_dir=tmp_path)
+    files = sorted(p.name for p in tmp_path.iterdir())
+    assert files == [f"apt_000_16x8_{n}.npz" for n in ("test", "train", "val")]
+    again = load_apartments(dataset, ["apt_000"], width=16, height=8, cache_dir=tmp_path)
+    np.testing.assert_array_equal(first["apt_000"]["test"].rgb, again["apt_000"]["test"].rgb)
+
+
+def test_train_then_eval(dataset, tmp_path):
+    config = ExperimentConfig(
+        data=DataConfig(path=str(dataset.root)), model=ModelConfig(width=W, height=H, action="channel"),
+        train=TrainConfig(epochs=2, batch_size=16, threads=1))
+    save_config(config, tmp_path / "cfg.yaml")
+    out = tmp_path / "run"
+    assert main(["train", str(tmp_path / "cfg.yaml"), "--out", str(out), "--no-progress"]) == 0
+    for name in ("model.pt", "config.yaml", "summary.json", "train.log", "test_table.txt"):
+        assert (out / name).is_file(), name
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["epochs"] == 2 and set(summary["apartments"]) == {"apt_000", "apt_001"}
+    _, meta = load_checkpoint(out / "model.pt")
+    assert meta["trained_on"]["apartments"] == ["apt_000", "apt_001"]
+    assert set(meta["val_rmse"]) == {"dx", "dy", "dyaw"}
+    assert "epoch 1/2" in (out / "train.log").read_text()
+
+    report = tmp_path / "eval.json"
+    assert main(["eval", str(out / "model.pt"), str(dataset.root), "--json", str(report), "--no-progress"]) == 0
+    doc = json.loads(report.read_text())
+    # Same checkpoint, same samples: cvo eval reproduces what cvo train measured on the test splits.
+    for apt in ("apt_000", "apt_001"):
+        assert doc["apartments"][apt]["model"]["loss"] == pytest.approx(summary["apartments"][apt]["model"]["loss"],
+                                                                        rel=1e-4)
+    # The prior baseline is each action's mean training displacement.
+    stores = [load_apartment(dataset, a, width=W, height=H) for a in ("apt_000", "apt_001")]
+    prior = action_prior(PairStore.concat([s["train"] for s in stores]))
+    test = stores[0]["test"]
+    expected = float(((prior[test.action.astype(int)] - test.target) ** 2).sum(1).mean())
+    assert doc["apartments"]["apt_000"]["prior"]["loss"] == pytest.approx(expected, rel=1e-6)
+    zero = float((test.target.astype(np.float64) ** 2).sum(1).mean())
+    assert doc["apartments"]["apt_000"]["zero"]["loss"] == pytest.approx(zero, rel=1e-6)
+
+    # The Estimator on frames straight from the bag gives what eval computed from the store.
+    estimator = Estimator.from_checkpoint(out / "model.pt")
+    split = dataset.apartment("apt_000").split
+    pairs = [p for p in iter_pairs(read_frames(dataset.bag_path("apt_000"))) if p.episode in split.test]
+    live = np.stack([estimator.estimate(p.prev, p.curr, p.action) for p in pairs])
+    np.testing.assert_allclose(live, estimator.estimate_store(test), atol=1e-5)
+    loss = float(((live - np.stack([p.target for p in pairs])) ** 2).sum(1).mean())
+    assert loss == pytest.approx(doc["apartments"]["apt_000"]["model"]["loss"], rel=1e-4)
+
+
+def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path, capsys):
+    assert main(["eval", str(tmp_path / "none.pt"), str(dataset.root)]) == 1
+    assert "no such checkpoint" in capsys.readouterr().err
