@@ -1,1 +1,15 @@
+"""The simulator: procedural apartments rendered with MuJoCo, recorded as RGB-D bags.
 
+Public API::
+
+    from cvo_ros.sim import generate_dataset, build_apartment, simulate_apartment
+
+Modules: ``scenes`` (floor plans, furniture, materials, lights, MJCF), ``render`` (MuJoCo
+offscreen colour + depth), ``motion`` (actuation noise, collisions), ``planner`` (grid
+shortest paths, oracle follower), ``episodes`` (walks), ``noise`` (sensor noise), ``record``
+(episodes -> bag), ``generate`` (the engine), ``command`` (``cvo sim``).
+"""
+
+from .generate import ApartmentJob, build_apartment, generate_dataset, simulate_apartment, statistics_table
+
+__all__ = ["ApartmentJob", "build_apartment", "generate_dataset", "simulate_apartment", "statistics_table"]

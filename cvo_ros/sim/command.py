@@ -1,0 +1,52 @@
+"""``cvo sim``: generate a data set of procedural apartments (argparse only at import)."""
+
+from __future__ import annotations
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--apartments", type=int, default=4, help="apartments to generate (default 4)")
+    parser.add_argument("--frames-per-apartment", type=int, default=500, help="frames per apartment (default 500)")
+    parser.add_argument("--seed", type=int, default=0, help="data set seed (default 0)")
+    parser.add_argument("--out", required=True, help="data set folder to write")
+    parser.add_argument("--width", type=int, default=341, help="image width (default 341)")
+    parser.add_argument("--height", type=int, default=192, help="image height (default 192)")
+    parser.add_argument("--workers", type=int, default=1, help="parallel processes, one apartment each (default 1)")
+    parser.add_argument("--held-out", type=int, default=0, help="last N apartments held out of the sequence")
+    parser.add_argument("--no-noise", dest="noise", action="store_false", help="no actuation or sensor noise")
+    parser.add_argument("--compressed", action="store_true",
+                        help="write rgb/image/compressed (jpeg) and depth/image/compressedDepth (png)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def run(args) -> int:
+    """Generate a data set: one mcap bag per procedural apartment plus dataset.yaml.
+
+    Each apartment has its own floor plan, furniture, materials and lighting (from the seed);
+    an oracle follower walks shortest paths between random points with LoCoBot actuation
+    noise, collisions stop the agent, and MuJoCo renders RGB and depth at every step.
+    """
+    import time
+
+    from .generate import generate_dataset
+    from .record import Timings
+
+    timings = Timings()
+    t0 = time.perf_counter()
+    data = generate_dataset(args.out, apartments=args.apartments, frames_per_apartment=args.frames_per_apartment,
+                            seed=args.seed, width=args.width, height=args.height, workers=args.workers,
+                            noise=args.noise, compressed=args.compressed, held_out=args.held_out,
+                            progress=not args.quiet, timings=timings)
+    seconds = time.perf_counter() - t0
+    st = data.statistics
+    print(f"wrote {data.root}: {len(data.apartments)} apartments, {st['frames']} frames, {st['episodes']} episodes "
+          f"in {seconds:.1f} s ({st['frames'] / seconds:.0f} frames/s)")
+    print(f"{'action':<8} {'steps':>7} {'share':>7} {'collisions':>10} {'rate':>6}")
+    for name in ("forward", "left", "right", "total"):
+        row = st[name]
+        print(f"{name:<8} {row['steps']:>7} {row['share']:>7.1%} {row['collisions']:>10} {row['collision_rate']:>6.1%}")
+    per = timings.per_frame_ms()
+    print("ms per frame (per worker): " + ", ".join(f"{k} {v:.2f}" for k, v in per.items()))
+    return 0
+
+
+COMMANDS = {"sim": (add_arguments, run)}

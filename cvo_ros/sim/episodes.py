@@ -1,0 +1,101 @@
+"""Episodes: the oracle walks from random starts to random goals, every step kept.
+
+An episode is a pose per frame, ``poses (n + 1, 3)``, and what happened between frames:
+``actions (n,)`` and ``collisions (n,)``. The follower's STOP ends an episode without a
+frame. An episode also ends when the agent is stuck (several collisions in a row) or after
+``max_steps``. Episodes are drawn until the apartment has ``frames`` frames; the last one is
+cut to fit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SimError
+from ..types import Action
+from .motion import AGENT_RADIUS, NOISE_MULTIPLIER, step
+from .planner import OccupancyGrid, Follower
+from .scenes import Apartment
+
+MIN_GOAL_M = 2.5
+MAX_GOAL_M = 10.0
+MAX_STEPS = 90
+STUCK_COLLISIONS = 4
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    poses: np.ndarray       # float64 (n + 1, 3): base_link in map per frame
+    actions: np.ndarray     # int8 (n,): the action between frame k-1 and k
+    collisions: np.ndarray  # bool (n,)
+    goal: np.ndarray        # (2,)
+
+    @property
+    def frames(self) -> int:
+        return len(self.poses)
+
+    def truncated(self, frames: int) -> Episode:
+        return Episode(self.poses[:frames], self.actions[:frames - 1], self.collisions[:frames - 1], self.goal)
+
+
+def walk(grid: OccupancyGrid, follower: Follower, start, rng: np.random.Generator | None, *,
+         max_steps: int = MAX_STEPS, multiplier: float = NOISE_MULTIPLIER, radius: float = AGENT_RADIUS) -> Episode:
+    """One episode from ``start`` (x, y, yaw) to the follower's goal; ``rng`` None: no actuation noise."""
+    pose = np.asarray(start, dtype=np.float64)
+    poses, actions, collisions = [pose], [], []
+    collided, stuck = False, 0
+    for _ in range(max_steps):
+        action = follower.next_action(pose, collided=collided)
+        if action == Action.STOP:
+            break
+        result = step(pose, action, grid.footprints, rng, radius=radius, multiplier=multiplier)
+        pose, collided = result.pose, result.collision
+        poses.append(pose)
+        actions.append(int(action))
+        collisions.append(collided)
+        stuck = stuck + 1 if collided else 0
+        if stuck >= STUCK_COLLISIONS:
+            break
+    return Episode(np.array(poses), np.array(actions, dtype=np.int8), np.array(collisions, dtype=bool), follower.goal)
+
+
+def plan_episodes(apartment: Apartment, rng: np.random.Generator, *, frames: int, noise: bool = True,
+                  min_frames: int = 8) -> list[Episode]:
+    """Episodes in ``apartment`` adding up to exactly ``frames`` frames.
+
+    ``noise`` False walks with exact actions (the geometry tests use it). Episodes shorter
+    than ``min_frames`` (start next to the goal) are drawn again.
+    """
+    grid = OccupancyGrid.build(apartment.footprints, apartment.size)
+    reachable = np.argwhere(grid.largest_component())
+    if len(reachable) < 20:
+        raise SimError(f"{apartment.id}: too little free space ({len(reachable)} cells)")
+    episodes: list[Episode] = []
+    total, attempts = 0, 0
+    while total < frames:
+        attempts += 1
+        if attempts > 50 + 10 * frames:
+            raise SimError(f"{apartment.id}: cannot draw episodes ({total} of {frames} frames)")
+        goal_cell = tuple(reachable[rng.integers(len(reachable))])
+        follower = Follower(grid, grid.centre(goal_cell))
+        # A start at a reasonable path length from the goal.
+        geo = follower.field[reachable[:, 0], reachable[:, 1]]
+        ok = np.flatnonzero((geo >= MIN_GOAL_M) & (geo <= MAX_GOAL_M))
+        if len(ok) == 0:
+            continue
+        start_cell = reachable[ok[rng.integers(len(ok))]]
+        xy = grid.centre(start_cell) + rng.uniform(-0.3, 0.3, 2) * grid.resolution
+        start = np.array([xy[0], xy[1], rng.uniform(-np.pi, np.pi)])
+        episode = walk(grid, follower, start, rng if noise else None)
+        if episode.frames < min(min_frames, frames - total):
+            continue
+        if total + episode.frames > frames:
+            episode = episode.truncated(frames - total)
+        if frames - total - episode.frames == 1:
+            # A one-frame remainder would make an episode without a pair: give it to this one.
+            episode = episode.truncated(episode.frames - 1) if episode.frames > 2 else episode
+        episodes.append(episode)
+        total += episode.frames
+    return episodes

@@ -1,0 +1,161 @@
+"""The simulator's engine: apartments -> episodes -> bags -> a data set folder.
+
+Each apartment is one job, seeded by ``(seed, index)`` alone, so a data set is the same
+whichever worker made which apartment, and apartment k of a seed is the same whatever the
+number of apartments. Three independent random streams per apartment (layout, motion, sensor
+noise) keep the layout fixed when, e.g., ``--no-noise`` changes the walk.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import dataset as ds
+from ..errors import SimError
+from ..types import ApartmentInfo
+from .record import Recording, Timings, record_bag
+
+GENERATOR = "cvo_ros.sim 1 (procedural apartments, MuJoCo)"
+
+
+@dataclass(frozen=True)
+class ApartmentJob:
+    index: int
+    seed: int
+    frames: int
+    width: int
+    height: int
+    noise: bool
+    compressed: bool
+    out: str
+
+    @property
+    def apartment_id(self) -> str:
+        # The seed is part of the id: apartments of different data sets never share a name.
+        return f"apt_{self.index:03d}_s{self.seed}"
+
+
+@dataclass(frozen=True)
+class ApartmentResult:
+    info: ApartmentInfo
+    timings: Timings
+
+
+def apartment_streams(seed: int, index: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
+    """The (layout, motion, sensor) random streams of apartment ``index`` of data set ``seed``."""
+    children = np.random.SeedSequence([int(seed), int(index)]).spawn(3)
+    return tuple(np.random.default_rng(c) for c in children)
+
+
+def build_apartment(seed: int, index: int, *, apartment_id: str | None = None):
+    """The apartment ``index`` of data set ``seed`` (layout only; cheap, no rendering)."""
+    from .scenes import generate_apartment
+
+    layout, _, _ = apartment_streams(seed, index)
+    return generate_apartment(layout, apartment_id=apartment_id or f"apt_{index:03d}_s{seed}")
+
+
+def _stats_dict(rec: Recording) -> dict:
+    out = {name: {"steps": s.steps, "collisions": s.collisions} for name, s in rec.actions.items()}
+    out["total"] = {"steps": sum(s.steps for s in rec.actions.values()),
+                    "collisions": sum(s.collisions for s in rec.actions.values())}
+    return out
+
+
+def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
+    """Generate, walk, render and record one apartment; returns its dataset entry."""
+    from . import noise as sn
+    from .episodes import plan_episodes
+    from .render import Renderer, camera_intrinsics
+    from .scenes import to_mjcf
+
+    apt = build_apartment(job.seed, job.index, apartment_id=job.apartment_id)
+    _, motion_rng, sensor_rng = apartment_streams(job.seed, job.index)
+    episodes = plan_episodes(apt, motion_rng, frames=job.frames, noise=job.noise)
+    intr = camera_intrinsics(job.width, job.height)
+    bag = Path(job.out) / job.apartment_id
+    if bag.exists():
+        shutil.rmtree(bag)
+    with Renderer(to_mjcf(apt, width=job.width, height=job.height), width=job.width, height=job.height) as renderer:
+        rec = record_bag(
+            bag, scene_id=job.apartment_id, episodes=episodes, render=renderer.render, intrinsics=intr,
+            rgb_noise=(lambda im: sn.rgb_noise(im, sensor_rng)) if job.noise else None,
+            depth_noise=(lambda d: sn.depth_noise(d, sensor_rng)) if job.noise else None,
+            compressed=job.compressed, on_frame=progress,
+        )
+    split = ds.split_episodes(rec.pairs_per_episode, np.random.default_rng([int(job.seed), int(job.index), 7]))
+    info = ApartmentInfo(id=job.apartment_id, bag=job.apartment_id, split=split, episodes=len(episodes),
+                         frames=rec.frames, stats=_stats_dict(rec))
+    return ApartmentResult(info, rec.timings)
+
+
+def _worker(job: ApartmentJob) -> ApartmentResult:
+    return simulate_apartment(job)
+
+
+def statistics_table(apartments: list[ApartmentInfo]) -> dict:
+    """The paper's "Statistics of collected dataset": steps and collisions per action, with shares."""
+    names = ("forward", "left", "right")
+    steps = {n: sum(a.stats[n]["steps"] for a in apartments) for n in names}
+    cols = {n: sum(a.stats[n]["collisions"] for a in apartments) for n in names}
+    total, total_c = sum(steps.values()), sum(cols.values())
+    table = {n: {"steps": steps[n], "share": round(steps[n] / max(total, 1), 4), "collisions": cols[n],
+                 "collision_rate": round(cols[n] / max(steps[n], 1), 4)} for n in names}
+    table["total"] = {"steps": total, "share": 1.0, "collisions": total_c,
+                      "collision_rate": round(total_c / max(total, 1), 4)}
+    table["frames"] = sum(a.frames for a in apartments)
+    table["episodes"] = sum(a.episodes for a in apartments)
+    return table
+
+
+def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: int, width: int = 341,
+                     height: int = 192, workers: int = 1, noise: bool = True, compressed: bool = False,
+                     held_out: int = 0, progress: bool = True, timings: Timings | None = None) -> ds.Dataset:
+    """Write a data set folder at ``out``: one mcap bag per apartment plus dataset.yaml.
+
+    ``held_out`` apartments (the last ones) are listed as held out: kept out of the continual
+    sequence. ``workers`` > 1 renders apartments in parallel processes. ``timings``, when
+    given, accumulates the seconds spent per stage over all apartments.
+    """
+    if apartments < 1 or frames_per_apartment < 2:
+        raise SimError("need at least 1 apartment and 2 frames per apartment")
+    if not 0 <= held_out < apartments:
+        raise SimError(f"held_out must be in [0, {apartments - 1}], got {held_out}")
+    if width < 8 or height < 8:
+        raise SimError(f"image size {width}x{height} is too small")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [ApartmentJob(i, int(seed), int(frames_per_apartment), int(width), int(height), bool(noise),
+                         bool(compressed), str(out)) for i in range(apartments)]
+    from tqdm import tqdm
+
+    bar = tqdm(total=apartments * frames_per_apartment, unit="frame", desc="cvo sim", disable=not progress)
+    results: dict[int, ApartmentResult] = {}
+    try:
+        if workers <= 1:
+            for job in jobs:
+                results[job.index] = simulate_apartment(job, progress=lambda: bar.update(1))
+        else:
+            # spawn: each worker gets a fresh process for its own OpenGL context.
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(min(workers, apartments)) as pool:
+                for job, res in zip(jobs, pool.imap(_worker, jobs)):
+                    results[job.index] = res
+                    bar.update(res.info.frames)
+    finally:
+        bar.close()
+    infos = [results[i].info for i in range(apartments)]
+    if timings is not None:
+        for r in results.values():
+            timings.add(r.timings)
+    dataset = ds.Dataset(
+        root=out, apartments=tuple(infos), held_out=tuple(a.id for a in infos[apartments - held_out:]) if held_out else (),
+        seed=int(seed), generator=GENERATOR, width=int(width), height=int(height), statistics=statistics_table(infos),
+    )
+    ds.save_dataset(dataset)
+    return dataset

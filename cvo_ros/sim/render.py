@@ -1,0 +1,119 @@
+"""MuJoCo offscreen rendering: colour and metric z-depth of one camera pose in one pass.
+
+The camera is a free camera placed at the agent's eye (``CAMERA_HEIGHT`` above base_link),
+level, looking along base x. One ``mjr_render`` fills the offscreen buffer; one
+``mjr_readPixels`` reads colour and depth from it. Depth is read with ``mjDEPTH_ZEROFAR``
+(reversed z, better precision far away) and linearised with the near and far planes.
+OpenGL rows come bottom-up and are flipped.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from ..errors import SimError
+from ..types import Intrinsics
+
+CAMERA_HEIGHT = 0.88
+HFOV_DEG = 70.0
+CAMERA_FRAME = "camera_optical"
+
+
+def camera_intrinsics(width: int, height: int, *, hfov_deg: float = HFOV_DEG, frame_id: str = CAMERA_FRAME) -> Intrinsics:
+    """The pinhole model of the rendered images, with pixel centres at integer coordinates.
+
+    OpenGL puts the optical axis at the centre of the image rectangle, which is pixel
+    ((w - 1) / 2, (h - 1) / 2) in the ROS / OpenCV convention.
+    """
+    f = (width / 2.0) / math.tan(math.radians(hfov_deg) / 2.0)
+    return Intrinsics(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0, frame_id)
+
+
+class Renderer:
+    """An offscreen renderer of one MJCF scene at ``width`` x ``height``.
+
+    Owns an OpenGL context: create one per process, ``close()`` it (or use ``with``).
+    """
+
+    def __init__(self, mjcf: str, *, width: int, height: int):
+        # The backend must be chosen before mujoco is imported; the caller may override it.
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        try:
+            import mujoco
+        except ImportError as err:
+            raise SimError(f"mujoco cannot be imported (MUJOCO_GL={os.environ['MUJOCO_GL']}): {err}") from err
+        self._mj = mujoco
+        self.width, self.height = int(width), int(height)
+        try:
+            self.model = mujoco.MjModel.from_xml_string(mjcf)
+        except ValueError as err:
+            raise SimError(f"invalid scene: {err}") from err
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        try:
+            self._gl = mujoco.GLContext(self.width, self.height)
+            self._gl.make_current()
+        except Exception as err:  # mujoco raises bare RuntimeError / FatalError types
+            raise SimError(f"no OpenGL context for MUJOCO_GL={os.environ['MUJOCO_GL']}: {err}") from err
+        self._scene = mujoco.MjvScene(self.model, maxgeom=self.model.ngeom + 10)
+        self._ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._ctx)
+        self._viewport = mujoco.MjrRect(0, 0, self.width, self.height)
+        self._opt = mujoco.MjvOption()
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        self._cam.elevation = 0.0
+        self._cam.distance = 1e-3
+        self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
+        self._depth = np.empty((self.height, self.width), dtype=np.float32)
+        extent = self.model.stat.extent
+        n, f = self.model.vis.map.znear * extent, self.model.vis.map.zfar * extent
+        self.near, self.far = float(n), float(f)
+        c = -(f + n) / (f - n)
+        d = -2.0 * f * n / (f - n)
+        self._c2, self._d2 = -(c + 1.0) / 2.0, -d / 2.0
+
+    def render(self, pose) -> tuple[np.ndarray, np.ndarray]:
+        """Render base_link pose ``(x, y, yaw)`` in map.
+
+        Returns ``rgb uint8 (H, W, 3)`` and ``depth float32 (H, W)``, metres along the optical
+        axis, NaN where nothing was hit.
+        """
+        mj = self._mj
+        x, y, yaw = (float(v) for v in pose)
+        fwd = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        eye = np.array([x, y, CAMERA_HEIGHT])
+        # The free camera sits `distance` behind its lookat point: put the eye exactly on the pose.
+        self._cam.lookat[:] = eye + fwd * self._cam.distance
+        self._cam.azimuth = math.degrees(yaw)
+        mj.mjv_updateScene(self.model, self.data, self._opt, None, self._cam, mj.mjtCatBit.mjCAT_ALL, self._scene)
+        mj.mjr_render(self._viewport, self._scene, self._ctx)
+        mj.mjr_readPixels(self._rgb, self._depth, self._viewport, self._ctx)
+        rgb = self._rgb[::-1].copy()
+        z = self._depth[::-1]
+        with np.errstate(divide="ignore"):
+            depth = (self._d2 / (z + self._c2)).astype(np.float32)
+        depth[z <= 0.0] = np.nan  # zero-far: nothing hit
+        return rgb, depth
+
+    def close(self) -> None:
+        if getattr(self, "_gl", None) is not None:
+            self._ctx.free()
+            self._gl.free()
+            self._gl = None
+
+    def __enter__(self) -> Renderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: nothing left to free
+            pass
