@@ -1,0 +1,222 @@
+"""Write then read every message kind bagio converts, in both storage formats, field by field."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cvo_ros.bagio import BagReader, BagWriter
+from cvo_ros.bagio import convert as cv
+from cvo_ros.errors import BagError
+from cvo_ros.types import Action, Intrinsics
+
+H, W = 6, 10
+STAMP = 1_700_000_123_456_789_012
+RNG = np.random.default_rng(0)
+RGB = RNG.integers(0, 256, (H, W, 3), dtype=np.uint8)
+MONO = RNG.integers(0, 256, (H, W), dtype=np.uint8)
+DEPTH = RNG.uniform(0.2, 9.0, (H, W)).astype(np.float32)
+DEPTH[0, :3] = np.nan
+MM = cv.metres_to_millimetres(DEPTH)
+INTR = Intrinsics.from_hfov(W, H, 70.0, frame_id="cam_opt")
+POSE = np.array([1.5, -2.25, 2.5])
+COV = np.arange(36, dtype=np.float64).reshape(6, 6) * 0.01
+
+
+def _smooth_rgb():
+    # jpeg is lossy: a smooth image keeps its error small and measurable.
+    y, x = np.mgrid[0:H, 0:W]
+    return np.stack([x * 20, y * 30, 100 + x + y], axis=-1).astype(np.uint8)
+
+
+def _check_header(msg, frame_id="cam"):
+    assert cv.header_stamp(msg) == STAMP
+    assert msg.header.frame_id == frame_id
+
+
+def _image(encoding, array, expected=None):
+    def build():
+        return cv.image_msg(array, encoding=encoding, stamp_ns=STAMP, frame_id="cam")
+
+    def check(msg):
+        _check_header(msg)
+        assert (msg.encoding, msg.height, msg.width) == (encoding, H, W)
+        np.testing.assert_array_equal(cv.image_to_numpy(msg), array if expected is None else expected)
+
+    return build, check
+
+
+def _compressed(fmt, array, tol):
+    def build():
+        return cv.compressed_image_msg(array, format=fmt, stamp_ns=STAMP, frame_id="cam")
+
+    def check(msg):
+        _check_header(msg)
+        assert fmt in msg.format
+        out = cv.compressed_to_numpy(msg)
+        assert out.shape == array.shape and out.dtype == np.uint8
+        # Mean error: jpeg's chroma subsampling makes single pixels of a tiny image far off,
+        # while swapped channels would be off by ~80 on average.
+        assert np.abs(out.astype(int) - array).mean() <= tol
+
+    return build, check
+
+
+def _compressed_depth(encoding, tol):
+    def build():
+        return cv.compressed_depth_msg(DEPTH, stamp_ns=STAMP, frame_id="cam", encoding=encoding)
+
+    def check(msg):
+        _check_header(msg)
+        assert msg.format == f"{encoding}; compressedDepth png"
+        out = cv.compressed_depth_to_numpy(msg)
+        assert out.dtype == np.float32 and out.shape == (H, W)
+        np.testing.assert_array_equal(np.isnan(out), np.isnan(DEPTH))
+        assert np.nanmax(np.abs(out - DEPTH) / DEPTH) <= tol
+        np.testing.assert_array_equal(cv.compressed_to_numpy(msg), out)  # the generic decoder dispatches
+
+    return build, check
+
+
+def _camera_info():
+    def check(msg):
+        _check_header(msg, "cam_opt")
+        assert cv.camera_info_to_intrinsics(msg) == INTR
+        np.testing.assert_allclose(np.asarray(msg.p).reshape(3, 4)[:, :3], INTR.matrix)
+
+    return lambda: cv.camera_info_msg(INTR, stamp_ns=STAMP), check
+
+
+def _pose():
+    def check(msg):
+        _check_header(msg, "map")
+        np.testing.assert_allclose(cv.pose_to_xyyaw(msg), POSE)
+
+    return lambda: cv.pose_stamped_msg(POSE, stamp_ns=STAMP), check
+
+
+def _twist():
+    def check(msg):
+        _check_header(msg, "base_link")
+        assert (msg.twist.linear.x, msg.twist.angular.z) == (0.0, Action.RIGHT.command()[1])
+        assert cv.twist_to_action(msg) is Action.RIGHT
+
+    return lambda: cv.action_msg(Action.RIGHT, stamp_ns=STAMP), check
+
+
+def _odometry():
+    def check(msg):
+        _check_header(msg, "odom")
+        assert msg.child_frame_id == "base_link"
+        np.testing.assert_allclose(cv.pose_to_xyyaw(msg), POSE)
+        np.testing.assert_array_equal(cv.covariance_to_numpy(msg), COV)
+        assert (msg.twist.twist.linear.x, msg.twist.twist.angular.z) == (0.25, -0.5)
+        np.testing.assert_array_equal(np.diag(np.asarray(msg.twist.covariance).reshape(6, 6))[[0, 1, 5]], [1, 2, 3])
+
+    return (lambda: cv.odometry_msg(POSE, stamp_ns=STAMP, linear_x=0.25, angular_z=-0.5, pose_covariance=COV,
+                                    twist_covariance=[1.0, 2.0, 3.0]), check)
+
+
+def _pose_cov():
+    def check(msg):
+        _check_header(msg, "base_prev")
+        np.testing.assert_allclose(cv.pose_to_xyyaw(msg), POSE)
+        np.testing.assert_array_equal(cv.covariance_to_numpy(msg), COV)
+
+    return lambda: cv.pose_with_covariance_stamped_msg(POSE, stamp_ns=STAMP, frame_id="base_prev",
+                                                       covariance=COV.reshape(-1)), check
+
+
+def _string():
+    def check(msg):
+        assert msg.data == "apt_007 ünïcode"
+    return lambda: cv.string_msg("apt_007 ünïcode"), check
+
+
+def _bool():
+    def check(msg):
+        assert msg.data is True
+    return lambda: cv.bool_msg(True), check
+
+
+KINDS = {
+    "image_rgb8": _image("rgb8", RGB),
+    "image_bgr8": _image("bgr8", RGB),
+    "image_mono8": _image("mono8", MONO),
+    "image_32FC1": _image("32FC1", DEPTH),
+    "image_16UC1": _image("16UC1", MM),
+    "compressed_jpeg": _compressed("jpeg", _smooth_rgb(), tol=6),
+    "compressed_png": _compressed("png", RGB, tol=0),
+    "compressed_png_mono": _compressed("png", MONO, tol=0),
+    "compressed_depth_16UC1": _compressed_depth("16UC1", tol=3e-3),  # millimetre rounding
+    "compressed_depth_32FC1": _compressed_depth("32FC1", tol=0.05),  # inverse-depth quantisation
+    "camera_info": _camera_info(),
+    "pose_stamped": _pose(),
+    "twist_stamped": _twist(),
+    "odometry": _odometry(),
+    "pose_with_covariance_stamped": _pose_cov(),
+    "string": _string(),
+    "bool": _bool(),
+}
+
+
+@pytest.mark.parametrize("storage,compression", [("mcap", "zstd"), ("mcap", None), ("sqlite3", "zstd"),
+                                                 ("sqlite3", None)])
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_round_trip(tmp_path, storage, compression, kind):
+    build, check = KINDS[kind]
+    msg = build()
+    with BagWriter(tmp_path / "bag", storage=storage, compression=compression) as writer:
+        writer.write(f"t/{kind}", msg, STAMP)
+        writer.write(f"t/{kind}", build(), STAMP + 7)
+    with BagReader(tmp_path / "bag") as reader:
+        assert reader.topics == {f"t/{kind}": (msg.__msgtype__, 2)}
+        got = list(reader.messages())
+    assert [(t, s) for t, s, _ in got] == [(f"t/{kind}", STAMP), (f"t/{kind}", STAMP + 7)]
+    for _, _, read in got:
+        assert read.__msgtype__ == msg.__msgtype__
+        check(read)
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_mixed_topics_in_time_order_and_raw_copy(tmp_path, storage):
+    """Messages come back in log-time order; raw CDR copies into a new bag unchanged."""
+    order = RNG.permutation(20)
+    with BagWriter(tmp_path / "a", storage=storage) as writer:
+        for i in order:  # written out of order: the reader sorts by log time
+            writer.write("even" if i % 2 == 0 else "odd", cv.string_msg(str(i)), 1000 + int(i))
+    with BagReader(tmp_path / "a") as reader:
+        assert reader.topics == {"even": ("std_msgs/msg/String", 10), "odd": ("std_msgs/msg/String", 10)}
+        assert (reader.start_ns, reader.end_ns, reader.duration_ns, reader.message_count) == (1000, 1019, 19, 20)
+        assert [int(m.data) for _, _, m in reader.messages()] == list(range(20))
+        assert [int(m.data) for _, _, m in reader.messages(["/odd"])] == list(range(1, 20, 2))
+        assert list(reader.messages(["missing"])) == []
+        raw = list(reader.raw_messages())
+    with BagWriter(tmp_path / "b", storage="mcap") as writer:
+        for topic, typename, stamp, data in raw:
+            writer.write_raw(topic, typename, data, stamp)
+    with BagReader(tmp_path / "b") as reader:
+        assert [(t, s, int(m.data)) for t, s, m in reader.messages()] == [
+            (t, s, int(cv.typestore().deserialize_cdr(d, ty).data)) for t, ty, s, d in raw]
+
+
+def test_single_mcap_file_is_readable(tmp_path):
+    with BagWriter(tmp_path / "bag") as writer:
+        writer.write("s", cv.string_msg("x"), 5)
+    with BagReader(tmp_path / "bag" / "bag.mcap") as reader:
+        assert [m.data for _, _, m in reader.messages()] == ["x"]
+
+
+def test_writer_refuses_misuse(tmp_path):
+    with pytest.raises(BagError, match="storage"):
+        BagWriter(tmp_path / "x", storage="rosbag1")
+    with pytest.raises(BagError, match="compression"):
+        BagWriter(tmp_path / "x", compression="lz4")
+    with BagWriter(tmp_path / "bag") as writer:
+        writer.write("s", cv.string_msg("x"), 5)
+        with pytest.raises(BagError, match="not a rosbags message"):
+            writer.write("s", "plain str", 6)
+        with pytest.raises(BagError, match="already carries std_msgs/msg/String"):
+            writer.write("s", cv.bool_msg(True), 7)
+    with pytest.raises(BagError, match="exists"):
+        BagWriter(tmp_path / "bag")
