@@ -244,11 +244,12 @@ def joint_metrics(loss_row) -> dict:
 
 
 def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progress: bool = True,
-                   plots: bool = True) -> dict:
+                   plots: bool = True, data: SequenceData | None = None) -> dict:
     """Run ``config`` into ``out_dir`` (results.json, plots, table); returns the results.
 
     ``cache_dir`` (default: ``out_dir``'s parent's ``.cache``) holds the loaded PairStores
-    and the scratch losses shared by the runs of one configuration.
+    and the scratch losses shared by the runs of one configuration. ``data`` replaces the
+    configured data set with stores already in memory (tests, notebooks).
     """
     import torch
 
@@ -259,7 +260,8 @@ def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progres
         torch.set_num_threads(int(config.train.threads))
     save_config(config, out_dir / "config.yaml")
     started = time.perf_counter()
-    data = prepare_data(config, cache_dir=cache_dir, progress=progress)
+    if data is None:
+        data = prepare_data(config, cache_dir=cache_dir, progress=progress)
     name = config.strategy.name
     if name == "joint":
         body = run_joint(config, data, progress=progress)

@@ -12,6 +12,8 @@ in the pose loss like current ones.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from ..memory import MemorySampler, ReplayMemory, resolve_capacity
@@ -57,9 +59,12 @@ class Replay(Strategy):
         super().after_experience(exp, trainer)
 
     def state_dict(self) -> dict:
-        return {**super().state_dict(), "memory": self.memory.state_dict()}
+        return {**super().state_dict(), "memory": self.memory.state_dict(),
+                "rng": json.dumps(self.rng.bit_generator.state)}
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
         if "memory" in state:
             self.memory.load_state_dict(state["memory"])
+        if state.get("rng"):
+            self.rng.bit_generator.state = json.loads(state["rng"])
