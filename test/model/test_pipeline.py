@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from cvo_ros.bagio import iter_pairs, read_frames
-from cvo_ros.cli import main
+from cvo_ros.errors import CheckpointError
 from cvo_ros.config import DataConfig, ExperimentConfig, ModelConfig, TrainConfig, save_config
 from cvo_ros.model import Estimator, PairStore, load_apartment, load_checkpoint
 from cvo_ros.model.data import load_apartments
@@ -17,6 +17,19 @@ from cvo_ros.model.evaluate import action_prior
 from cvo_ros.model.synthetic import synthetic_pairs, write_synthetic_dataset
 
 W, H = 32, 16
+
+
+def main(argv):
+    """`cvo train|eval ARGS` through this area's own command table (the other areas' commands
+    are not needed here, nor imported)."""
+    import argparse
+
+    from cvo_ros.model.command import COMMANDS
+
+    add_arguments, run = COMMANDS[argv[0]]
+    parser = argparse.ArgumentParser(prog=f"cvo {argv[0]}")
+    add_arguments(parser)
+    return run(parser.parse_args(argv[1:]))
 
 
 @pytest.fixture(autouse=True)
@@ -92,6 +105,6 @@ def test_train_then_eval(dataset, tmp_path):
     assert loss == pytest.approx(doc["apartments"]["apt_000"]["model"]["loss"], rel=1e-4)
 
 
-def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path, capsys):
-    assert main(["eval", str(tmp_path / "none.pt"), str(dataset.root)]) == 1
-    assert "no such checkpoint" in capsys.readouterr().err
+def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
+    with pytest.raises(CheckpointError, match="no such checkpoint"):
+        main(["eval", str(tmp_path / "none.pt"), str(dataset.root)])
