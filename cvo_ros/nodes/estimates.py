@@ -1,0 +1,105 @@
+"""The VO node's model slot and output messages (rclpy-free core where it can be).
+
+``ModelSlot`` holds the active ``(estimator, meta, version)`` as one immutable record: a
+pair reads it once and is computed wholly with that model, while a replacement loads in a
+thread of its own and is swapped in with one reference assignment, between two pairs.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import CheckpointError, CvoError
+
+# Fallback standard deviations (dx m, dy m, dyaw rad) when a checkpoint records no validation error.
+DEFAULT_SIGMA = (0.05, 0.05, 0.05)
+COMPONENTS = ("dx", "dy", "dyaw")
+
+
+@dataclass(frozen=True)
+class ActiveModel:
+    estimator: object
+    meta: dict
+    version: int
+    path: str
+    variance: np.ndarray            # (3,) displacement variances, scaled
+
+
+def sigma_from_meta(meta: dict) -> np.ndarray:
+    """Per-component validation RMSE (3,) from checkpoint meta (list or {dx, dy, dyaw}), else MAE, else defaults."""
+    for key in ("val_rmse", "val_mae"):
+        value = meta.get(key)
+        if value is None:
+            continue
+        if isinstance(value, dict):
+            value = [value.get(c) for c in COMPONENTS]
+        try:
+            arr = np.asarray(value, dtype=np.float64).reshape(3)
+        except (TypeError, ValueError):
+            continue
+        if np.all(np.isfinite(arr)) and np.all(arr > 0):
+            return arr
+    return np.asarray(DEFAULT_SIGMA)
+
+
+def load_active(path: str | Path, *, version: int, threads: int | None, covariance_scale: float) -> ActiveModel:
+    """Load a checkpoint into an Estimator (all weights in place before anyone sees it)."""
+    from ..model import Estimator, load_checkpoint
+
+    try:
+        model, meta = load_checkpoint(path)
+    except CvoError:
+        raise
+    except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
+        raise CheckpointError(f"cannot load checkpoint {path}: {err}") from err
+    estimator = Estimator(model, meta, threads=threads)
+    variance = (sigma_from_meta(meta) ** 2) * covariance_scale
+    return ActiveModel(estimator, dict(meta), int(version), str(path), variance)
+
+
+class ModelSlot:
+    """The active model, and at most one replacement loading in the background."""
+
+    def __init__(self, active: ActiveModel):
+        self.active = active
+        self._loading: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    def load_async(self, path: str, *, version: int, threads: int | None, covariance_scale: float,
+                   done: Callable[[ActiveModel | None, Exception | None], None]) -> bool:
+        """Start loading ``path`` off the caller's thread; False when an update is already loading."""
+        with self._lock:
+            if self._loading is not None and self._loading.is_alive():
+                return False
+
+            def work():
+                try:
+                    new = load_active(path, version=version, threads=threads, covariance_scale=covariance_scale)
+                except Exception as err:  # noqa: BLE001 - reported through done(), the node keeps the old model
+                    done(None, err)
+                    return
+                self.active = new          # the swap: one reference, read once per pair
+                done(new, None)
+
+            self._loading = threading.Thread(target=work, name="model-loader", daemon=True)
+            self._loading.start()
+            return True
+
+    def join(self, timeout: float | None = None) -> None:
+        thread = self._loading
+        if thread is not None:
+            thread.join(timeout)
+
+
+def covariance6(variance3: np.ndarray, *, planar: float = 1e-9) -> list[float]:
+    """A row-major 6x6 covariance (x, y, z, roll, pitch, yaw) from planar variances (dx, dy, dyaw).
+
+    z, roll and pitch are fixed by the planar motion model: a tiny variance, not an unknown one.
+    """
+    cov = np.diag([variance3[0], variance3[1], planar, planar, planar, variance3[2]])
+    return [float(v) for v in cov.reshape(-1)]

@@ -1,0 +1,223 @@
+"""Live input of a node: messages in arrival order -> checked, converted -> synchronised Frames.
+
+``Ingest`` is the one place where the nodes meet raw sensor messages. It refuses the bad inputs
+the issue lists (unknown encoding, size mismatch, NaN or negative depth, a stamp out of order,
+an unknown action), counts each under its reason in ``Health.bad``, logs a line and skips the
+message; what passes goes through the shared ``cvo_ros.bagio`` decoders and ``FrameSync``, so a
+live stream pairs exactly as a bag read offline does. No rclpy here: the messages are duck-typed
+(rclpy and rosbags messages alike), which lets tests drive it without a ROS graph.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+from ..bagio import FrameSync, Pairer, convert
+from ..errors import MessageError
+from ..types import Frame, Pair
+from . import health as h
+
+RGB_ENCODINGS = {"rgb8": 3, "bgr8": 3}
+DEPTH_ENCODINGS = {"32FC1": 4, "16UC1": 2}
+_EPS = 1e-6
+
+
+class Rejected(Exception):
+    """A message refused for ``reason`` (one of cvo_ros.nodes.health's reason names)."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+def _null_log(_text: str) -> None:
+    pass
+
+
+class Ingest:
+    """Feeds ``FrameSync`` from live messages; every ``on_*`` returns the Frames it completed.
+
+    ``require_pose`` holds frames back until their ground-truth pose arrived (the learner);
+    ``pair_all`` is FrameSync's option for action-free streams. A scene change starts a fresh
+    FrameSync: each apartment is its own stream (its stamps may restart, its episodes count
+    from 0), exactly as each bag is when read offline.
+    """
+
+    def __init__(self, *, health: h.Health, require_pose: bool = False, pair_all: bool = False,
+                 max_invalid_depth: float = 0.5, log: Callable[[str], None] = _null_log):
+        self.health = health
+        self.require_pose = require_pose
+        self.pair_all = pair_all
+        self.max_invalid_depth = max_invalid_depth
+        self.log = log
+        self.scene: str | None = None
+        self.size: tuple[int, int] | None = None      # (height, width) of the stream
+        self.pairer = Pairer()
+        self._reset()
+
+    def _reset(self) -> None:
+        self.sync = FrameSync(require_pose=self.require_pose, pair_all=self.pair_all)
+        self._last: dict[str, int] = {}
+        self._latest = 0                              # newest frame-part stamp (rgb, depth, pose)
+
+    def pairs(self, frames: list[Frame]) -> list[Pair]:
+        """The pairs the shared ``Pairer`` forms from newly completed frames, in order.
+
+        A new stream (scene change) may restart its stamps: the Pairer then starts afresh
+        (it never pairs across scenes anyway).
+        """
+        out = []
+        for frame in frames:
+            try:
+                pair = self.pairer.push(frame)
+            except MessageError:
+                self.pairer.reset()
+                pair = self.pairer.push(frame)
+            if pair is not None:
+                out.append(pair)
+        return out
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _guard(self, kind: str, topic: str, stamp: int | None, fn) -> list[Frame]:
+        try:
+            return fn()
+        except Rejected as err:
+            reason, detail = err.reason, str(err)
+        except MessageError as err:
+            reason, detail = h.BAD_MESSAGE, str(err)
+        self.health.reject(reason)
+        self.log(f"skipped a {kind} message on {topic} at stamp {stamp}: {detail}")
+        return []
+
+    def _stamp(self, kind: str, msg) -> int:
+        stamp = convert.stamp_to_ns(msg.header.stamp)
+        last = self._last.get(kind)
+        if last is not None and stamp <= last:
+            raise Rejected(h.STAMP_ORDER, f"stamp {stamp} not after the previous {kind} stamp {last}")
+        return stamp
+
+    def _accept_stamp(self, kind: str, stamp: int) -> None:
+        self._last[kind] = stamp
+        if kind != "action":  # actions are stamped between frames; a collision belongs to a frame
+            self._latest = max(self._latest, stamp)
+
+    def _check_size(self, height: int, width: int) -> None:
+        if self.size is None:
+            self.size = (height, width)
+        elif self.size != (height, width):
+            raise Rejected(h.SIZE_MISMATCH, f"{width}x{height} image in a {self.size[1]}x{self.size[0]} stream")
+
+    @staticmethod
+    def _check_raw(msg, encodings: dict[str, int]) -> None:
+        if msg.encoding not in encodings:
+            raise Rejected(h.UNKNOWN_ENCODING, f"encoding {msg.encoding!r} (accepted: {', '.join(encodings)})")
+        row = msg.width * encodings[msg.encoding]
+        if msg.step < row or len(msg.data) != msg.step * msg.height:
+            raise Rejected(h.SIZE_MISMATCH, f"{len(msg.data)} bytes, step {msg.step}, for {msg.width}x{msg.height} "
+                                            f"{msg.encoding}")
+
+    def _check_depth(self, depth: np.ndarray) -> np.ndarray:
+        with np.errstate(invalid="ignore"):
+            if np.any(depth < 0):
+                raise Rejected(h.DEPTH_NEGATIVE, f"{int(np.sum(depth < 0))} negative depth pixels")
+        invalid = float(np.mean(~np.isfinite(depth))) if depth.size else 1.0
+        if invalid > self.max_invalid_depth:
+            raise Rejected(h.DEPTH_NAN, f"{invalid:.0%} of the depth pixels invalid")
+        return depth
+
+    # -- messages ----------------------------------------------------------------------------
+    def on_rgb(self, msg, *, topic: str = "rgb/image", compressed: bool = False) -> list[Frame]:
+        def run():
+            stamp = self._stamp("rgb", msg)
+            if compressed:
+                fmt = str(msg.format).lower()
+                if not any(k in fmt for k in ("jpeg", "jpg", "png")):
+                    raise Rejected(h.UNKNOWN_ENCODING, f"compressed format {msg.format!r}")
+                rgb = convert.compressed_to_numpy(msg)
+            else:
+                self._check_raw(msg, RGB_ENCODINGS)
+                rgb = convert.image_to_numpy(msg, topic=topic)
+            if rgb.ndim != 3 or rgb.shape[2] != 3:
+                raise Rejected(h.UNKNOWN_ENCODING, f"colour image of shape {rgb.shape}")
+            self._check_size(*rgb.shape[:2])
+            self._accept_stamp("rgb", stamp)
+            return self.sync.add_rgb(stamp, rgb)
+        return self._guard("colour", topic, _peek(msg), run)
+
+    def on_depth(self, msg, *, topic: str = "depth/image", compressed: bool = False) -> list[Frame]:
+        def run():
+            stamp = self._stamp("depth", msg)
+            if compressed:
+                if "compresseddepth" not in str(msg.format).lower():
+                    raise Rejected(h.UNKNOWN_ENCODING, f"compressed depth format {msg.format!r}")
+                raw = convert.compressed_depth_to_numpy(msg)
+            else:
+                self._check_raw(msg, DEPTH_ENCODINGS)
+                raw = convert.image_to_numpy(msg, topic=topic)
+            if raw.dtype.kind == "f":
+                self._check_depth(raw)       # negatives before NaN-mapping can hide them
+            depth = self._check_depth(convert.depth_to_metres(raw))
+            self._check_size(*depth.shape[:2])
+            self._accept_stamp("depth", stamp)
+            return self.sync.add_depth(stamp, depth)
+        return self._guard("depth", topic, _peek(msg), run)
+
+    def on_camera_info(self, msg, *, topic: str = "rgb/camera_info") -> list[Frame]:
+        def run():
+            stamp = convert.stamp_to_ns(msg.header.stamp)
+            intr = convert.camera_info_to_intrinsics(msg)
+            return self.sync.add_camera_info(stamp, intr)
+        return self._guard("camera info", topic, _peek(msg), run)
+
+    def on_action(self, msg, *, topic: str = "action") -> list[Frame]:
+        def run():
+            stamp = self._stamp("action", msg)
+            lin, lat, ang = msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z
+            if not all(math.isfinite(v) for v in (lin, lat, ang)):
+                raise Rejected(h.UNKNOWN_ACTION, f"non-finite command ({lin}, {lat}, {ang})")
+            if lin < -_EPS or abs(lat) > _EPS:
+                raise Rejected(h.UNKNOWN_ACTION, f"command linear ({lin}, {lat}) is no action class")
+            action = convert.twist_to_action(msg)
+            self._accept_stamp("action", stamp)
+            return self.sync.add_action(stamp, action)
+        return self._guard("action", topic, _peek(msg), run)
+
+    def on_pose(self, msg, *, topic: str = "ground_truth/pose") -> list[Frame]:
+        def run():
+            stamp = self._stamp("pose", msg)
+            pose = np.asarray(convert.pose_to_xyyaw(msg), dtype=np.float64)
+            if not np.all(np.isfinite(pose)):
+                raise Rejected(h.BAD_MESSAGE, f"non-finite pose {pose}")
+            self._accept_stamp("pose", stamp)
+            return self.sync.add_pose(stamp, pose)
+        return self._guard("pose", topic, _peek(msg), run)
+
+    def on_collision(self, msg, *, topic: str = "sim/collision") -> list[Frame]:
+        # std_msgs/Bool has no header: it belongs to the newest frame stamp seen (the simulator
+        # publishes it at its frame's stamp, after the pose).
+        return self._guard("collision", topic, self._latest, lambda: self.sync.add_collision(self._latest, bool(msg.data)))
+
+    def on_scene(self, msg, *, topic: str = "cvo/scene_change") -> list[Frame]:
+        """A new apartment: a fresh stream. An empty id only ends the current one.
+
+        Returns the previous stream's last frames (flushed: they still belong to the old scene).
+        """
+        return self.start_scene(str(msg.data), topic=topic)
+
+    def start_scene(self, scene: str, *, topic: str = "cvo/scene_change") -> list[Frame]:
+        flushed = self.sync.flush()
+        self.scene = scene or None
+        self._reset()
+        if scene:
+            self._guard("scene", topic, 0, lambda: self.sync.add_scene(0, scene))
+        return flushed
+
+
+def _peek(msg) -> int | None:
+    try:
+        return convert.stamp_to_ns(msg.header.stamp)
+    except Exception:  # noqa: BLE001 - only for the log line of a message about to be refused
+        return None

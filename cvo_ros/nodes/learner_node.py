@@ -1,0 +1,181 @@
+"""learner_node: lifelong learning on the live stream, one apartment at a time.
+
+Every synchronised frame (with its ground-truth pose) is written durably into the state
+directory as it arrives (``samples.SampleStore``). A scene change closes the apartment; a
+background worker turns it into an experience (its episodes split into train / val / test),
+learns it with the shared ``ContinualLearner`` and the configured strategy, saves the learner
+state, exports a checkpoint atomically and announces it on ``cvo/model_updated`` (latched) as
+JSON ``{version, scene, strategy, path, metrics}``. Buffering goes on while it trains; scene
+changes that arrive meanwhile are queued, counted and reported. A restart (even after kill -9)
+resumes from the state directory: stored frames, learner state, apartments still to learn.
+
+    learner_node --ros-args --params-file config/learner.yaml -p state_dir:=/var/lib/cvo
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from std_msgs.msg import Bool, String
+
+from . import health as h
+from .ingest import Ingest
+from .params import LearnerParams, declare
+from .qos import DIAGNOSTICS, LATCHED, STREAM
+from .samples import Apartment, SampleStore
+from .lifelong import Lifelong
+
+NODE_NAME = "learner_node"
+
+
+class LearnerNode(Node):
+    def __init__(self):
+        super().__init__(NODE_NAME)
+        self.params = p = declare(self, LearnerParams)
+        self.health = h.Health(NODE_NAME)
+        log = self.get_logger()
+        self.store = SampleStore(p.state_dir)
+        self.lifelong = Lifelong(p, log=log.info)
+        self.ingest = Ingest(health=self.health, require_pose=True, pair_all=p.pair_all,
+                             max_invalid_depth=p.max_invalid_depth, log=log.warning)
+        if self.store.current is not None:
+            self.ingest.start_scene(self.store.current.scene)
+            log.info(f"resumed apartment {self.store.current.scene} with {len(self.store.current)} stored frames")
+
+        self.pub_update = self.create_publisher(String, p.topics.model_updated, LATCHED)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS)
+        t = p.topics
+        # Creation order = handling order among messages ready at once (see vo_node).
+        self.create_subscription(String, t.scene, self.on_scene, STREAM)
+        self.create_subscription(TwistStamped, t.action, lambda m: self._frames(self.ingest.on_action(m, topic=t.action)), STREAM)
+        self.create_subscription(CameraInfo, t.camera_info,
+                                 lambda m: self._frames(self.ingest.on_camera_info(m, topic=t.camera_info)), LATCHED)
+        self.create_subscription(PoseStamped, t.pose, lambda m: self._frames(self.ingest.on_pose(m, topic=t.pose)), STREAM)
+        self.create_subscription(Bool, t.collision, lambda m: self._frames(self.ingest.on_collision(m, topic=t.collision)),
+                                 STREAM)
+        kind, rgb, depth = (CompressedImage, t.rgb_compressed, t.depth_compressed) if p.compressed else (Image, t.rgb, t.depth)
+        self.create_subscription(kind, depth, lambda m: self._frames(
+            self.ingest.on_depth(m, topic=depth, compressed=p.compressed)), STREAM)
+        self.create_subscription(kind, rgb, lambda m: self._frames(
+            self.ingest.on_rgb(m, topic=rgb, compressed=p.compressed)), STREAM)
+        self.create_timer(p.diagnostics_period, self.publish_diagnostics)
+
+        self._jobs: queue.Queue = queue.Queue()
+        self._busy = threading.Event()
+        self._stop = threading.Event()
+        self._worker = threading.Thread(target=self._run_worker, name="learner-worker", daemon=True)
+        last = self.lifelong.last_announcement(self.store)
+        if last is not None:
+            self.pub_update.publish(String(data=json.dumps(last)))  # latched: a restarted VO node gets it
+        for apt in self.store.apartments():
+            if apt.closed and apt.trained is None:
+                self._jobs.put(apt)
+        self.health.set("model_version", self.lifelong.version)
+        self._worker.start()
+        log.info(f"learning with {p.strategy} into {p.state_dir}; model version {self.lifelong.version}, "
+                 f"{self._jobs.qsize()} apartments to learn")
+
+    # -- input ---------------------------------------------------------------------------------
+    def _frames(self, frames) -> None:
+        for frame in frames:
+            if self.store.current is None:
+                self.health.count("frames_without_scene")
+                continue
+            try:
+                self.store.append(frame)
+            except OSError as err:
+                self.health.count("frames_not_stored")
+                self.get_logger().error(f"cannot store the frame at stamp {frame.stamp}: {err}")
+                continue
+            self.health.count("frames_stored")
+
+    def on_scene(self, msg):
+        scene = str(msg.data)
+        self._frames(self.ingest.on_scene(msg, topic=self.params.topics.scene))  # the old stream's last frames
+        self.health.count("scene_changes")
+        finished = self.store.close()
+        if finished is not None:
+            if self._busy.is_set() or not self._jobs.empty():
+                self.health.count(h.SCENE_DURING_TRAINING)
+                self.get_logger().warning(f"scene change to {scene!r} while learning: apartment {finished.scene} "
+                                          f"queued ({self._jobs.qsize() + 1} waiting)")
+            self._jobs.put(finished)
+        if scene:
+            self.store.begin(scene)
+        self.health.set("scene", scene)
+
+    # -- learning (worker thread) -------------------------------------------------------------
+    def _run_worker(self):
+        while not self._stop.is_set():
+            try:
+                apt = self._jobs.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            self._busy.set()
+            try:
+                self._learn(apt)
+            except Exception as err:  # noqa: BLE001 - a failed experience is reported; buffering goes on
+                self.health.count("experiences_failed")
+                self.get_logger().error(f"learning apartment {apt.scene} failed: {err!r}")
+            finally:
+                self._busy.clear()
+
+    def _learn(self, apt: Apartment):
+        t0 = time.perf_counter()
+        info = self.lifelong.learn(apt)
+        if info is None:
+            self.health.count("experiences_skipped")
+            return
+        self.pub_update.publish(String(data=json.dumps(info)))
+        self.health.count("model_updates")
+        self.health.set("model_version", info["version"])
+        self.get_logger().info(
+            f"model version {info['version']} learned {apt.scene} in {time.perf_counter() - t0:.1f} s: "
+            f"test loss {info['metrics'].get('test_loss_before', {}).get(apt.scene, float('nan')):.5f} -> "
+            f"{info['metrics'].get('test_loss_after', {}).get(apt.scene, float('nan')):.5f}; {info['path']}")
+
+    # -- diagnostics ---------------------------------------------------------------------------
+    def publish_diagnostics(self):
+        self.health.set("training", self._busy.is_set())
+        self.health.set("queued_experiences", self._jobs.qsize())
+        self.health.set("current_apartment", self.store.current.scene if self.store.current else "")
+        self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))
+
+    def destroy_node(self):
+        self._stop.set()
+        # A learn in progress is abandoned (daemon thread): its apartment has no trained.json and is
+        # learned again after a restart.
+        return super().destroy_node()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    try:
+        node = LearnerNode()
+    except Exception as err:  # noqa: BLE001 - a node that cannot start says why and exits non-zero
+        print(f"learner_node: cannot start: {err}", flush=True)
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,143 @@
+"""The learner node's learning side, without ROS: apartments on disk -> experiences -> checkpoints.
+
+``Lifelong`` owns the shared ``ContinualLearner`` (restored from ``state_dir/learner`` when a
+previous run saved one), turns a closed apartment's stored frames into train / val / test
+``PairStore``s (split by episode with ``dataset.split_episodes``), learns it, evaluates every
+apartment's held-out test episodes before and after (the forgetting the demo reports), saves the
+learner state, exports the checkpoint and returns the announcement.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..bagio import iter_pairs
+from ..config import StrategyConfig, TrainConfig
+from ..dataset import split_episodes
+from ..errors import ConfigError
+from .samples import Apartment, SampleStore
+
+MIN_PAIRS = 4
+
+
+def _null(_text: str) -> None:
+    pass
+
+
+class Lifelong:
+    def __init__(self, params, *, log: Callable[[str], None] = _null):
+        from ..continual.engine import ContinualLearner
+
+        self.params = p = params
+        self.log = log
+        self.root = Path(p.state_dir)
+        self.learner_dir = self.root / "learner"
+        if (self.learner_dir / "CURRENT").exists():
+            self.learner = ContinualLearner.load_state(self.learner_dir)
+        else:
+            model, meta = self._initial_model()
+            train = TrainConfig(lr=p.lr, batch_size=p.batch_size, epochs=p.epochs, patience=p.patience, seed=p.seed,
+                                threads=p.threads or None, eval_batch_size=max(p.batch_size, 16))
+            strategy = StrategyConfig(name=p.strategy, memory=p.memory)
+            self.learner = ContinualLearner(model, meta, train=train, strategy=strategy)
+        self.width, self.height = int(self.learner.meta["width"]), int(self.learner.meta["height"])
+        if (p.width and p.width != self.width) or (p.height and p.height != self.height):
+            raise ConfigError(f"learner resolution {p.width}x{p.height} does not fit the model's "
+                              f"{self.width}x{self.height}")
+        self.tests: dict[str, object] = {}      # apartment -> its held-out test PairStore
+        self.own_after: dict[str, float] = {}   # apartment -> test loss right after learning it
+
+    def _initial_model(self):
+        from ..errors import CheckpointError
+        from ..model import build_model, load_checkpoint, pretrained_path
+        from ..model.checkpoint import model_meta
+
+        p = self.params
+        if p.checkpoint:
+            return load_checkpoint(p.checkpoint)
+        try:
+            return load_checkpoint(pretrained_path())
+        except CheckpointError:
+            if not (p.width and p.height):
+                raise
+            model = build_model(p.width, p.height)
+            return model, model_meta(model)
+
+    @property
+    def version(self) -> int:
+        return self.learner.version
+
+    def last_announcement(self, store: SampleStore) -> dict | None:
+        done = [a.trained for a in store.apartments() if a.trained and "version" in a.trained]
+        for apt in store.apartments():  # rebuild the held-out sets of what was learned before a restart
+            info = apt.trained
+            if info and "version" in info:
+                stores = self.stores(apt)
+                if stores is not None and len(stores["test"]):
+                    self.tests[apt.scene] = stores["test"]
+                self.own_after[apt.scene] = info["metrics"].get("test_loss_after", {}).get(apt.scene, float("nan"))
+        return done[-1] if done else None
+
+    def stores(self, apt: Apartment) -> dict | None:
+        """The apartment's pairs with ground truth as train / val / test PairStores (None if too few)."""
+        from ..model import PairStore
+
+        pairs = [q for q in iter_pairs(apt.frames()) if q.target is not None]
+        if len(pairs) < MIN_PAIRS:
+            return None
+        episodes = sorted({q.episode for q in pairs})
+        sizes = [sum(q.episode == e for q in pairs) for e in episodes]
+        p = self.params
+        if len(episodes) >= 3:
+            rng = np.random.default_rng(p.seed + apt.seq)
+            split = split_episodes(sizes, rng, fractions=(1.0 - p.val_fraction - p.test_fraction, p.val_fraction,
+                                                          p.test_fraction))
+            part = {name: {episodes[i] for i in getattr(split, name)} for name in ("train", "val", "test")}
+        else:
+            # Too few episodes to hold any out: early stopping watches the training episodes.
+            part = {"train": set(episodes), "val": set(episodes), "test": set()}
+        make = lambda name: PairStore.from_pairs([q for q in pairs if q.episode in part[name]],  # noqa: E731
+                                                 width=self.width, height=self.height)
+        return {name: make(name) for name in ("train", "val", "test")}
+
+    def _losses(self) -> dict[str, float]:
+        if not self.tests:
+            return {}
+        return {name: float(r.loss) for name, r in self.learner.evaluate(self.tests).items()}
+
+    def learn(self, apt: Apartment) -> dict | None:
+        """Learn one closed apartment; the announcement ``{version, scene, strategy, path, metrics}``."""
+        from ..continual.engine import Experience
+
+        stores = self.stores(apt)
+        if stores is None:
+            apt.mark_trained({"skipped": True, "reason": f"fewer than {MIN_PAIRS} pairs with ground truth"})
+            self.log(f"apartment {apt.scene}: too few pairs to learn from, skipped")
+            return None
+        if len(stores["test"]):
+            self.tests[apt.scene] = stores["test"]
+        before = self._losses()
+        result = self.learner.learn(Experience(apt.scene, self.learner.experiences, stores["train"], stores["val"],
+                                               stores["test"] if len(stores["test"]) else None))
+        after = self._losses()
+        if apt.scene in after:
+            self.own_after[apt.scene] = after[apt.scene]
+        forgetting = {s: after[s] - self.own_after[s] for s in after if s != apt.scene and s in self.own_after}
+        self.learner.save_state(self.learner_dir)
+        version = self.learner.version
+        path = self.learner.export_checkpoint(self.root / "checkpoints" / f"model_v{version:03d}.pt",
+                                              {"scene": apt.scene})
+        metrics = {
+            "pairs": {k: len(v) for k, v in stores.items()},
+            "epochs": result.epochs, "best_epoch": result.best_epoch, "best_val": result.best_val,
+            "train_seconds": result.seconds, "samples_seen": result.samples_seen,
+            "val_mae": result.val_mae, "val_rmse": result.val_rmse,
+            "test_loss_before": before, "test_loss_after": after, "forgetting": forgetting,
+        }
+        info = {"version": version, "scene": apt.scene, "strategy": self.params.strategy,
+                "path": str(Path(path).resolve()), "metrics": metrics}
+        apt.mark_trained(info)
+        return info

@@ -1,0 +1,28 @@
+"""QoS profiles of the cvo_ros topics (design.md's table), shared by every node and the player.
+
+Streams are RELIABLE / KEEP_LAST 10 on both ends: a RELIABLE subscriber receives nothing from a
+BEST_EFFORT publisher, so one profile for both sides avoids silent mismatches. Latched topics
+(intrinsics, model updates) are TRANSIENT_LOCAL depth 1 so that a late joiner gets the last one.
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+# Topic types that are latched by design (suffix match, so remapped prefixes still apply).
+_LATCHED_TYPES = {"sensor_msgs/msg/CameraInfo"}
+_LATCHED_TOPICS = {"cvo/model_updated"}
+
+
+def profile_for(topic: str, typename: str) -> QoSProfile:
+    """The profile a topic of ``typename`` uses: latched for intrinsics and model updates."""
+    name = topic.lstrip("/")
+    if typename in _LATCHED_TYPES or name in _LATCHED_TOPICS:
+        return LATCHED
+    return STREAM

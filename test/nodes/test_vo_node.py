@@ -1,0 +1,55 @@
+"""The VO node on a replayed bag: one estimate per pair, equal to the offline Estimator's."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from graph_tools import Listener, node_command, play, spawn, stop, tiny_checkpoint, write_bag
+
+torch.set_num_threads(1)
+
+
+def offline_estimates(bag, checkpoint):
+    from cvo_ros.bagio import iter_pairs, read_frames
+    from cvo_ros.model import Estimator
+
+    est = Estimator.from_checkpoint(checkpoint, threads=1)
+    return {p.stamp: est.estimate(p.prev, p.curr, p.action) for p in iter_pairs(read_frames(bag))}
+
+
+@pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
+def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compressed):
+    bag = write_bag(tmp_path / "bag", scene="apt_a", episodes=(7, 1, 5), compressed=compressed)
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    expected = offline_estimates(bag, ckpt)
+    assert len(expected) == 6 + 4  # the 1-frame episode contributes no pair
+
+    listener = Listener()
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "compressed": compressed,
+                                                      "diagnostics_period": 0.3}), ros_env, tmp_path / "vo.log")
+    try:
+        listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
+        play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"])
+        listener.wait(lambda: len(listener.displacements) >= len(expected), 30, "all estimates", [vo])
+        listener.wait(lambda: listener.diagnostics["vo_node"].get("estimates") == str(len(expected)), 10,
+                      "diagnostics to count them", [vo])
+        got = {stamp: d for stamp, d, _ in listener.displacements}
+        assert len(listener.displacements) == len(expected), "a pair was estimated twice"
+        assert sorted(got) == sorted(expected)
+        for stamp, d in expected.items():
+            np.testing.assert_allclose(got[stamp], d, atol=1e-5)
+        # The covariance comes from the checkpoint's validation RMSE (0.02, 0.03, 0.04).
+        cov = np.asarray(listener.displacements[0][2]).reshape(6, 6)
+        np.testing.assert_allclose(np.diag(cov)[[0, 1, 5]], [0.02**2, 0.03**2, 0.04**2], rtol=1e-6)
+        diag = listener.diagnostics["vo_node"]
+        assert diag["model_version"] == "0" and diag["bad.total"] == "0"
+        assert diag.get("pairs_dropped", "0") == "0"
+        # odom integrates the estimates of one stream.
+        listener.wait(lambda: len(listener.odom) >= len(expected), 5, "odometry", [vo])
+        assert vo.poll() is None
+    finally:
+        rc = stop(vo)
+        listener.close()
+    assert rc == 0, (tmp_path / "vo.log").read_text()
