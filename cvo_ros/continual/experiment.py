@@ -83,7 +83,7 @@ def _atomic_json(path: Path, doc) -> None:
 def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = True) -> SequenceData:
     """The run's apartments as PairStores; generates the data set first when it is missing."""
     from ..dataset import DATASET_FILE, load_dataset
-    from ..model import PairStore, load_apartment
+    from ..model.data import load_apartments
 
     d = config.data
     root = Path(d.path)
@@ -98,20 +98,10 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
     if not ids:
         raise ConfigError(f"{root}: no apartments to learn from")
     w, h = config.model.width, config.model.height
-    cache = None
-    if cache_dir is not None:
-        cache = Path(cache_dir) / f"stores-{_digest(to_dict(d), w, h, CACHE_VERSION)}"
-        cache.mkdir(parents=True, exist_ok=True)
-    stores = {}
-    for apt in ids:
-        files = {s: cache / f"{apt}-{s}.npz" for s in SPLITS} if cache else None
-        if files and all(f.exists() for f in files.values()):
-            stores[apt] = {s: PairStore.load(f) for s, f in files.items()}
-            continue
-        stores[apt] = load_apartment(dataset, apt, width=w, height=h, progress=progress)
-        if files:
-            for s, f in files.items():
-                stores[apt][s].save(f)
+    # One store cache per data set description (the loader's file names carry only the
+    # apartment and resolution; it rebuilds a store older than its bag).
+    cache = Path(cache_dir) / f"stores-{_digest(to_dict(d), CACHE_VERSION)}" if cache_dir is not None else None
+    stores = load_apartments(dataset, ids, width=w, height=h, cache_dir=cache, progress=progress)
     return SequenceData(ids=tuple(ids), stores=stores)
 
 

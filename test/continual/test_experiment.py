@@ -1,0 +1,128 @@
+"""``cvo continual`` end to end on the tiny configuration, every strategy, results validated."""
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from cvo_ros.cli import main
+from cvo_ros.config import load_config, with_overrides
+from cvo_ros.continual.experiment import SequenceData, run_experiment
+
+ROOT = Path(__file__).resolve().parents[2]
+TINY = ROOT / "config" / "experiment_tiny.yaml"
+RUNS = [("naive", []), ("ewc", []), ("lwf", []), ("replay", []), ("derpp", []), ("joint", []),
+        ("naive", ["--action"])]
+
+
+@pytest.fixture(scope="session")
+def tiny_runs(tmp_path_factory):
+    """The tiny data set, simulated once, and every strategy run on it with the command."""
+    from cvo_ros.sim import generate_dataset
+
+    cfg = load_config(TINY)
+    base = tmp_path_factory.mktemp("continual")
+    d = cfg.data
+    generate_dataset(base / "data", apartments=d.apartments, frames_per_apartment=d.frames_per_apartment,
+                     seed=d.seed, width=d.width, height=d.height, progress=False)
+    out = {}
+    for name, extra in RUNS:
+        run_dir = base / "runs" / (name + "".join(extra).replace("-", "_"))
+        rc = main(["continual", str(TINY), "--out", str(run_dir), "--strategy", name, "--data", str(base / "data"),
+                   "--quiet", *extra])
+        assert rc == 0
+        out[(name, tuple(extra))] = run_dir
+    return base, out
+
+
+def check_contract(r: dict, K: int) -> None:
+    assert r["strategy"] in {"naive", "ewc", "lwf", "replay", "derpp", "joint"}
+    assert isinstance(r["config"], dict) and {"data", "model", "train", "strategy"} <= set(r["config"])
+    assert len(r["experiences"]) == K
+    rows = 1 if r["strategy"] == "joint" else K
+    assert len(r["loss_matrix"]) == rows and all(len(row) == K for row in r["loss_matrix"])
+    assert all(v > 0 and math.isfinite(v) for row in r["loss_matrix"] for v in row)
+    assert set(r["component_mae"]) == {"dx", "dy", "dyaw"}
+    for m in r["component_mae"].values():
+        assert len(m) == rows and all(len(row) == K for row in m)
+    assert len(r["scratch_loss"]) == K and all(v > 0 for v in r["scratch_loss"])
+    m = r["metrics"]
+    assert {"bwt", "fr", "fwt", "average", "final"} <= set(m)
+    if r["strategy"] != "joint":
+        for key in ("bwt", "fr", "fwt"):
+            assert len(m[key]) == K and m[key][0] is None and all(isinstance(v, float) for v in m[key][1:])
+        assert m["final"] == pytest.approx(sum(r["loss_matrix"][-1]) / K)
+        assert m["average"] == pytest.approx(sum(sum(row) / K for row in r["loss_matrix"]) / K)
+    assert len(r["train_seconds"]) == rows and all(t > 0 for t in r["train_seconds"])
+    assert len(r["samples_seen"]) == rows and all(n > 0 for n in r["samples_seen"])
+
+
+@pytest.mark.parametrize("name,extra", RUNS)
+def test_every_strategy_writes_the_contract(tiny_runs, name, extra):
+    _, runs = tiny_runs
+    d = runs[(name, tuple(extra))]
+    r = json.loads((d / "results.json").read_text())      # strict JSON: no NaN
+    check_contract(r, K=3)
+    assert r["strategy"] == name
+    assert r["action"] == bool(extra) and r["config"]["model"]["action"] == ("embedding" if extra else "none")
+    for png in ("average_loss.png", "prediction_variability.png") + (
+            () if name == "joint" else ("past_current_future.png", "cl_metrics.png")):
+        assert (d / png).stat().st_size > 1000
+    table = (d / "table.md").read_text()
+    assert "Intermediate and final performance" in table and r["label"] in table
+    assert set(r["prediction_variability"]) <= {"stop", "forward", "left", "right"}
+    assert "forward" in r["prediction_variability"]
+
+
+def test_strategies_share_init_and_scratch(tiny_runs):
+    base, runs = tiny_runs
+    res = {k: json.loads((d / "results.json").read_text()) for k, d in runs.items()}
+    naive, ewc = res[("naive", ())], res[("ewc", ())]
+    # The first experience is the same training for every sequential strategy: EWC and naive
+    # agree there, and both equal the (cached, shared) scratch model of that apartment.
+    assert naive["loss_matrix"][0] == pytest.approx(ewc["loss_matrix"][0])
+    assert naive["scratch_loss"] == ewc["scratch_loss"]
+    assert naive["loss_matrix"][0][0] == pytest.approx(naive["scratch_loss"][0])
+    # They differ afterwards: the EWC penalty acts from the second apartment on.
+    assert naive["loss_matrix"][-1] != pytest.approx(ewc["loss_matrix"][-1])
+    # Replay trains on more samples than naive after the first apartment.
+    replay = res[("replay", ())]
+    assert replay["samples_seen"][0] == naive["samples_seen"][0]
+    assert all(r > n for r, n in zip(replay["samples_seen"][1:], naive["samples_seen"][1:]))
+    assert len(list((base / "runs" / ".cache").glob("scratch-*.json"))) == 2   # with and without action
+
+
+def test_compare_tables_and_plots(tiny_runs, capsys):
+    base, runs = tiny_runs
+    out = base / "compare"
+    assert main(["continual", "compare", *map(str, runs.values()), "--out", str(out)]) == 0
+    text = (out / "compare.md").read_text()
+    assert "Intermediate and final performance" in text and "Continual learning metrics" in text
+    for label in ("Naive", "EWC", "LwF", "Replay 50%", "DER++ 50%", "Joint"):
+        assert f"| {label} |" in text
+    naive_row = next(line for line in text.splitlines() if line.startswith("| Naive |"))
+    assert naive_row.count("|  |") == 0                  # both with and without action filled in
+    assert (out / "loss_vs_time.png").stat().st_size > 1000
+    assert capsys.readouterr().out.startswith("# Comparison")
+
+
+def test_compare_without_folders_is_an_error(capsys):
+    assert main(["continual", "compare"]) == 1
+    assert "at least one run folder" in capsys.readouterr().err
+
+
+def test_replay_needs_a_memory_size(tmp_path, capsys):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(TINY.read_text().replace("memory: 0.5", "memory: 0"))
+    assert main(["continual", str(cfg), "--out", str(tmp_path / "o"), "--strategy", "replay"]) == 1
+    assert "memory size" in capsys.readouterr().err
+
+
+def test_run_experiment_on_stores_in_memory(apartments, tmp_path):
+    cfg = with_overrides(load_config(TINY), model={"width": 32, "height": 16}, train={"epochs": 1},
+                         strategy={"name": "derpp", "memory": 8})
+    data = SequenceData(ids=tuple(apartments), stores=apartments)
+    r = run_experiment(cfg, tmp_path / "run", cache_dir=tmp_path / "cache", progress=False, plots=False, data=data)
+    check_contract(r, K=3)
+    assert r["experiences"] == list(apartments)
