@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import NamedTuple
@@ -41,12 +40,34 @@ class BagReader:
         try:
             reader = Reader(self.path)
             reader.open()
-        except (ReaderError, OSError, ValueError, KeyError, struct.error, EOFError) as err:
-            raise BagError(f"{self.path}: cannot open bag (malformed or truncated?): {err}") from err
         except Exception as err:  # the storage plugins raise assorted errors on corrupt files
-            raise BagError(f"{self.path}: cannot open bag: {err!r}") from err
+            raise BagError(f"{self.path}: cannot open bag (malformed or truncated?): {err}{self._diagnose()}") from err
         self._reader = reader
         return self
+
+    def _diagnose(self) -> str:
+        """Where a broken mcap file stops making sense: its last complete message, if any."""
+        files = [self.path] if self.path.suffix == ".mcap" else sorted(self.path.glob("*.mcap"))
+        if len(files) != 1 or not files[0].is_file():
+            return ""
+        from mcap.stream_reader import StreamReader
+        from mcap.records import Channel, Chunk, Message
+        from mcap.stream_reader import breakup_chunk
+
+        channels, last, count = {}, None, 0
+        try:
+            with files[0].open("rb") as stream:
+                for record in StreamReader(stream, skip_magic=False).records:
+                    for rec in breakup_chunk(record) if isinstance(record, Chunk) else (record,):
+                        if isinstance(rec, Channel):
+                            channels[rec.id] = rec.topic
+                        elif isinstance(rec, Message):
+                            last, count = (channels.get(rec.channel_id, "?"), rec.log_time), count + 1
+        except Exception:  # the first broken record ends the scan: that is what we are looking for
+            pass
+        if last is None:
+            return "; no complete message in it"
+        return f"; {count} messages readable, the last on topic {last[0]} at stamp {last[1]}"
 
     def close(self) -> None:
         if self._reader is not None:
