@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,13 +11,14 @@ import torch
 
 from cvo_ros.bagio import iter_pairs, read_frames
 from cvo_ros.errors import CheckpointError
-from cvo_ros.config import DataConfig, ExperimentConfig, ModelConfig, TrainConfig, save_config
+from cvo_ros.config import load_config, save_config, with_overrides
 from cvo_ros.model import Estimator, PairStore, load_apartment, load_checkpoint
 from cvo_ros.model.data import load_apartments
 from cvo_ros.model.evaluate import action_prior
 from cvo_ros.model.synthetic import synthetic_pairs, write_synthetic_dataset
 
 W, H = 32, 16
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 
 
 def main(argv):
@@ -64,9 +66,8 @@ def test_cache_is_reused(dataset, tmp_path):
 
 
 def test_train_then_eval(dataset, tmp_path):
-    config = ExperimentConfig(
-        data=DataConfig(path=str(dataset.root)), model=ModelConfig(width=W, height=H, action="channel"),
-        train=TrainConfig(epochs=2, batch_size=16, threads=1))
+    config = with_overrides(load_config(CONFIG_DIR / "train_tiny.yaml"), data={"path": str(dataset.root)})
+    assert (config.model.width, config.model.height, config.train.epochs) == (W, H, 2)
     save_config(config, tmp_path / "cfg.yaml")
     out = tmp_path / "run"
     assert main(["train", str(tmp_path / "cfg.yaml"), "--out", str(out), "--no-progress"]) == 0
