@@ -15,6 +15,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-noise", dest="noise", action="store_false", help="no actuation or sensor noise")
     parser.add_argument("--compressed", action="store_true",
                         help="write rgb/image/compressed (jpeg) and depth/image/compressedDepth (png)")
+    parser.add_argument("--jpeg-quality", type=int, default=75, help="jpeg quality with --compressed (default 75)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -35,7 +36,7 @@ def run(args) -> int:
     data = generate_dataset(args.out, apartments=args.apartments, frames_per_apartment=args.frames_per_apartment,
                             seed=args.seed, width=args.width, height=args.height, workers=args.workers,
                             noise=args.noise, compressed=args.compressed, held_out=args.held_out,
-                            progress=not args.quiet, timings=timings)
+                            progress=not args.quiet, jpeg_quality=args.jpeg_quality, timings=timings)
     seconds = time.perf_counter() - t0
     st = data.statistics
     print(f"wrote {data.root}: {len(data.apartments)} apartments, {st['frames']} frames, {st['episodes']} episodes "

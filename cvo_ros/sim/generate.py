@@ -18,7 +18,7 @@ import numpy as np
 from .. import dataset as ds
 from ..errors import SimError
 from ..types import ApartmentInfo
-from .record import Recording, Timings, record_bag
+from .record import JPEG_QUALITY, Recording, Timings, record_bag
 
 GENERATOR = "cvo_ros.sim 1 (procedural apartments, MuJoCo)"
 
@@ -33,6 +33,7 @@ class ApartmentJob:
     noise: bool
     compressed: bool
     out: str
+    jpeg_quality: int = JPEG_QUALITY
 
     @property
     def apartment_id(self) -> str:
@@ -86,7 +87,7 @@ def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
             bag, scene_id=job.apartment_id, episodes=episodes, render=renderer.render, intrinsics=intr,
             rgb_noise=(lambda im: sn.rgb_noise(im, sensor_rng)) if job.noise else None,
             depth_noise=(lambda d: sn.depth_noise(d, sensor_rng)) if job.noise else None,
-            compressed=job.compressed, on_frame=progress,
+            compressed=job.compressed, jpeg_quality=job.jpeg_quality, on_frame=progress,
         )
     split = ds.split_episodes(rec.pairs_per_episode, np.random.default_rng([int(job.seed), int(job.index), 7]))
     info = ApartmentInfo(id=job.apartment_id, bag=job.apartment_id, split=split, episodes=len(episodes),
@@ -115,11 +116,13 @@ def statistics_table(apartments: list[ApartmentInfo]) -> dict:
 
 def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: int, width: int = 341,
                      height: int = 192, workers: int = 1, noise: bool = True, compressed: bool = False,
-                     held_out: int = 0, progress: bool = True, timings: Timings | None = None) -> ds.Dataset:
+                     held_out: int = 0, progress: bool = True, jpeg_quality: int = JPEG_QUALITY,
+                     timings: Timings | None = None) -> ds.Dataset:
     """Write a data set folder at ``out``: one mcap bag per apartment plus dataset.yaml.
 
     ``held_out`` apartments (the last ones) are listed as held out: kept out of the continual
-    sequence. ``workers`` > 1 renders apartments in parallel processes. ``timings``, when
+    sequence. ``compressed`` writes jpeg colour (``jpeg_quality``) and compressedDepth instead
+    of raw images. ``workers`` > 1 renders apartments in parallel processes. ``timings``, when
     given, accumulates the seconds spent per stage over all apartments.
     """
     if apartments < 1 or frames_per_apartment < 2:
@@ -131,7 +134,7 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [ApartmentJob(i, int(seed), int(frames_per_apartment), int(width), int(height), bool(noise),
-                         bool(compressed), str(out)) for i in range(apartments)]
+                         bool(compressed), str(out), int(jpeg_quality)) for i in range(apartments)]
     from tqdm import tqdm
 
     bar = tqdm(total=apartments * frames_per_apartment, unit="frame", desc="cvo sim", disable=not progress)

@@ -24,6 +24,10 @@ RESOLUTION = 0.1
 TURN_THRESHOLD = math.radians(15.0)
 GOAL_RADIUS = 0.25
 LOOKAHEAD = 0.7
+# Clearance beyond the radius that a straight line to the look-ahead target must keep; after
+# a collision the follower keeps further off, so that it does not push into the same corner.
+LOS_MARGIN = 0.0
+RECOVERY_MARGIN = 0.15
 
 _NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
@@ -112,7 +116,9 @@ def distance_field(free: np.ndarray, goal: tuple[int, int], *, resolution: float
 class Follower:
     """The oracle that walks from wherever the agent is to ``goal`` (x, y)."""
 
-    def __init__(self, grid: OccupancyGrid, goal, *, radius: float = AGENT_RADIUS):
+    def __init__(self, grid: OccupancyGrid, goal, *, radius: float = AGENT_RADIUS, margin: float = LOS_MARGIN,
+                 recovery_margin: float = RECOVERY_MARGIN):
+        self.margin, self.recovery_margin = margin, recovery_margin
         self.grid = grid
         self.goal = np.asarray(goal, dtype=np.float64)
         self.radius = radius
@@ -159,7 +165,7 @@ class Follower:
         xy = np.asarray(pose[:2], dtype=np.float64)
         if np.linalg.norm(self.goal - xy) < GOAL_RADIUS:
             return Action.STOP
-        target = self.target(xy, inflate=0.15 if collided else 0.05)
+        target = self.target(xy, inflate=self.recovery_margin if collided else self.margin)
         if target is None:
             target = self.target(xy, inflate=0.0)
         if target is None:

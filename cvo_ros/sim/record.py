@@ -3,8 +3,10 @@
 Per frame k at stamp t_k (header stamps equal log times): the ``action`` TwistStamped at
 t_k minus half a frame period (none before an episode's first frame); then at t_k:
 ``rgb/camera_info``, ``ground_truth/pose``, ``sim/collision`` (False on an episode's first
-frame), ``depth/image``, ``rgb/image`` (or their compressed variants). ``cvo/scene_change``
-(the apartment id) comes once, before the first frame. Frames follow a 10 Hz clock; episodes
+frame), ``depth/image``, ``rgb/image`` (or their compressed variants: jpeg colour,
+compressedDepth depth). ``cvo/scene_change`` (the apartment id) comes once, before the first
+frame. It is the layout of ``cvo_ros.bagio.layout``, written here directly so that the
+simulator can time encoding apart and choose the jpeg quality and depth encoding. Frames follow a 10 Hz clock; episodes
 are separated by a gap of ``EPISODE_GAP_NS`` and no action.
 """
 
@@ -22,7 +24,7 @@ from .episodes import Episode
 START_NS = 1_000_000_000_000_000_000  # an arbitrary, fixed epoch: bags are reproducible
 FRAME_PERIOD_NS = 100_000_000
 EPISODE_GAP_NS = 1_000_000_000
-JPEG_QUALITY = 85
+JPEG_QUALITY = 75
 
 
 @dataclass
@@ -113,7 +115,10 @@ def record_bag(path, *, scene_id: str, episodes: list[Episode], render: Callable
                 msgs.append((topics.pose, cv.pose_stamped_msg(ep.poses[k], stamp_ns=t, frame_id="map"), t))
                 msgs.append((topics.collision, cv.bool_msg(collided), t))
                 if compressed:
-                    msgs.append((topics.depth_compressed, cv.compressed_depth_msg(depth, stamp_ns=t, frame_id=frame_id), t))
+                    # image_transport's float-depth scheme (inverse depth, PNG): a third smaller
+                    # than 16UC1 millimetres on noisy depth; depth beyond 10 m reads invalid.
+                    msgs.append((topics.depth_compressed, cv.compressed_depth_msg(
+                        depth, stamp_ns=t, frame_id=frame_id, encoding="32FC1"), t))
                     msgs.append((topics.rgb_compressed, cv.compressed_image_msg(
                         rgb, format="jpeg", stamp_ns=t, frame_id=frame_id, quality=jpeg_quality), t))
                 else:

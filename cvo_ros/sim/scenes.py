@@ -51,7 +51,9 @@ class Material:
     markrgb: tuple[float, float, float] = (0.0, 0.0, 0.0)
     random: float = 0.0
     repeat: tuple[float, float] = (1.0, 1.0)
-    specular: float = 0.2
+    # No specular light and no headlight diffuse: shading is then view-independent, like
+    # the baked lighting of Habitat's scanned apartments, so colours agree between frames.
+    specular: float = 0.0
     kind: str = "cube"  # 2d for floors and ceilings (their top faces), cube for the rest
 
 
@@ -137,7 +139,7 @@ def _materials(rng: np.random.Generator) -> dict[str, list[Material]]:
             markrgb=_color(rng, hue + 0.5, sat=(0.0, 0.5), val=(0.1, 0.9)),
             random=round(float(rng.uniform(0.03, 0.15)), 3),
             repeat=(round(float(rng.uniform(*repeat)), 2),) * 2,
-            specular=round(float(rng.uniform(0.0, 0.5)), 2),
+            specular=0.0,
             kind="2d" if kind in ("floor", "ceiling") else "cube",
         ))
 
@@ -181,7 +183,7 @@ def _split_rooms(rng: np.random.Generator, width: float, depth: float, target: i
         )
         if blocked:
             continue
-        door_w = rng.uniform(0.8, 1.1)
+        door_w = rng.uniform(0.75, 1.0)
         a, b = span
         if b - a < door_w + 0.4:
             continue
@@ -400,7 +402,7 @@ def generate_apartment(rng: np.random.Generator, *, apartment_id: str = "apt") -
         kinds += k
     # Lights: one per room near the ceiling, warm or cool per apartment.
     tint = rng.uniform(0.0, 1.0)
-    intensity = rng.uniform(0.45, 0.8)
+    intensity = rng.uniform(0.6, 1.0)
     lights = []
     for room in rooms[:8]:
         r, g, b = colorsys.hsv_to_rgb((0.08 + 0.5 * tint) % 1.0, rng.uniform(0.0, 0.3), 1.0)
@@ -420,13 +422,18 @@ def _fmt(values) -> str:
     return " ".join(f"{float(v):.4g}" for v in values)
 
 
+def vertical_fov_deg(width: int, height: int, hfov_deg: float) -> float:
+    """MuJoCo's vertical field of view for a horizontal one of ``hfov_deg`` at width x height."""
+    return math.degrees(2.0 * math.atan(math.tan(math.radians(hfov_deg / 2.0)) * height / width))
+
+
 def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 70.0) -> str:
     """The apartment as an MJCF model, with a vertical fov matching ``hfov_deg`` at width x height.
 
     ``extent`` 1 makes MuJoCo's near and far planes the ``znear`` / ``zfar`` given here in
     metres (they scale with the extent).
     """
-    fovy = math.degrees(2.0 * math.atan(math.tan(math.radians(hfov_deg / 2.0)) * height / width))
+    fovy = vertical_fov_deg(width, height, hfov_deg)
     lines = [
         f'<mujoco model="{apartment.id}">',
         '  <statistic extent="1" center="0 0 1"/>',
@@ -434,7 +441,7 @@ def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 
         f'    <global fovy="{fovy:.6f}" offwidth="{width}" offheight="{height}"/>',
         '    <map znear="0.05" zfar="30"/>',
         '    <quality shadowsize="0" offsamples="0"/>',
-        f'    <headlight ambient="{_fmt(apartment.ambient)}" diffuse="0.35 0.35 0.35" specular="0 0 0"/>',
+        f'    <headlight ambient="{_fmt(apartment.ambient)}" diffuse="0 0 0" specular="0 0 0"/>',
         '  </visual>',
         '  <asset>',
     ]

@@ -1,0 +1,103 @@
+"""Rendering: metric z-depth, and the geometry check of issue 3 (reprojection between frames)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cvo_ros import geometry
+from cvo_ros.sim.generate import build_apartment
+from cvo_ros.sim.motion import step
+from cvo_ros.sim.planner import OccupancyGrid
+from cvo_ros.sim.render import CAMERA_HEIGHT, Renderer, camera_intrinsics
+from cvo_ros.sim.scenes import to_mjcf, vertical_fov_deg
+from cvo_ros.types import Action
+
+W, H = 128, 72
+
+WALL = """<mujoco><statistic extent="1"/>
+<visual><global fovy="{fovy}" offwidth="{w}" offheight="{h}"/><map znear="0.05" zfar="30"/></visual>
+<worldbody><light pos="0 0 3"/><geom type="box" size="0.05 5 5" pos="{x} 0 0"/></worldbody></mujoco>"""
+
+
+def test_depth_is_metric_z_depth():
+    with Renderer(WALL.format(w=W, h=H, x=1.0, fovy=vertical_fov_deg(W, H, 70.0)), width=W, height=H) as r:
+        _, depth = r.render((0.0, 0.0, 0.0))
+        assert np.allclose(depth, 0.95, atol=2e-3)  # a plane facing the camera: z-depth is constant
+        _, turned = r.render((0.0, 0.0, 0.4))
+    # Turned by 0.4 rad: z-depth of a pixel at bearing b is 0.95 / cos(b + 0.4) * cos(b).
+    intr = camera_intrinsics(W, H)
+    u = np.arange(W)
+    bearing = np.arctan((intr.cx - u) / intr.fx)  # positive to the left
+    expected = 0.95 / np.cos(0.4 + bearing) * np.cos(bearing)
+    assert np.allclose(turned[H // 2], expected, rtol=5e-3)
+
+
+def _backproject(depth, intr):
+    v, u = np.mgrid[0:depth.shape[0], 0:depth.shape[1]]
+    z = depth
+    x_opt, y_opt = (u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z
+    # Optical (x right, y down, z forward) -> base_link (x forward, y left, z up).
+    return np.stack([z, -x_opt, -y_opt + CAMERA_HEIGHT], axis=-1)
+
+
+def _reproject_check(apartment, pose_a, pose_b, renderer, intr):
+    rgb_a, depth_a = renderer.render(pose_a)
+    rgb_b, depth_b = renderer.render(pose_b)
+    d = geometry.relative(pose_a, pose_b)
+    pts = _backproject(depth_a, intr).reshape(-1, 3)
+    c, s = np.cos(d[2]), np.sin(d[2])
+    px, py = pts[:, 0] - d[0], pts[:, 1] - d[1]
+    xb, yb, zb = c * px + s * py, -s * px + c * py, pts[:, 2]
+    z = xb
+    u = intr.fx * (-yb) / z + intr.cx
+    v = intr.fy * (-(zb - CAMERA_HEIGHT)) / z + intr.cy
+    ui, vi = np.rint(u).astype(int), np.rint(v).astype(int)
+    inside = np.isfinite(z) & (z > 0.1) & (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
+    diff = np.abs(depth_b[vi[inside], ui[inside]] - z[inside])
+    agree = diff < 0.02 + 0.01 * z[inside]
+    col_a = rgb_a.reshape(-1, 3)[inside][agree].astype(int)
+    col_b = rgb_b[vi[inside][agree], ui[inside][agree]].astype(int)
+    colour_diff = np.abs(col_a - col_b).max(axis=1)
+    return inside.mean(), float(np.median(diff)), float(np.median(colour_diff)), float((colour_diff < 25).mean())
+
+
+@pytest.mark.parametrize("action", [Action.FORWARD, Action.LEFT, Action.RIGHT])
+def test_reprojection_with_noise_off(action):
+    """Back-project frame k-1, move by the ground-truth displacement, project into frame k."""
+    apt = build_apartment(11, 0)
+    grid = OccupancyGrid.build(apt.footprints, apt.size)
+    rng = np.random.default_rng(3)
+    intr = camera_intrinsics(W, H)
+    free = np.argwhere(grid.largest_component())
+    checked = 0
+    with Renderer(to_mjcf(apt, width=W, height=H), width=W, height=H) as renderer:
+        for _ in range(6):
+            xy = grid.centre(free[rng.integers(len(free))])
+            pose_a = np.array([xy[0], xy[1], rng.uniform(-np.pi, np.pi)])
+            # Actuation noise on: the ground truth is the pose the agent really reached.
+            pose_b = step(pose_a, action, apt.footprints, rng).pose
+            covisible, depth_err, colour_err, colour_ok = _reproject_check(apt, pose_a, pose_b, renderer, intr)
+            if covisible < 0.3:
+                continue
+            checked += 1
+            assert depth_err < 0.02, f"median depth difference {depth_err:.4f} m"
+            assert colour_err <= 8 and colour_ok > 0.8, (colour_err, colour_ok)
+    assert checked >= 3
+
+
+def test_same_pose_renders_identically_and_apartments_look_different():
+    a, b = build_apartment(1, 0), build_apartment(2, 0)
+    pose = None
+    images = []
+    for apt in (a, b, a):
+        grid = OccupancyGrid.build(apt.footprints, apt.size)
+        if pose is None:
+            free = np.argwhere(grid.largest_component())
+            xy = grid.centre(free[len(free) // 2])
+            pose = (xy[0], xy[1], 0.3)
+        with Renderer(to_mjcf(apt, width=W, height=H), width=W, height=H) as r:
+            images.append(r.render(pose))
+    assert np.array_equal(images[0][0], images[2][0])
+    assert np.array_equal(images[0][1], images[2][1], equal_nan=True)
+    assert np.abs(images[0][0].astype(int) - images[1][0].astype(int)).mean() > 10
