@@ -1,0 +1,27 @@
+# vo_node parameters: every key, with its default.
+#   vo_node --ros-args --params-file config/vo.yaml [-p checkpoint:=model.pt]
+vo_node:
+  ros__parameters:
+    checkpoint: ""            # "" = the shipped pretrained checkpoint (cvo_ros/data/pretrained.pt)
+    compressed: false         # true: subscribe to rgb/image/compressed and depth/image/compressedDepth
+    pair_all: false           # true: pair every consecutive frame (streams without action commands)
+    threads: 1                # torch threads of the inference thread
+    covariance_scale: 1.0     # scales the checkpoint's validation variances in the published covariance
+    max_queue: 100            # pairs waiting for inference; beyond it the oldest is dropped (and counted)
+    max_invalid_depth: 0.5    # a depth image with a larger share of invalid (NaN) pixels is rejected
+    diagnostics_period: 1.0   # seconds between /diagnostics messages
+    odom_frame: odom
+    base_frame: base_link
+    topics:                   # names are also remappable with --ros-args -r
+      rgb: rgb/image
+      rgb_compressed: rgb/image/compressed
+      depth: depth/image
+      depth_compressed: depth/image/compressedDepth
+      camera_info: rgb/camera_info
+      action: action
+      pose: ground_truth/pose
+      scene: cvo/scene_change
+      collision: sim/collision
+      displacement: cvo/displacement
+      odom: odom
+      model_updated: cvo/model_updated

@@ -1,0 +1,403 @@
+"""``cvo demo``: the live system end to end on the sample bags, then a report.
+
+Four processes on a private, localhost-only DDS domain: the learner node, the VO node (from the
+shipped pretrained checkpoint), the player (the bags in dataset.yaml's order, paced) and this
+one, which records the VO estimates against ground truth and the learner's announcements. When
+the player is done it closes the last apartment (an empty scene change), waits for the last
+model update and for the VO node to switch to it, stops the nodes, and reports per apartment:
+the live VO error (the model in force while the robot drove there), the held-out test loss
+before and after its lifelong update, and the forgetting on the earlier apartments (BWT, FR).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CvoError, DatasetError
+
+REPO_CONFIG = Path(__file__).resolve().parents[2] / "config"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--bags", default="bags", help="data set folder to play (default bags/)")
+    parser.add_argument("--out", default="runs/demo", help="output folder: report, plots, logs, learner state")
+    parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
+    parser.add_argument("--strategy", default=None, help="learner strategy (default: config/learner.yaml's)")
+    parser.add_argument("--epochs", type=int, default=3, help="learner epochs per apartment (kept small)")
+    parser.add_argument("--checkpoint", default="", help="starting checkpoint (default: the shipped pretrained one)")
+    parser.add_argument("--timeout", type=float, default=540.0, help="give up after this many seconds")
+    parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: a random one)")
+
+
+# -- the recorder (runs in this process) ---------------------------------------------------------
+@dataclass
+class Live:
+    """VO estimates against ground truth, per apartment, as the robot drives."""
+
+    scene: str | None = None
+    poses: dict = field(default_factory=dict)        # scene -> {stamp: pose}
+    errors: dict = field(default_factory=dict)       # scene -> [(wall time, squared error sum, version)]
+    updates: list = field(default_factory=list)      # announcements, in arrival order
+    update_times: list = field(default_factory=list)
+    vo_version: int = 0
+    diagnostics: dict = field(default_factory=dict)
+    order: list = field(default_factory=list)        # scenes in playing order
+
+
+class Recorder:
+    def __init__(self, live: Live):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import String
+
+        from .qos import DIAGNOSTICS, LATCHED, STREAM
+
+        self.live = live
+        self.lock = threading.Lock()
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("cvo_demo", context=self.context)
+        n = self.node
+        n.create_subscription(String, "cvo/scene_change", self._scene, STREAM)
+        n.create_subscription(PoseStamped, "ground_truth/pose", self._pose, STREAM)
+        n.create_subscription(PoseWithCovarianceStamped, "cvo/displacement", self._disp, STREAM)
+        n.create_subscription(String, "cvo/model_updated", self._update, LATCHED)
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._diag, DIAGNOSTICS)
+        self.scene_pub = n.create_publisher(String, "cvo/scene_change", STREAM)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(n)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.1)
+            except Exception:  # noqa: BLE001 - the context went down while spinning
+                return
+
+    @staticmethod
+    def _ns(stamp) -> int:
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+    def _scene(self, msg):
+        with self.lock:
+            self.live.scene = msg.data or None
+            if msg.data:
+                self.live.order.append(msg.data)
+                self.live.poses.setdefault(msg.data, {})
+
+    def _pose(self, msg):
+        from ..geometry import quaternion_to_yaw
+
+        q = msg.pose.orientation
+        pose = np.array([msg.pose.position.x, msg.pose.position.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
+        with self.lock:
+            if self.live.scene is not None:
+                self.live.poses[self.live.scene][self._ns(msg.header.stamp)] = pose
+
+    def _disp(self, msg):
+        from ..geometry import quaternion_to_yaw, relative, wrap_angle
+
+        stamp = self._ns(msg.header.stamp)
+        q = msg.pose.pose.orientation
+        d = np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
+        with self.lock:
+            poses = self.live.poses.get(self.live.scene or "", {})
+            earlier = [s for s in poses if s < stamp]
+            if stamp not in poses or not earlier:
+                return
+            target = relative(poses[max(earlier)], poses[stamp])
+            err = d - target
+            err[2] = wrap_angle(err[2])
+            self.live.errors.setdefault(self.live.scene, []).append((time.monotonic(), float(np.sum(err**2)),
+                                                                     self.live.vo_version))
+
+    def _update(self, msg):
+        with self.lock:
+            info = json.loads(msg.data)
+            if all(u["version"] != info["version"] for u in self.live.updates):
+                self.live.updates.append(info)
+                self.live.update_times.append(time.monotonic())
+
+    def _diag(self, msg):
+        with self.lock:
+            for status in msg.status:
+                values = {kv.key: kv.value for kv in status.values}
+                self.live.diagnostics[status.name] = values
+                if status.name == "vo_node" and values.get("model_version", "").isdigit():
+                    self.live.vo_version = int(values["model_version"])
+
+    def end_of_stream(self):
+        from std_msgs.msg import String
+
+        self.scene_pub.publish(String(data=""))
+
+    def close(self):
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+        self.thread.join(2)
+
+
+# -- orchestration ---------------------------------------------------------------------------
+def _config(name: str) -> Path:
+    from importlib.resources import files
+
+    local = REPO_CONFIG / name
+    if local.is_file():
+        return local
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("cvo_ros")) / "config" / name
+    except Exception as err:  # noqa: BLE001 - no ament index: only the source tree has the file
+        raise CvoError(f"cannot find config/{name} ({files('cvo_ros')})") from err
+
+
+def _spawn(args, env, log: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", *args], env=env, stdout=open(log, "wb"), stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 15.0) -> None:
+    if proc.poll() is not None:
+        return
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(5)
+
+
+def _wait(predicate, timeout: float, procs, what: str) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        for name, proc in procs.items():
+            if proc.poll() is not None and name != "player":
+                raise CvoError(f"the {name} exited (rc {proc.returncode}) while waiting for {what}; see its log")
+        time.sleep(0.2)
+    return False
+
+
+def run_demo(args) -> int:
+    from ..dataset import load_dataset
+
+    started = time.monotonic()
+    deadline = started + args.timeout
+    dataset = load_dataset(args.bags)
+    scenes = list(dataset.ids)
+    if not scenes:
+        raise DatasetError(f"{args.bags}: no apartments to play")
+    checkpoint = args.checkpoint
+    if not checkpoint:
+        from ..model import pretrained_path
+
+        checkpoint = str(pretrained_path())
+    out = Path(args.out)
+    state = out / "learner_state"
+    shutil.rmtree(state, ignore_errors=True)  # a demo starts from the pretrained model, every time
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+
+    domain = args.domain if args.domain is not None else random.randint(100, 199)
+    os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain),
+                      RMW_IMPLEMENTATION=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"))
+    env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
+    print(f"cvo demo: {len(scenes)} apartments from {dataset.root} ({', '.join(scenes)}), ROS_DOMAIN_ID {domain} "
+          f"(localhost only), starting from {checkpoint}", flush=True)
+
+    learner_args = ["cvo_ros.nodes.learner_node", "--ros-args", "--params-file", str(_config("learner.yaml")),
+                    "-p", f"state_dir:={state.resolve()}", "-p", f"checkpoint:={checkpoint}",
+                    "-p", f"epochs:={args.epochs}"]
+    if args.strategy:
+        learner_args += ["-p", f"strategy:={args.strategy}"]
+    vo_args = ["cvo_ros.nodes.vo_node", "--ros-args", "--params-file", str(_config("vo.yaml")),
+               "-p", f"checkpoint:={checkpoint}"]
+    live = Live()
+    procs: dict[str, subprocess.Popen] = {}
+    recorder = Recorder(live)
+    try:
+        procs["learner node"] = _spawn(learner_args, env, out / "logs" / "learner_node.log")
+        procs["VO node"] = _spawn(vo_args, env, out / "logs" / "vo_node.log")
+        if not _wait(lambda: {"vo_node", "learner_node"} <= set(live.diagnostics), 90, procs, "the nodes to start"):
+            raise CvoError("the nodes did not come up within 90 s; see runs/demo/logs")
+        print(f"cvo demo: nodes up after {time.monotonic() - started:.0f} s; playing", flush=True)
+        procs["player"] = _spawn(["cvo_ros.nodes.player", str(dataset.root), "--rate", str(args.rate),
+                                  "--wait-nodes", "vo_node", "learner_node", "cvo_demo", "--wait-timeout", "30"],
+                                 env, out / "logs" / "player.log")
+        while procs["player"].poll() is None:
+            if time.monotonic() > deadline:
+                raise CvoError("the player did not finish in time")
+            for name in ("learner node", "VO node"):
+                if procs[name].poll() is not None:
+                    raise CvoError(f"the {name} exited (rc {procs[name].returncode}) during playback; see its log")
+            time.sleep(0.5)
+        if procs["player"].returncode != 0:
+            raise CvoError(f"the player failed (rc {procs['player'].returncode}); see {out / 'logs' / 'player.log'}")
+        print(f"cvo demo: playback done after {time.monotonic() - started:.0f} s; waiting for the last update",
+              flush=True)
+        time.sleep(1.0)
+        recorder.end_of_stream()
+        expected = len(scenes)
+        finished = _wait(lambda: len(live.updates) >= expected and live.vo_version >= expected,
+                         max(5.0, deadline - time.monotonic()), procs, "the last model update")
+        if not finished:
+            print(f"cvo demo: warning: only {len(live.updates)} of {expected} updates before the timeout", flush=True)
+        diagnostics = dict(live.diagnostics)
+    finally:
+        for proc in procs.values():
+            _stop(proc)
+        recorder.close()
+    report = build_report(live, scenes, diagnostics, seconds=time.monotonic() - started)
+    write_outputs(report, live, out)
+    for line in report_lines(report):
+        print(line)
+    print(f"cvo demo: report, plots and logs in {out}/ ({report['seconds']:.0f} s in all)")
+    return 0 if len(live.updates) >= len(scenes) else 1
+
+
+# -- the report ----------------------------------------------------------------------------
+def build_report(live: Live, scenes: list[str], diagnostics: dict, *, seconds: float) -> dict:
+    from ..continual import metrics
+
+    updates = sorted(live.updates, key=lambda u: u["version"])
+    learned = [u["scene"] for u in updates]
+    k = len(updates)
+    matrix = np.full((k, k), np.nan)
+    for row, u in enumerate(updates):
+        after = u["metrics"].get("test_loss_after", {})
+        for col, scene in enumerate(learned):
+            if scene in after and col <= row:
+                matrix[row, col] = after[scene]
+    per = []
+    for i, u in enumerate(updates):
+        m = u["metrics"]
+        errs = live.errors.get(u["scene"], [])
+        per.append({
+            "apartment": u["scene"], "version": u["version"],
+            "live_vo_loss": float(np.mean([e for _, e, _ in errs])) if errs else None,
+            "live_pairs": len(errs),
+            "live_models": sorted({v for _, _, v in errs}),
+            "test_loss_before": m.get("test_loss_before", {}).get(u["scene"]),
+            "test_loss_after": m.get("test_loss_after", {}).get(u["scene"]),
+            "forgetting": m.get("forgetting", {}),
+            "pairs": m.get("pairs"), "epochs": m.get("epochs"), "train_seconds": m.get("train_seconds"),
+        })
+    vo = diagnostics.get("vo_node", {})
+    learner = diagnostics.get("learner_node", {})
+    return {
+        "apartments": scenes, "learned": learned, "per_apartment": per,
+        "loss_matrix": [[None if np.isnan(v) else float(v) for v in row] for row in matrix],
+        "bwt": metrics.bwt(matrix) if k else [], "fr": metrics.forgetting_ratio(matrix) if k else [],
+        "vo_node": vo, "learner_node": learner, "seconds": seconds,
+    }
+
+
+def _fmt(v, scale=1e3):
+    return "   -  " if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v * scale:6.2f}"
+
+
+def report_lines(report: dict) -> list[str]:
+    lines = ["", "Lifelong VO, per apartment (losses: sum of squared errors of (dx, dy, dyaw), x 1e-3):",
+             f"{'apartment':<14}{'live VO':>9}{'before':>9}{'after':>9}  forgetting on earlier apartments (after - own)"]
+    for row in report["per_apartment"]:
+        forg = ", ".join(f"{s} {v * 1e3:+.2f}" for s, v in row["forgetting"].items()) or "-"
+        lines.append(f"{row['apartment']:<14}{_fmt(row['live_vo_loss']):>9}{_fmt(row['test_loss_before']):>9}"
+                     f"{_fmt(row['test_loss_after']):>9}  {forg}")
+    bwt = [b for b in report["bwt"] if b is not None]
+    fr = [f for f in report["fr"] if f is not None]
+    if bwt:
+        lines.append(f"BWT after the last update: {bwt[-1] * 1e3:+.2f} e-3 (negative = forgetting); "
+                     f"FR: {fr[-1]:.1%}")
+    lines.append("live VO: the model in force while driving there (before its own update); before / after: its "
+                 "held-out test episodes, just before and after learning it.")
+    vo = report["vo_node"]
+    if vo:
+        lines.append(f"VO node: {vo.get('estimates', '0')} estimates of {vo.get('pairs', '0')} pairs, "
+                     f"{vo.get('pairs_dropped', '0')} dropped, {vo.get('bad.total', '0')} bad messages, "
+                     f"latency p95 {vo.get('latency_p95_ms', '?')} ms, model version {vo.get('model_version', '?')}")
+    le = report["learner_node"]
+    if le:
+        lines.append(f"learner node: {le.get('frames_stored', '0')} frames stored, {le.get('model_updates', '0')} "
+                     f"updates, {le.get(SCENE_KEY, '0')} scene changes while training (queued)")
+    return lines
+
+
+SCENE_KEY = "scene_change_during_training"
+
+
+def write_outputs(report: dict, live: Live, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=str))
+    (out / "report.md").write_text("```\n" + "\n".join(report_lines(report)) + "\n```\n")
+    per = report["per_apartment"]
+    if per:
+        names = [r["apartment"] for r in per]
+        x = np.arange(len(names))
+        val = lambda key: [np.nan if r[key] is None else r[key] * 1e3 for r in per]  # noqa: E731
+        fig, ax = plt.subplots(figsize=(7, 4))
+        ax.bar(x - 0.27, val("live_vo_loss"), 0.27, label="live VO (model in force)")
+        ax.bar(x, val("test_loss_before"), 0.27, label="test, before its update")
+        ax.bar(x + 0.27, val("test_loss_after"), 0.27, label="test, after its update")
+        ax.set_xticks(x, names, rotation=20)
+        ax.set_ylabel("loss (x 1e-3)")
+        ax.set_title("VO error per apartment, before and after each lifelong update")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(out / "before_after.png", dpi=100)
+        plt.close(fig)
+
+        m = np.array([[np.nan if v is None else v * 1e3 for v in row] for row in report["loss_matrix"]])
+        fig, ax = plt.subplots(figsize=(5, 4))
+        im = ax.imshow(m, cmap="viridis")
+        ax.set_xticks(x, names, rotation=30)
+        ax.set_yticks(x, [f"v{r['version']}" for r in per])
+        ax.set_xlabel("test apartment")
+        ax.set_ylabel("model after learning")
+        fig.colorbar(im, label="test loss (x 1e-3)")
+        ax.set_title("Loss matrix: forgetting below the diagonal")
+        fig.tight_layout()
+        fig.savefig(out / "loss_matrix.png", dpi=100)
+        plt.close(fig)
+
+    if live.errors:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        t0 = min(t for errs in live.errors.values() for t, _, _ in errs)
+        for scene, errs in live.errors.items():
+            t = np.array([e[0] for e in errs]) - t0
+            ax.plot(t, np.array([e[1] for e in errs]) * 1e3, ".", ms=3, label=scene)
+        for t, u in zip(live.update_times, live.updates):
+            ax.axvline(t - t0, color="k", lw=0.8, ls="--")
+            ax.text(t - t0, ax.get_ylim()[1] * 0.95, f"v{u['version']}", fontsize=7)
+        ax.set_xlabel("seconds")
+        ax.set_ylabel("live VO loss (x 1e-3)")
+        ax.set_yscale("log")
+        ax.legend(fontsize=7)
+        ax.set_title("Live VO error while driving; dashed: model updates announced")
+        fig.tight_layout()
+        fig.savefig(out / "live_error.png", dpi=100)
+        plt.close(fig)
