@@ -2,7 +2,7 @@
 
 An episode is a pose per frame, ``poses (n + 1, 3)``, and what happened between frames:
 ``actions (n,)`` and ``collisions (n,)``. The follower's STOP ends an episode without a
-frame. An episode also ends when the agent is stuck (several collisions in a row) or after
+frame. An episode also ends when the agent is stuck (several collisions in a few steps) or after
 ``max_steps``. Episodes are drawn until the apartment has ``frames`` frames; the last one is
 cut to fit.
 """
@@ -22,7 +22,8 @@ from .scenes import Apartment
 MIN_GOAL_M = 2.5
 MAX_GOAL_M = 10.0
 MAX_STEPS = 90
-STUCK_COLLISIONS = 4
+STUCK_COLLISIONS = 4      # this many collisions within STUCK_WINDOW steps end an episode
+STUCK_WINDOW = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,34 +32,43 @@ class Episode:
     actions: np.ndarray     # int8 (n,): the action between frame k-1 and k
     collisions: np.ndarray  # bool (n,)
     goal: np.ndarray        # (2,)
+    intended: np.ndarray    # float64 (n, 3): the noisy displacement each step aimed for
 
     @property
     def frames(self) -> int:
         return len(self.poses)
 
     def truncated(self, frames: int) -> Episode:
-        return Episode(self.poses[:frames], self.actions[:frames - 1], self.collisions[:frames - 1], self.goal)
+        return Episode(self.poses[:frames], self.actions[:frames - 1], self.collisions[:frames - 1], self.goal,
+                       self.intended[:frames - 1])
 
 
 def walk(grid: OccupancyGrid, follower: Follower, start, rng: np.random.Generator | None, *,
          max_steps: int = MAX_STEPS, multiplier: float = NOISE_MULTIPLIER, radius: float = AGENT_RADIUS) -> Episode:
     """One episode from ``start`` (x, y, yaw) to the follower's goal; ``rng`` None: no actuation noise."""
     pose = np.asarray(start, dtype=np.float64)
-    poses, actions, collisions = [pose], [], []
-    collided, stuck = False, 0
+    poses, actions, collisions, intended = [pose], [], [], []
+    # After a collision the follower keeps further off obstacles until a forward step succeeds
+    # (else it would turn away, turn back and push into the same corner forever).
+    recovering = False
     for _ in range(max_steps):
-        action = follower.next_action(pose, collided=collided)
+        action = follower.next_action(pose, collided=recovering)
         if action == Action.STOP:
             break
         result = step(pose, action, grid.footprints, rng, radius=radius, multiplier=multiplier)
-        pose, collided = result.pose, result.collision
+        pose = result.pose
         poses.append(pose)
         actions.append(int(action))
-        collisions.append(collided)
-        stuck = stuck + 1 if collided else 0
-        if stuck >= STUCK_COLLISIONS:
+        collisions.append(result.collision)
+        intended.append(result.intended)
+        if result.collision:
+            recovering = True
+        elif action == Action.FORWARD:
+            recovering = False
+        if sum(collisions[-STUCK_WINDOW:]) >= STUCK_COLLISIONS:
             break
-    return Episode(np.array(poses), np.array(actions, dtype=np.int8), np.array(collisions, dtype=bool), follower.goal)
+    return Episode(np.array(poses), np.array(actions, dtype=np.int8), np.array(collisions, dtype=bool), follower.goal,
+                   np.array(intended, dtype=np.float64).reshape(-1, 3))
 
 
 def plan_episodes(apartment: Apartment, rng: np.random.Generator, *, frames: int, noise: bool = True,

@@ -155,10 +155,17 @@ class Follower:
         return None
 
     def _visible(self, xy, points, inflate) -> np.ndarray:
-        """Whether the agent can go straight from ``xy`` to each of ``points (M, 2)``."""
+        """Whether the agent can go straight from ``xy`` to each of ``points (M, 2)``.
+
+        The path keeps ``radius + inflate`` from obstacles, the margin growing over its first
+        0.3 m: an agent that stopped at contact can still see its way out.
+        """
         ts = np.linspace(0.0, 1.0, 7)[1:]
-        path = xy + ts[None, :, None] * (points[:, None, :] - xy)
-        return (clearance(path, self.grid.footprints) >= self.radius + inflate).all(axis=1)
+        offsets = points[:, None, :] - xy
+        path = xy + ts[None, :, None] * offsets
+        along = ts[None, :] * np.linalg.norm(offsets[:, 0, :], axis=-1)[:, None]  # (M, 6)
+        need = self.radius + inflate * np.minimum(1.0, along / 0.3) - 1e-9
+        return (clearance(path, self.grid.footprints) >= need).all(axis=1)
 
     def next_action(self, pose, *, collided: bool = False) -> Action:
         """The oracle's action at ``pose`` (x, y, yaw); after a collision it keeps further off."""
