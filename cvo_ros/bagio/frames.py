@@ -128,6 +128,10 @@ class FrameSync:
             self._reject("action", stamp, f"action at stamp {stamp} came after frame {self._emitted} was emitted")
         self._accept("action", stamp)
         self._actions.append((stamp, Action(action)))
+        if len(self._actions) > 8 * self.max_pending:
+            # Commands without images (a camera that died): the oldest could never pair anyway,
+            # since the next frame's window then holds several actions and starts an episode.
+            del self._actions[0]
         return self._release()
 
     def add_scene(self, stamp: int, scene_id: str) -> list[Frame]:
@@ -412,7 +416,8 @@ def read_frames(bag_path, *, topics: Topics = Topics(), pair_all: bool = False, 
     """The synchronised frames of a bag, in time order (see :class:`FrameSync`).
 
     Frames carry RGB ``uint8 (H, W, 3)`` and depth ``float32 (H, W)`` metres whether the bag
-    holds raw or compressed images.
+    holds raw or compressed images. Raw images are read-only views of the bag's buffers (no
+    copy): copy one before writing into it. Topic names match with or without a leading slash.
     """
     from .reader import BagReader
 

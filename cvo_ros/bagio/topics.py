@@ -22,10 +22,3 @@ class Topics:
     odom: str = "odom"
     model_updated: str = "cvo/model_updated"
 
-    def matches(self, name: str, bag_topic: str) -> bool:
-        """Whether ``bag_topic`` is this set's topic ``name``, with or without a leading slash.
-
-        Bags recorded from a live graph carry absolute names ("/rgb/image"); the defaults are
-        relative, so both spellings are accepted.
-        """
-        return bag_topic.lstrip("/") == getattr(self, name).lstrip("/")

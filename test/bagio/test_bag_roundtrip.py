@@ -220,3 +220,20 @@ def test_writer_refuses_misuse(tmp_path):
             writer.write("s", cv.bool_msg(True), 7)
     with pytest.raises(BagError, match="exists"):
         BagWriter(tmp_path / "bag")
+
+
+def test_type_outside_the_jazzy_store_is_read_from_the_bag(tmp_path):
+    """A bag with a custom message type: its definition travels in the bag and is used."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register(get_types_from_msg("int32 count\nstring label", "my_pkg/msg/Thing"))
+    with Writer(tmp_path / "bag", version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conn = writer.add_connection("/thing", "my_pkg/msg/Thing", typestore=store)
+        writer.write(conn, 5, store.serialize_cdr(store.types["my_pkg/msg/Thing"](count=3, label="x"),
+                                                  "my_pkg/msg/Thing"))
+    with BagReader(tmp_path / "bag") as reader:
+        ((topic, stamp, msg),) = list(reader.messages(["thing"]))  # a leading slash is optional
+    assert (topic, stamp, msg.count, msg.label) == ("/thing", 5, 3, "x")
+    assert "my_pkg/msg/Thing" not in cv.typestore().types  # the shared store stays pristine

@@ -318,3 +318,31 @@ def test_write_frame_layout_reads_back(tmp_path):
         assert [p.collision for p in pairs] == [False, True, False]
         np.testing.assert_allclose([p.target for p in pairs], [[0.25, 0.0, 0.0]] * 3, atol=1e-12)
         assert {p.scene for p in pairs} == {"apt_x"}
+
+
+def test_bag_recorded_from_a_live_graph_has_absolute_topic_names(tmp_path):
+    events, expected = episode_plan([3])
+    with BagWriter(tmp_path / "bag") as writer:
+        for kind, stamp, value in events:
+            if kind == "rgb":
+                writer.write("/rgb/image", cv.image_msg(value, encoding="rgb8", stamp_ns=stamp, frame_id="c"), stamp)
+            elif kind == "depth":
+                writer.write("/depth/image", cv.image_msg(value, encoding="32FC1", stamp_ns=stamp, frame_id="c"),
+                             stamp)
+            elif kind == "action":
+                writer.write("/action", cv.action_msg(value, stamp_ns=stamp), stamp)
+    frames = list(read_frames(tmp_path / "bag"))
+    assert [(f.stamp, f.action, f.episode) for f in frames] == [(e["stamp"], e["action"], 0) for e in expected]
+    assert not frames[0].rgb.flags.writeable  # a view of the bag's buffer, as documented
+
+
+def test_actions_without_images_do_not_pile_up():
+    sync = FrameSync(max_pending=4)
+    img, dep = np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.float32)
+    sync.add_rgb(P, img)
+    sync.add_depth(P, dep)
+    for i in range(1000):
+        sync.add_action(P + 1 + i, Action.FORWARD)
+    assert len(sync._actions) <= 32  # internal, but the point of the test: memory stays bounded
+    (frame,) = sync.add_rgb(2 * P, img) + sync.add_depth(2 * P, dep) + sync.flush()
+    assert frame.action is Action.FORWARD and frame.episode == 1  # many steps in between: no pair
