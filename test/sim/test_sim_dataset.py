@@ -1,0 +1,133 @@
+"""The data set the simulator writes: bags in the agreed layout, dataset.yaml, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cvo_ros import geometry
+from cvo_ros.bagio import BagReader, Topics, iter_pairs, read_frames
+from cvo_ros.dataset import load_dataset
+from cvo_ros.errors import SimError
+from cvo_ros.sim import generate_dataset
+from cvo_ros.sim.render import camera_intrinsics
+from cvo_ros.types import Action
+
+W, H = 64, 36
+FRAMES = 40
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "ds"
+    generate_dataset(out, apartments=2, frames_per_apartment=FRAMES, seed=3, width=W, height=H, held_out=1,
+                     progress=False)
+    return out
+
+
+def _frames(root, apartment_id):
+    data = load_dataset(root)
+    return list(read_frames(data.bag_path(apartment_id)))
+
+
+def test_dataset_yaml_holds_splits_held_out_and_statistics(small):
+    data = load_dataset(small)
+    assert data.width == W and data.height == H and data.seed == 3
+    assert len(data.apartments) == 2 and data.held_out == (data.apartments[1].id,)
+    assert data.sequence == (data.apartments[0].id,)
+    for apt in data.apartments:
+        assert apt.frames == FRAMES
+        eps = sorted(apt.split.train + apt.split.val + apt.split.test)
+        assert eps == list(range(apt.episodes))  # every episode in exactly one split
+        assert apt.stats["total"]["steps"] == FRAMES - apt.episodes  # one pair per step
+        assert apt.stats["total"]["steps"] == sum(apt.stats[a]["steps"] for a in ("forward", "left", "right"))
+    st = data.statistics
+    assert st["frames"] == 2 * FRAMES
+    assert st["total"]["steps"] == sum(a.stats["total"]["steps"] for a in data.apartments)
+    assert sum(st[a]["share"] for a in ("forward", "left", "right")) == pytest.approx(1.0, abs=1e-3)
+    assert 0.0 <= st["total"]["collision_rate"] <= 1.0
+
+
+def test_bags_follow_the_layout_and_read_back(small):
+    data = load_dataset(small)
+    apt = data.apartments[0]
+    with BagReader(data.bag_path(apt.id)) as reader:
+        topics = reader.topics
+    t = Topics()
+    for name in ("rgb", "depth", "camera_info", "pose", "collision"):
+        assert topics[getattr(t, name)].count == FRAMES
+    assert topics[t.action].count == FRAMES - apt.episodes
+    assert topics[t.scene].count == 1
+    frames = _frames(small, apt.id)
+    assert len(frames) == FRAMES
+    assert {f.scene for f in frames} == {apt.id}
+    assert len({f.episode for f in frames}) == apt.episodes
+    assert frames[0].intrinsics == camera_intrinsics(W, H)
+    assert frames[0].rgb.shape == (H, W, 3) and frames[0].depth.dtype == np.float32
+    pairs = list(iter_pairs(frames))
+    assert len(pairs) == FRAMES - apt.episodes
+    steps = {a: sum(p.action == Action[a.upper()] for p in pairs) for a in ("forward", "left", "right")}
+    assert steps == {a: apt.stats[a]["steps"] for a in steps}
+    assert sum(p.collision for p in pairs) == apt.stats["total"]["collisions"]
+    for p in pairs:
+        assert np.allclose(p.target, geometry.relative(p.prev.pose, p.curr.pose))
+        if p.action == Action.FORWARD and not p.collision:
+            assert 0.1 < p.target[0] < 0.4
+        elif p.action in (Action.LEFT, Action.RIGHT):
+            assert np.sign(p.target[2]) == (1 if p.action == Action.LEFT else -1)
+            assert 0.3 < abs(p.target[2]) < 0.8
+
+
+def test_same_seed_same_data_other_seed_differs(small, tmp_path):
+    generate_dataset(tmp_path / "again", apartments=1, frames_per_apartment=FRAMES, seed=3, width=W, height=H,
+                     progress=False)
+    generate_dataset(tmp_path / "other", apartments=1, frames_per_apartment=FRAMES, seed=4, width=W, height=H,
+                     progress=False)
+    a = _frames(small, load_dataset(small).apartments[0].id)
+    b = _frames(tmp_path / "again", load_dataset(tmp_path / "again").apartments[0].id)
+    c = _frames(tmp_path / "other", load_dataset(tmp_path / "other").apartments[0].id)
+    for fa, fb in zip(a, b):
+        assert np.array_equal(fa.rgb, fb.rgb) and np.array_equal(fa.depth, fb.depth, equal_nan=True)
+        assert np.array_equal(fa.pose, fb.pose) and fa.action == fb.action
+    assert not np.array_equal(np.stack([f.rgb for f in a]), np.stack([f.rgb for f in c]))
+    assert not np.allclose(np.stack([f.pose for f in a]), np.stack([f.pose for f in c]))
+
+
+def test_compressed_and_noiseless_bags(tmp_path):
+    generate_dataset(tmp_path / "raw", apartments=1, frames_per_apartment=12, seed=5, width=W, height=H,
+                     noise=False, progress=False)
+    generate_dataset(tmp_path / "cmp", apartments=1, frames_per_apartment=12, seed=5, width=W, height=H,
+                     noise=False, compressed=True, progress=False)
+    raw = _frames(tmp_path / "raw", load_dataset(tmp_path / "raw").apartments[0].id)
+    cmp = _frames(tmp_path / "cmp", load_dataset(tmp_path / "cmp").apartments[0].id)
+    with BagReader(load_dataset(tmp_path / "cmp").bag_path(load_dataset(tmp_path / "cmp").ids[0])) as reader:
+        assert Topics().rgb_compressed in reader.topics and Topics().rgb not in reader.topics
+    assert len(raw) == len(cmp) == 12
+    for r, c in zip(raw, cmp):
+        assert np.array_equal(r.pose, c.pose)
+        assert np.abs(r.rgb.astype(int) - c.rgb.astype(int)).mean() < 8  # jpeg
+        valid = np.isfinite(c.depth) & np.isfinite(r.depth)
+        assert valid.mean() > 0.95
+        assert np.abs(r.depth[valid] - c.depth[valid]).max() < 0.02
+    # Without noise, every action moves exactly as commanded unless it collided.
+    for p in iter_pairs(raw):
+        if not p.collision:
+            lin, ang = p.action.command()
+            assert np.allclose(p.target, [lin, 0.0, ang], atol=1e-9)
+
+
+def test_parallel_workers_give_the_same_data(small, tmp_path):
+    generate_dataset(tmp_path / "par", apartments=2, frames_per_apartment=FRAMES, seed=3, width=W, height=H,
+                     held_out=1, workers=2, progress=False)
+    serial, par = load_dataset(small), load_dataset(tmp_path / "par")
+    assert serial.statistics == par.statistics
+    assert [a.split for a in serial.apartments] == [a.split for a in par.apartments]
+    a, b = _frames(small, serial.ids[1]), _frames(tmp_path / "par", par.ids[1])
+    assert all(np.array_equal(x.rgb, y.rgb) for x, y in zip(a, b))
+
+
+def test_bad_arguments_are_refused(tmp_path):
+    with pytest.raises(SimError, match="held_out"):
+        generate_dataset(tmp_path, apartments=2, frames_per_apartment=10, seed=0, held_out=2, progress=False)
+    with pytest.raises(SimError, match="at least"):
+        generate_dataset(tmp_path, apartments=0, frames_per_apartment=10, seed=0, progress=False)

@@ -1,0 +1,50 @@
+"""Procedural apartments: layout, furniture, looks, determinism."""
+
+from __future__ import annotations
+
+from cvo_ros.sim.generate import build_apartment
+from cvo_ros.sim.planner import OccupancyGrid
+from cvo_ros.sim.scenes import AGENT_HEIGHT, to_mjcf
+
+
+def test_same_seed_same_apartment_other_seeds_differ():
+    a, b, c = build_apartment(7, 0), build_apartment(7, 0), build_apartment(8, 0)
+    assert to_mjcf(a, width=64, height=36) == to_mjcf(b, width=64, height=36)
+    assert to_mjcf(a, width=64, height=36) != to_mjcf(c, width=64, height=36)
+    assert a.size != c.size
+    assert {m.rgb1 for m in a.materials}.isdisjoint({m.rgb1 for m in c.materials})
+    assert a.lights != c.lights
+    assert build_apartment(7, 1).size != a.size  # the next apartment of one data set differs too
+
+
+def test_rooms_doors_and_furniture():
+    kinds = set()
+    for i in range(6):
+        apt = build_apartment(21, i)
+        assert 4 <= len(apt.rooms) <= 10
+        assert len(apt.doors) == len(apt.rooms) - 1  # one door per partition wall: a tree of rooms
+        area = sum(r.width * r.depth for r in apt.rooms)
+        assert abs(area - apt.size[0] * apt.size[1]) < 1e-6  # the rooms tile the footprint
+        kinds |= set(apt.furniture)
+        # Furniture occludes: some of it is taller than the camera, some lower.
+        tops = [b.center[2] + b.half[2] for b in apt.boxes if b.solid]
+        assert min(tops) < AGENT_HEIGHT < max(tops)
+        # Every room is reachable: the largest free region reaches into all of them.
+        grid = OccupancyGrid.build(apt.footprints, apt.size)
+        comp = grid.largest_component()
+        for room in apt.rooms:
+            i0, j0 = grid.cell((room.x0, room.y0))
+            i1, j1 = grid.cell((room.x1, room.y1))
+            assert comp[i0:i1 + 1, j0:j1 + 1].any(), f"room {room} unreachable in {apt.id}"
+    assert len(kinds) >= 5
+
+
+def test_mjcf_loads_in_mujoco():
+    import mujoco
+
+    apt = build_apartment(2, 3)
+    model = mujoco.MjModel.from_xml_string(to_mjcf(apt, width=64, height=36))
+    assert model.ngeom == len(apt.boxes)
+    assert model.nlight == len(apt.lights)
+    assert model.nmat == len(apt.materials)
+    assert model.stat.extent == 1.0
