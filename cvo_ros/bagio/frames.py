@@ -251,7 +251,7 @@ class FrameSync:
         changed = False
         while self._scenes and self._scenes[0][0] <= stamp:
             _, scene = self._scenes.pop(0)
-            changed |= self._scene is not None and scene != self._scene
+            changed |= scene != self._scene  # only matters once a frame went out (see below)
             self._scene = scene
 
         if self._emitted is not None:
@@ -338,10 +338,11 @@ def _as_rgb(image: np.ndarray, topic: str, stamp: int) -> np.ndarray:
 
 
 def _stamp(msg, log_time: int) -> int:
+    """The header stamp; the log time for a message without a header or with a zero (unset) stamp."""
     from .convert import header_stamp
 
     stamp = header_stamp(msg)
-    return log_time if stamp is None else stamp
+    return log_time if not stamp else stamp
 
 
 def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bool = True,

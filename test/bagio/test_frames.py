@@ -346,3 +346,25 @@ def test_actions_without_images_do_not_pile_up():
     assert len(sync._actions) <= 32  # internal, but the point of the test: memory stays bounded
     (frame,) = sync.add_rgb(2 * P, img) + sync.add_depth(2 * P, dep) + sync.flush()
     assert frame.action is Action.FORWARD and frame.episode == 1  # many steps in between: no pair
+
+
+def test_first_scene_after_unscened_frames_is_a_change():
+    events, _ = episode_plan([4])
+    events.insert(next(i for i, e in enumerate(events) if e[1] == 3 * P), ("scene", 3 * P - 1, "apt_late"))
+    frames = feed(FrameSync(), events)
+    assert [(f.scene, f.episode) for f in frames] == [(None, 0), (None, 0), ("apt_late", 1), ("apt_late", 1)]
+
+
+def test_unset_header_stamp_falls_back_to_log_time(tmp_path):
+    """Teleop commands are often published unstamped: their log time orders them."""
+    events, expected = episode_plan([3])
+    with BagWriter(tmp_path / "bag") as writer:
+        for kind, stamp, value in events:
+            if kind == "rgb":
+                writer.write("rgb/image", cv.image_msg(value, encoding="rgb8", stamp_ns=stamp, frame_id="c"), stamp)
+            elif kind == "depth":
+                writer.write("depth/image", cv.image_msg(value, encoding="32FC1", stamp_ns=stamp, frame_id="c"), stamp)
+            elif kind == "action":
+                writer.write("action", cv.action_msg(value, stamp_ns=0), stamp)
+    frames = list(read_frames(tmp_path / "bag"))
+    assert [(f.action, f.episode) for f in frames] == [(e["action"], 0) for e in expected]
