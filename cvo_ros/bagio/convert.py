@@ -104,6 +104,10 @@ def image_msg(array, *, encoding: str, stamp_ns: int, frame_id: str):
     if not shape_ok:
         raise MessageError(f"{encoding} image needs {'(H, W, 3)' if channels > 1 else '(H, W)'}, got {array.shape}",
                            stamp=stamp_ns)
+    # Casting silently would turn metres into a few millimetres or wrap colours: refuse instead.
+    fits = np.issubdtype(array.dtype, np.floating) if dtype is np.float32 else array.dtype == dtype
+    if not fits:
+        raise MessageError(f"{encoding} image needs {np.dtype(dtype).name} values, got {array.dtype}", stamp=stamp_ns)
     if encoding == "bgr8":
         array = array[..., ::-1]
     array = np.ascontiguousarray(array, dtype=np.dtype(dtype).newbyteorder("<"))

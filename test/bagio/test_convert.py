@@ -181,5 +181,11 @@ def test_malformed_compressed_and_camera_info():
         cv.compressed_depth_to_numpy(msg)
     with pytest.raises(MessageError, match="invalid K"):
         cv.camera_info_to_intrinsics(CameraInfo())
+    with pytest.raises(MessageError, match="16UC1 image needs uint16 values, got float32"):
+        cv.image_msg(DEPTH, encoding="16UC1", stamp_ns=1, frame_id="c")  # metres would become millimetres
+    with pytest.raises(MessageError, match="rgb8 image needs uint8"):
+        cv.image_msg(RGB.astype(np.int64), encoding="rgb8", stamp_ns=1, frame_id="c")
+    np.testing.assert_array_equal(cv.image_to_numpy(cv.image_msg(DEPTH.astype(np.float64), encoding="32FC1",
+                                                                 stamp_ns=1, frame_id="c")), DEPTH)
     with pytest.raises(MessageError, match=r"\(H, W, 3\)"):
         cv.image_msg(RGB[..., 0], encoding="rgb8", stamp_ns=1, frame_id="c")
