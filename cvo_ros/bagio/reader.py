@@ -33,7 +33,7 @@ class BagReader:
         self._store = None
 
     def open(self) -> BagReader:
-        from rosbags.rosbag2 import Reader, ReaderError
+        from rosbags.rosbag2 import Reader
 
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag")
@@ -50,9 +50,8 @@ class BagReader:
         files = [self.path] if self.path.suffix == ".mcap" else sorted(self.path.glob("*.mcap"))
         if len(files) != 1 or not files[0].is_file():
             return ""
-        from mcap.stream_reader import StreamReader
         from mcap.records import Channel, Chunk, Message
-        from mcap.stream_reader import breakup_chunk
+        from mcap.stream_reader import StreamReader, breakup_chunk
 
         channels, last, count = {}, None, 0
         try:
