@@ -67,8 +67,10 @@ class FrameSync:
     the previous frame exceeds ``max_gap_ns`` (if given).
 
     ``eager`` (the default, for live nodes) emits a complete frame as soon as it has everything
-    the previous frame had; ``eager=False`` (for bags, where latency does not matter) always
-    waits until a later stamp or :meth:`flush`, which is immune to any order of equal stamps.
+    the previous frame had, or as soon as each topic it still lacks has moved past its stamp
+    (topics arrive in order, but interleave arbitrarily), or a newer frame is complete;
+    ``eager=False`` (for bags, where latency does not matter) always waits until any later
+    stamp or :meth:`flush`, which is immune to any order of equal stamps.
     ``topics`` only names the topics in the errors raised. At most ``max_pending`` incomplete
     stamps are kept (the oldest are dropped beyond that).
     """
@@ -227,15 +229,23 @@ class FrameSync:
             if not ready:
                 break
             stamp = ready[0]
-            slot = self._slots[stamp]
-            over = final or (self._horizon is not None and self._horizon > stamp)
-            if not over and (not self.eager or self._expected is None
-                             or not self._expected <= self._kinds_at(stamp, slot)):
+            if not (final or self._is_over(stamp, later_frame=len(ready) > 1)):
                 break
             for older in [s for s in self._slots if s < stamp]:
                 self._discard(older)
             out.append(self._emit(stamp, self._slots.pop(stamp)))
         return out
+
+    def _is_over(self, stamp: int, *, later_frame: bool) -> bool:
+        """Whether nothing more can come for the complete frame at ``stamp``."""
+        if not self.eager or self._expected is None:
+            # No model of what a frame holds (lazy mode, or the first frame): wait for time to move on.
+            return self._horizon is not None and self._horizon > stamp
+        if later_frame:
+            return True  # a newer frame is complete: whatever this one still lacks is overdue
+        missing = self._expected - self._kinds_at(stamp, self._slots[stamp])
+        # Each topic arrives in order: one that has moved past this stamp has nothing left for it.
+        return all(self._last.get(kind, stamp) > stamp for kind in missing)
 
     def _emit(self, stamp: int, slot: _Slot) -> Frame:
         kinds = self._kinds_at(stamp, slot)

@@ -368,3 +368,44 @@ def test_unset_header_stamp_falls_back_to_log_time(tmp_path):
                 writer.write("action", cv.action_msg(value, stamp_ns=0), stamp)
     frames = list(read_frames(tmp_path / "bag"))
     assert [(f.action, f.episode) for f in frames] == [(e["action"], 0) for e in expected]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_jittered_live_stream_never_mispairs(seed):
+    """Each topic arrives in order but late by a random delay (up to 1.5 periods), so topics
+    interleave across frames. Whatever gets through must be right: frames in time order with
+    their own images, pairs only between true neighbours with the true action and motion."""
+    events, expected = episode_plan([8, 6, 7], scenes=["a", "a", "b"], seed=seed)
+    truth = {e["stamp"]: e for e in expected}
+    rng = np.random.default_rng(seed)
+    arrival, last = [], {}
+    for i, (kind, stamp, value) in enumerate(events):
+        t = max(stamp + rng.uniform(0, 1.5 * P), last.get(kind, -1.0))  # a topic is FIFO
+        last[kind] = t
+        arrival.append((t, i))
+    sync, frames, rejected = FrameSync(), [], 0
+    for _, i in sorted(arrival):
+        kind, stamp, value = events[i]
+        try:
+            frames += getattr(sync, f"add_{kind}")(stamp, value)
+        except MessageError:
+            rejected += 1
+    frames += sync.flush()
+    assert rejected == sync.stats.rejected
+    stamps = [f.stamp for f in frames]
+    assert stamps == sorted(set(stamps))
+    for f in frames:
+        t = truth[f.stamp]
+        assert f.rgb[0, 0, 0] == t["index"] and f.depth[0, 0] == 1.0 + t["index"]
+        assert f.scene in (t["scene"], None)
+    pairs = list(iter_pairs(frames))
+    for p in pairs:
+        prev, curr = truth[p.prev.stamp], truth[p.curr.stamp]
+        assert curr["index"] == prev["index"] + 1 and curr["episode"] == prev["episode"]
+        assert p.action == curr["action"] and p.curr.scene == curr["scene"]
+        if p.target is not None:
+            np.testing.assert_allclose(p.target, relative(prev["pose"], curr["pose"]), atol=1e-12)
+    # Topics arrive in order, so a frame waits for what is still in flight: nothing is lost,
+    # and a pose that comes after a newer frame completed only costs that pair its target.
+    assert len(pairs) == 18
+    assert sum(p.target is None for p in pairs) <= sync.stats.late
