@@ -406,6 +406,6 @@ def test_jittered_live_stream_never_mispairs(seed):
         if p.target is not None:
             np.testing.assert_allclose(p.target, relative(prev["pose"], curr["pose"]), atol=1e-12)
     # Topics arrive in order, so a frame waits for what is still in flight: nothing is lost,
-    # and a pose that comes after a newer frame completed only costs that pair its target.
+    # and a pose that comes after a newer frame completed only costs its frame's pairs their target.
     assert len(pairs) == 18
-    assert sum(p.target is None for p in pairs) <= sync.stats.late
+    assert sum(p.target is None for p in pairs) <= 2 * sync.stats.late  # a frame sits in two pairs
