@@ -72,6 +72,8 @@ class LearnerNode(Node):
         self.create_timer(p.diagnostics_period, self.publish_diagnostics)
 
         self._jobs: queue.Queue = queue.Queue()
+        self._pending = 0                    # apartments queued or being learned
+        self._pending_lock = threading.Lock()
         self._busy = threading.Event()
         self._stop = threading.Event()
         self._worker = threading.Thread(target=self._run_worker, name="learner-worker", daemon=True)
@@ -80,11 +82,11 @@ class LearnerNode(Node):
             self.pub_update.publish(String(data=json.dumps(last)))  # latched: a restarted VO node gets it
         for apt in self.store.apartments():
             if apt.closed and apt.trained is None:
-                self._jobs.put(apt)
+                self._enqueue(apt)
         self.health.set("model_version", self.lifelong.version)
         self._worker.start()
         log.info(f"learning with {p.strategy} into {p.state_dir}; model version {self.lifelong.version}, "
-                 f"{self._jobs.qsize()} apartments to learn")
+                 f"{self._pending} apartments to learn")
 
     # -- input ---------------------------------------------------------------------------------
     def _frames(self, frames) -> None:
@@ -106,16 +108,23 @@ class LearnerNode(Node):
         self.health.count("scene_changes")
         finished = self.store.close()
         if finished is not None:
-            if self._busy.is_set() or not self._jobs.empty():
+            waiting = self._enqueue(finished)
+            if waiting > 1:
                 self.health.count(h.SCENE_DURING_TRAINING)
                 self.get_logger().warning(f"scene change to {scene!r} while learning: apartment {finished.scene} "
-                                          f"queued ({self._jobs.qsize() + 1} waiting)")
-            self._jobs.put(finished)
+                                          f"queued ({waiting - 1} ahead of it)")
         if scene:
             self.store.begin(scene)
         self.health.set("scene", scene)
 
     # -- learning (worker thread) -------------------------------------------------------------
+    def _enqueue(self, apt: Apartment) -> int:
+        """Queue an apartment to learn; returns how many are queued or learning, it included."""
+        with self._pending_lock:
+            self._pending += 1
+            self._jobs.put(apt)
+            return self._pending
+
     def _run_worker(self):
         while not self._stop.is_set():
             try:
@@ -130,6 +139,8 @@ class LearnerNode(Node):
                 self.get_logger().error(f"learning apartment {apt.scene} failed: {err!r}")
             finally:
                 self._busy.clear()
+                with self._pending_lock:
+                    self._pending -= 1
 
     def _learn(self, apt: Apartment):
         t0 = time.perf_counter()
@@ -148,7 +159,7 @@ class LearnerNode(Node):
     # -- diagnostics ---------------------------------------------------------------------------
     def publish_diagnostics(self):
         self.health.set("training", self._busy.is_set())
-        self.health.set("queued_experiences", self._jobs.qsize())
+        self.health.set("queued_experiences", self._pending)
         self.health.set("current_apartment", self.store.current.scene if self.store.current else "")
         self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))
 

@@ -101,7 +101,7 @@ class Lifelong:
             part = {"train": set(episodes), "val": set(episodes), "test": set()}
         make = lambda name: PairStore.from_pairs([q for q in pairs if q.episode in part[name]],  # noqa: E731
                                                  width=self.width, height=self.height)
-        return {name: make(name) for name in ("train", "val", "test")}
+        return {**{name: make(name) for name in ("train", "val", "test")}, "total": len(pairs)}
 
     def _losses(self) -> dict[str, float]:
         if not self.tests:
@@ -131,7 +131,7 @@ class Lifelong:
         path = self.learner.export_checkpoint(self.root / "checkpoints" / f"model_v{version:03d}.pt",
                                               {"scene": apt.scene})
         metrics = {
-            "pairs": {k: len(v) for k, v in stores.items()},
+            "pairs": {**{k: len(stores[k]) for k in ("train", "val", "test")}, "total": stores["total"]},
             "epochs": result.epochs, "best_epoch": result.best_epoch, "best_val": result.best_val,
             "train_seconds": result.seconds, "samples_seen": result.samples_seen,
             "val_mae": result.val_mae, "val_rmse": result.val_rmse,

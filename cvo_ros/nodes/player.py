@@ -205,7 +205,8 @@ def run_player(args, *, ros_args=None) -> int:
         rclpy.try_shutdown()
     total = sum(b.total for b in report.bags)
     print(f"player: sent {total} messages from {len(report.bags)} bag(s)", flush=True)
-    for line in report.lines()[:2]:
+    print(report.lines()[0], flush=True)
+    for line in report.lines()[1:-len(report.bags) or None]:
         print(line, flush=True)
     return 0
 

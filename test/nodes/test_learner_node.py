@@ -1,0 +1,136 @@
+"""The learner node: a scene change leads to a model update the VO node switches to without
+losing a pair; kill -9 and a restart lose no stored sample."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import torch
+
+from graph_tools import REPO, Listener, node_command, play, spawn, stop, tiny_checkpoint, write_bag
+
+torch.set_num_threads(1)
+
+LEARN = {"epochs": 2, "batch_size": 8, "patience": 2, "diagnostics_period": 0.3}
+
+
+def offline(bag, checkpoint):
+    from cvo_ros.bagio import iter_pairs, read_frames
+    from cvo_ros.model import Estimator
+
+    est = Estimator.from_checkpoint(checkpoint, threads=1)
+    return {p.stamp: est.estimate(p.prev, p.curr, p.action) for p in iter_pairs(read_frames(bag))}
+
+
+def test_scene_change_updates_the_model_and_the_vo_node_switches_without_losing_a_pair(tmp_path, ros_env):
+    bags = [write_bag(tmp_path / name, scene=name, episodes=(5, 4, 4, 3), seed=i, t0=(i + 1) * 10**9)
+            for i, name in enumerate(["apt_a", "apt_b", "apt_c"])]
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    listener = Listener()
+    learner = spawn(node_command("cvo_ros.nodes.learner_node", {"checkpoint": ckpt, "state_dir": tmp_path / "state",
+                                                               **LEARN}), ros_env, tmp_path / "learner.log")
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3}), ros_env,
+               tmp_path / "vo.log")
+    procs = [learner, vo]
+    try:
+        listener.wait(lambda: {"vo_node", "learner_node"} <= set(listener.diagnostics), 60, "the nodes", procs)
+        play(bags[:2], ros_env, tmp_path / "play1.log", wait_nodes=["vo_node", "learner_node"])
+        # apt_b's scene change closed apt_a: version 1 is learned, announced and loaded.
+        listener.wait(lambda: listener.diagnostics["vo_node"].get("model_version") == "1", 60, "VO on version 1", procs)
+        play(bags[2:], ros_env, tmp_path / "play2.log", wait_nodes=["vo_node", "learner_node"])
+        listener.scene_pub.publish(__import__("std_msgs.msg", fromlist=["String"]).String(data=""))  # end of stream
+        listener.wait(lambda: listener.diagnostics["vo_node"].get("model_version") == "3", 90, "VO on version 3", procs)
+        listener.wait(lambda: listener.diagnostics["vo_node"].get("estimates") == str(len(listener.displacements))
+                      and len(listener.displacements) >= 3 * 12, 10, "every estimate", procs)
+        updates = sorted(listener.updates, key=lambda u: u["version"])
+        assert [u["version"] for u in updates][-1] == 3 and updates[-1]["scene"] == "apt_c"
+        first = [u for u in updates if u["version"] == 1][0]
+        assert first["scene"] == "apt_a" and first["strategy"] == "naive"
+        pairs = first["metrics"]["pairs"]
+        assert pairs["total"] == pairs["train"] + pairs["val"] + pairs["test"] == 12 and pairs["test"] > 0
+        assert "apt_a" in first["metrics"]["test_loss_after"]
+        third = updates[-1]["metrics"]
+        assert set(third["forgetting"]) == {"apt_a", "apt_b"}   # measured on the earlier apartments
+    finally:
+        rcs = [stop(p) for p in procs]
+        listener.close()
+    assert rcs == [0, 0], (tmp_path / "learner.log").read_text() + (tmp_path / "vo.log").read_text()
+
+    # Every pair got exactly one estimate, computed wholly by one model: the one in force, which only
+    # moves forward (v0 until the switch, then v1, ...), never a half-loaded mix.
+    models = {v: tmp_path / "model.pt" if v == 0 else tmp_path / "state" / "checkpoints" / f"model_v{v:03d}.pt"
+              for v in range(3)}
+    got = listener.displacements
+    stamps = [s for s, _, _ in got]
+    assert len(stamps) == len(set(stamps)) == 36
+    expected = {v: {} for v in models}
+    for bag in bags:
+        for v, path in models.items():
+            expected[v].update(offline(bag, path))
+    assert set(stamps) == set(expected[0])
+    versions = []
+    for stamp, d, _ in got:
+        match = [v for v in models if np.allclose(expected[v][stamp], d, atol=1e-5)]
+        assert match, f"the estimate at {stamp} matches no model"
+        versions.append(max(match))
+    assert versions == sorted(versions) and versions[-1] >= 1, versions
+    assert versions[0] == 0
+
+
+def test_kill9_and_restart_lose_no_sample(tmp_path, ros_env):
+    from cvo_ros.bagio import iter_pairs, read_frames
+    from cvo_ros.nodes.samples import SampleStore
+
+    bag_a = write_bag(tmp_path / "apt_a", scene="apt_a", episodes=(8, 8, 8), seed=3)
+    bag_b = write_bag(tmp_path / "apt_b", scene="apt_b", episodes=(3,), seed=4, t0=10**11)
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    state = tmp_path / "state"
+    params = {"checkpoint": ckpt, "state_dir": state, **LEARN}
+    listener = Listener()
+    learner = spawn(node_command("cvo_ros.nodes.learner_node", params), ros_env, tmp_path / "learner1.log")
+    player = None
+    try:
+        listener.wait(lambda: "learner_node" in listener.diagnostics, 60, "the learner", [learner])
+        player = subprocess.Popen([sys.executable, "-m", "cvo_ros.nodes.player", str(bag_a), "--wait-nodes",
+                                   "learner_node"], env=ros_env, cwd=REPO, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+        listener.wait(lambda: int(listener.diagnostics["learner_node"].get("frames_stored", 0)) >= 6, 60,
+                      "frames stored", [learner])
+        learner.send_signal(signal.SIGKILL)  # mid-stream, while frames are being written
+        learner.wait(10)
+        reported = int(listener.diagnostics["learner_node"]["frames_stored"])
+        player.wait(60)
+    finally:
+        if player is not None and player.poll() is None:
+            player.kill()
+        stop(learner)
+    store = SampleStore(state)
+    frames = store.current.frames()          # every file whole and readable
+    assert store.current.scene == "apt_a" and len(frames) >= reported
+    stamps = [f.stamp for f in frames]
+    all_frames = list(read_frames(bag_a, require_pose=True))
+    assert stamps == [f.stamp for f in all_frames[:len(frames)]]  # a prefix of the stream, none lost or doubled
+    kept = len(frames)
+
+    # Restarted, the learner resumes apt_a; apt_b's scene change makes it an experience of every stored frame.
+    learner = spawn(node_command("cvo_ros.nodes.learner_node", params), ros_env, tmp_path / "learner2.log")
+    try:
+        listener.wait(lambda: listener.diagnostics.get("learner_node", {}).get("current_apartment") == "apt_a"
+                      and listener.diagnostics["learner_node"].get("frames_stored") is None, 60,
+                      "the restarted learner", [learner])
+        play([bag_b], ros_env, tmp_path / "play.log", wait_nodes=["learner_node"])
+        listener.wait(lambda: any(u["version"] == 1 for u in listener.updates), 60, "the update", [learner])
+    finally:
+        rc = stop(learner)
+        listener.close()
+    assert rc == 0
+    apt = [a for a in SampleStore(state).apartments() if a.scene == "apt_a"][0]
+    assert len(apt) == kept and apt.closed
+    pairs = [p for p in iter_pairs(apt.frames()) if p.target is not None]
+    info = apt.trained
+    assert info["version"] == 1 and info["metrics"]["pairs"]["total"] == len(pairs)
+    assert len(pairs) == len(list(iter_pairs(all_frames[:kept])))
