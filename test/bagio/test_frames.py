@@ -409,3 +409,14 @@ def test_jittered_live_stream_never_mispairs(seed):
     # and a pose that comes after a newer frame completed only costs its frame's pairs their target.
     assert len(pairs) == 18
     assert sum(p.target is None for p in pairs) <= 2 * sync.stats.late  # a frame sits in two pairs
+
+
+def test_summary_of_a_bag_without_frames(tmp_path):
+    with BagWriter(tmp_path / "bag", storage="sqlite3") as writer:
+        writer.write("cvo/model_updated", cv.string_msg('{"version": 1}'), 5)
+        writer.write("odom", cv.odometry_msg([0, 0, 0], stamp_ns=9), 9)
+    s = summary(tmp_path / "bag")
+    assert (s.frames, s.pairs, s.episodes, s.scenes, s.messages, s.duration_ns) == (0, 0, 0, (), 2, 4)
+    assert set(s.topics) == {"cvo/model_updated", "odom"} and s.topics["odom"].typename == "nav_msgs/msg/Odometry"
+    text = "\n".join(s.lines())
+    assert "frames 0, pairs 0" in text and "nav_msgs/msg/Odometry" in text
