@@ -9,6 +9,7 @@ noise) keep the layout fixed when, e.g., ``--no-noise`` changes the walk.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -82,11 +83,11 @@ def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
     bag = Path(job.out) / job.apartment_id
     if bag.exists():
         shutil.rmtree(bag)
+    bank = sn.NoiseBank(sensor_rng)
     with Renderer(to_mjcf(apt, width=job.width, height=job.height), width=job.width, height=job.height) as renderer:
         rec = record_bag(
             bag, scene_id=job.apartment_id, episodes=episodes, render=renderer.render, intrinsics=intr,
-            rgb_noise=(lambda im: sn.rgb_noise(im, sensor_rng)) if job.noise else None,
-            depth_noise=(lambda d: sn.depth_noise(d, sensor_rng)) if job.noise else None,
+            rgb_noise=bank.rgb if job.noise else None, depth_noise=bank.depth if job.noise else None,
             compressed=job.compressed, jpeg_quality=job.jpeg_quality, on_frame=progress,
         )
     split = ds.split_episodes(rec.pairs_per_episode, np.random.default_rng([int(job.seed), int(job.index), 7]))
@@ -96,6 +97,9 @@ def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
 
 
 def _worker(job: ApartmentJob) -> ApartmentResult:
+    # One process per core already: Mesa's llvmpipe rasteriser threads would only contend
+    # (set before the worker's first OpenGL context; a caller's own setting wins).
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     return simulate_apartment(job)
 
 

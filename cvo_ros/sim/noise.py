@@ -6,6 +6,9 @@ reads a neighbour jittered by N(0, 0.25 px); depth is turned into disparity ``35
 perturbed by N(0, 0.027778) and quantised to 1/8 disparity units, which gives the error's
 growth with the square of the distance; near depth discontinuities pixels drop out (NaN) with
 probability ``hole_probability``. Depth is finally clipped to 0.1 .. 10 m.
+
+``rgb_noise`` / ``depth_noise`` draw fresh samples; ``NoiseBank`` applies the same models from
+pre-drawn samples, fast enough for the generator.
 """
 
 from __future__ import annotations
@@ -49,32 +52,87 @@ def depth_edges(depth: np.ndarray, *, jump: float = EDGE_JUMP) -> np.ndarray:
     return edge
 
 
-def _jitter(rng: np.random.Generator, shape: tuple[int, int], axis: int) -> np.ndarray:
-    """Pixel indices along ``axis`` moved by round(N(0, JITTER_SIGMA)), ``intp (H, W)``.
-
-    At sigma 0.25 px the rounded offset is -1, 0 or +1 (|N| > 1.5 px has probability ~1e-9),
-    so it is drawn as a three-way choice: cheaper than normals.
-    """
-    n = shape[axis]
-    u = rng.random(shape, dtype=np.float32)
-    base = np.arange(n)[:, None] if axis == 0 else np.arange(n)[None, :]
-    step = (u > 1.0 - _SHIFT_P / 2).astype(np.intp) - (u < _SHIFT_P / 2).astype(np.intp)
-    return np.clip(base + step, 0, n - 1)
-
-
-# P(|N(0, 0.25)| > 0.5): the chance that a pixel reads a neighbour along one axis.
+# P(|N(0, 0.25)| > 0.5): the chance that a pixel reads a neighbour along one axis. At sigma
+# 0.25 px the rounded offset is -1, 0 or +1 (|N| > 1.5 px has probability ~1e-9), so it is
+# drawn as a three-way choice: cheaper than normals.
 _SHIFT_P = 0.0455
+
+
+def _shifts(u: np.ndarray) -> np.ndarray:
+    """Uniform [0, 1) samples -> pixel offsets -1 / 0 / +1 of the rounded jitter."""
+    return (u > 1.0 - _SHIFT_P / 2).astype(np.int8) - (u < _SHIFT_P / 2).astype(np.int8)
+
+
+def _apply_depth_noise(depth, shift_i, shift_j, disparity_noise, uniform, hole_probability) -> np.ndarray:
+    h, w = depth.shape
+    ii = np.clip(np.arange(h)[:, None] + shift_i, 0, h - 1)
+    jj = np.clip(np.arange(w)[None, :] + shift_j, 0, w - 1)
+    d = depth[ii, jj]
+    disparity = np.float32(DISPARITY_BASE) / np.maximum(d, np.float32(1e-3))
+    disparity += disparity_noise
+    disparity = np.maximum(np.rint(disparity * np.float32(DISPARITY_STEPS)), 1.0) / np.float32(DISPARITY_STEPS)
+    out = np.float32(DISPARITY_BASE) / disparity
+    out[np.isnan(d)] = np.nan
+    out[depth_edges(depth) & (uniform < hole_probability)] = np.nan
+    return clip_depth(out)
 
 
 def depth_noise(depth: np.ndarray, rng: np.random.Generator, *, hole_probability: float = HOLE_PROBABILITY) -> np.ndarray:
     """``float32 (H, W)`` metres: jitter, disparity noise and quantisation, holes at edges, clipping."""
-    h, w = depth.shape
-    d = depth[_jitter(rng, (h, w), 0), _jitter(rng, (h, w), 1)]
-    disparity = np.float32(DISPARITY_BASE) / np.maximum(d, np.float32(1e-3))
-    disparity += rng.standard_normal((h, w), dtype=np.float32) * np.float32(DISPARITY_SIGMA)
-    disparity = np.maximum(np.rint(disparity * np.float32(DISPARITY_STEPS)), 1.0) / np.float32(DISPARITY_STEPS)
-    out = np.float32(DISPARITY_BASE) / disparity
-    out[np.isnan(d)] = np.nan
-    holes = depth_edges(depth) & (rng.random((h, w), dtype=np.float32) < hole_probability)
-    out[holes] = np.nan
-    return clip_depth(out)
+    shape = depth.shape
+    return _apply_depth_noise(
+        depth, _shifts(rng.random(shape, dtype=np.float32)), _shifts(rng.random(shape, dtype=np.float32)),
+        rng.standard_normal(shape, dtype=np.float32) * np.float32(DISPARITY_SIGMA),
+        rng.random(shape, dtype=np.float32), hole_probability)
+
+
+class NoiseBank:
+    """The same noise models, read from pre-drawn samples through random windows.
+
+    Drawing fresh Gaussians for every pixel costs a few milliseconds per 341 x 192 frame, as
+    much as rendering it; a window at a random offset into a bank of at least 2^20 samples
+    costs a fraction of a millisecond. Each pixel's noise across frames is still a sequence of
+    independent-looking draws (the offsets are random); what is given up is independence
+    between the windows of one bank, which no learner can exploit without knowing the offsets.
+    """
+
+    def __init__(self, rng: np.random.Generator, *, size: int = 1 << 20, rgb_intensity: float = RGB_INTENSITY,
+                 hole_probability: float = HOLE_PROBABILITY):
+        self.rng = rng
+        self.size = int(size)
+        self.rgb_intensity = rgb_intensity
+        self.hole_probability = hole_probability
+        self._banks: dict[str, np.ndarray] = {}
+
+    def _bank(self, name: str, n: int) -> np.ndarray:
+        bank = self._banks.get(name)
+        if bank is None or len(bank) < 2 * n:
+            size = max(self.size, 4 * n)
+            if name == "rgb":
+                bank = np.rint(self.rng.standard_normal(size, dtype=np.float32) * (self.rgb_intensity * 255.0))
+                bank = bank.astype(np.int16)
+            elif name == "disparity":
+                bank = self.rng.standard_normal(size, dtype=np.float32) * np.float32(DISPARITY_SIGMA)
+            elif name == "shift":
+                bank = _shifts(self.rng.random(size, dtype=np.float32))
+            else:
+                bank = self.rng.random(size, dtype=np.float32)
+            self._banks[name] = bank
+        return bank
+
+    def _window(self, name: str, shape) -> np.ndarray:
+        n = int(np.prod(shape))
+        bank = self._bank(name, n)
+        start = int(self.rng.integers(0, len(bank) - n + 1))
+        return bank[start:start + n].reshape(shape)
+
+    def rgb(self, rgb: np.ndarray) -> np.ndarray:
+        """``uint8 (H, W, 3)`` with Gaussian noise of std ``rgb_intensity`` of full scale."""
+        return np.clip(rgb + self._window("rgb", rgb.shape), 0, 255).astype(np.uint8)
+
+    def depth(self, depth: np.ndarray) -> np.ndarray:
+        """``float32 (H, W)`` metres with the Redwood-like noise of :func:`depth_noise`."""
+        shape = depth.shape
+        return _apply_depth_noise(depth, self._window("shift", shape), self._window("shift", shape),
+                                  self._window("disparity", shape), self._window("uniform", shape),
+                                  self.hole_probability)

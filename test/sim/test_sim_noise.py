@@ -53,3 +53,28 @@ def test_noise_is_deterministic_by_generator():
     b = noise.depth_noise(depth, np.random.default_rng(5))
     c = noise.depth_noise(depth, np.random.default_rng(6))
     assert np.array_equal(a, b, equal_nan=True) and not np.array_equal(a, c, equal_nan=True)
+
+
+def test_noise_bank_applies_the_same_models():
+    bank = noise.NoiseBank(np.random.default_rng(7), size=1 << 16)
+    rgb = np.full((60, 80, 3), 128, dtype=np.uint8)
+    frames = [bank.rgb(rgb).astype(float) - 128 for _ in range(3)]
+    for err in frames:
+        assert abs(err.mean()) < 1.0 and abs(err.std() / (0.1 * 255) - 1.0) < 0.05
+    assert not np.array_equal(frames[0], frames[1])  # a new window every frame
+    stds = []
+    for d in (1.0, 2.0, 4.0):
+        ramp = np.linspace(d, d * 1.05, 100, dtype=np.float32)[None, :].repeat(80, axis=0)
+        err = bank.depth(ramp) - ramp
+        assert abs(err.mean()) < 0.002 * d * d
+        stds.append(err.std())
+    assert 2.5 < stds[1] / stds[0] < 5.5 and 2.5 < stds[2] / stds[1] < 5.5
+    step = np.full((40, 60), 2.0, dtype=np.float32)
+    step[:, 30:] = 5.0
+    holes = np.isnan(bank.depth(step))
+    assert holes[:, 29:31].mean() > 0.2 and not holes[:, :27].any()
+    # Bigger images than the bank grow it; same seed, same noise.
+    big = np.zeros((300, 300, 3), dtype=np.uint8)
+    a = noise.NoiseBank(np.random.default_rng(1), size=1000).rgb(big)
+    b = noise.NoiseBank(np.random.default_rng(1), size=1000).rgb(big)
+    assert np.array_equal(a, b) and a.std() > 5

@@ -1,0 +1,85 @@
+"""Simulator throughput at 341 x 192: frames per second with 1 and 2 workers, and where time goes.
+
+Prints render-only milliseconds per frame (one large apartment), then full generation
+(walk, render, noise, encode, mcap+zstd write) with 1 and 2 worker processes, with the
+per-stage milliseconds per frame. Timings on a shared machine are noisy: compare ratios
+measured within one run.
+
+    .venv/bin/python bench/sim_throughput.py [--apartments 4] [--frames 150] [--width 341 --height 192]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def render_only(width: int, height: int, frames: int) -> tuple[float, int, int]:
+    """Milliseconds per frame rendering the largest of a few apartments, its room and box counts."""
+    import numpy as np
+
+    from cvo_ros.sim.generate import build_apartment
+    from cvo_ros.sim.planner import OccupancyGrid
+    from cvo_ros.sim.render import Renderer
+    from cvo_ros.sim.scenes import to_mjcf
+
+    apt = max((build_apartment(99, i) for i in range(6)), key=lambda a: len(a.boxes))
+    grid = OccupancyGrid.build(apt.footprints, apt.size)
+    cells = np.argwhere(grid.largest_component())
+    rng = np.random.default_rng(0)
+    poses = [(*grid.centre(cells[rng.integers(len(cells))]), rng.uniform(-np.pi, np.pi)) for _ in range(frames)]
+    with Renderer(to_mjcf(apt, width=width, height=height), width=width, height=height) as r:
+        r.render(poses[0])
+        t0 = time.perf_counter()
+        for p in poses:
+            r.render(p)
+        ms = 1e3 * (time.perf_counter() - t0) / frames
+    return ms, len(apt.rooms), len(apt.boxes)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--apartments", type=int, default=4)
+    parser.add_argument("--frames", type=int, default=150, help="frames per apartment")
+    parser.add_argument("--width", type=int, default=341)
+    parser.add_argument("--height", type=int, default=192)
+    parser.add_argument("--compressed", action="store_true")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+    from cvo_ros.sim import generate_dataset
+    from cvo_ros.sim.record import Timings
+
+    ms, rooms, boxes = render_only(args.width, args.height, 200)
+    print(f"render only: {ms:.2f} ms/frame ({rooms} rooms, {boxes} boxes, {args.width}x{args.height})")
+    results = {}
+    for workers in (1, 2):
+        out = Path(tempfile.mkdtemp(prefix="cvo_sim_bench_"))
+        try:
+            timings = Timings()
+            t0 = time.perf_counter()
+            generate_dataset(out, apartments=args.apartments, frames_per_apartment=args.frames, seed=123,
+                             width=args.width, height=args.height, workers=workers, compressed=args.compressed,
+                             progress=False, timings=timings)
+            seconds = time.perf_counter() - t0
+            size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
+        finally:
+            shutil.rmtree(out, ignore_errors=True)
+        frames = args.apartments * args.frames
+        results[workers] = frames / seconds
+        stages = ", ".join(f"{k} {v:.2f}" for k, v in timings.per_frame_ms().items())
+        print(f"workers {workers}: {frames} frames in {seconds:.1f} s = {frames / seconds:.0f} frames/s "
+              f"({size / frames / 1e3:.0f} kB/frame on disk; ms/frame per worker: {stages})")
+    print(f"speed-up with 2 workers: {results[2] / results[1]:.2f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
