@@ -94,6 +94,7 @@ class LearnerNode(Node):
             if self.store.current is None:
                 self.health.count("frames_without_scene")
                 continue
+            t0 = time.perf_counter()
             try:
                 self.store.append(frame)
             except OSError as err:
@@ -101,6 +102,7 @@ class LearnerNode(Node):
                 self.get_logger().error(f"cannot store the frame at stamp {frame.stamp}: {err}")
                 continue
             self.health.count("frames_stored")
+            self.health.latency(time.perf_counter() - t0)  # the learner's latency: a durable write
 
     def on_scene(self, msg):
         scene = str(msg.data)
