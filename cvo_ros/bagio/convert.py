@@ -29,6 +29,8 @@ IMAGE_ENCODINGS = {
     "32FC1": (1, np.float32),
     "16UC1": (1, np.uint16),
 }
+# Read as well (cameras such as the Azure Kinect publish bgra8): colour drops alpha, mono16 is 16UC1.
+READ_ENCODINGS = {**IMAGE_ENCODINGS, "rgba8": (4, np.uint8), "bgra8": (4, np.uint8), "mono16": (1, np.uint16)}
 
 # image_transport's compressedDepth ConfigHeader: enum compressionFormat (int32) then
 # float depthParam[2]; little-endian, 12 bytes, in front of the PNG (or RVL) payload.
@@ -127,16 +129,16 @@ def image_msg(array, *, encoding: str, stamp_ns: int, frame_id: str):
 def image_to_numpy(msg, *, topic: str | None = None) -> np.ndarray:
     """The pixels of a ``sensor_msgs/Image``.
 
-    rgb8 -> RGB ``uint8 (H, W, 3)`` (a view); bgr8 -> RGB ``uint8 (H, W, 3)`` (a contiguous
-    copy); mono8 -> ``uint8 (H, W)``; 32FC1 -> ``float32 (H, W)`` metres; 16UC1 ->
-    ``uint16 (H, W)`` millimetres. Raises MessageError for an unknown encoding or a buffer
+    rgb8 -> RGB ``uint8 (H, W, 3)`` (a view); bgr8, rgba8, bgra8 -> RGB ``uint8 (H, W, 3)``
+    (a contiguous copy, alpha dropped); mono8 -> ``uint8 (H, W)``; 32FC1 -> ``float32 (H, W)``
+    metres; 16UC1 and mono16 -> ``uint16 (H, W)`` (millimetres for depth). Raises MessageError for an unknown encoding or a buffer
     whose size does not match ``step * height``.
     """
     encoding = str(msg.encoding)
-    if encoding not in IMAGE_ENCODINGS:
-        raise MessageError(f"unknown image encoding {encoding!r} (known: {', '.join(IMAGE_ENCODINGS)})",
+    if encoding not in READ_ENCODINGS:
+        raise MessageError(f"unknown image encoding {encoding!r} (known: {', '.join(READ_ENCODINGS)})",
                            **_where(msg, topic))
-    channels, dtype = IMAGE_ENCODINGS[encoding]
+    channels, dtype = READ_ENCODINGS[encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     dtype = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
     row = width * channels * dtype.itemsize
@@ -155,6 +157,10 @@ def image_to_numpy(msg, *, topic: str | None = None) -> np.ndarray:
         pixels = pixels.astype(dtype.newbyteorder("="))
     if encoding == "bgr8":
         pixels = np.ascontiguousarray(pixels[..., ::-1])
+    elif encoding == "rgba8":
+        pixels = np.ascontiguousarray(pixels[..., :3])
+    elif encoding == "bgra8":
+        pixels = np.ascontiguousarray(pixels[..., 2::-1])
     return pixels
 
 

@@ -49,10 +49,13 @@ def to_rclpy(msg, cls):
     ("mono8", RGB[..., 0], RGB[..., 0]),
     ("32FC1", DEPTH, DEPTH),
     ("16UC1", cv.metres_to_millimetres(DEPTH), cv.metres_to_millimetres(DEPTH)),
+    ("rgba8", np.concatenate([RGB, np.full((H, W, 1), 255, np.uint8)], axis=2), RGB),
+    ("bgra8", np.concatenate([RGB[..., ::-1], np.full((H, W, 1), 7, np.uint8)], axis=2), RGB),
+    ("mono16", cv.metres_to_millimetres(DEPTH), cv.metres_to_millimetres(DEPTH)),
 ])
 @pytest.mark.parametrize("pad", [0, 3])
 def test_rclpy_images(encoding, array, expected, pad):
-    if pad and encoding in ("32FC1", "16UC1"):
+    if pad and encoding in ("32FC1", "16UC1", "mono16"):
         pad = 4  # padding stays a multiple of the element size
     msg = rclpy_image(array, encoding, pad=pad)
     out = cv.image_to_numpy(msg)
