@@ -423,15 +423,16 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
 
 
 def read_frames(bag_path, *, topics: Topics = Topics(), pair_all: bool = False, require_pose: bool = False,
-                strict: bool = True) -> Iterator[Frame]:
+                strict: bool = True, recover: bool = False) -> Iterator[Frame]:
     """The synchronised frames of a bag, in time order (see :class:`FrameSync`).
 
     Frames carry RGB ``uint8 (H, W, 3)`` and depth ``float32 (H, W)`` metres whether the bag
     holds raw or compressed images. Raw images are read-only views of the bag's buffers (no
     copy): copy one before writing into it. Topic names match with or without a leading slash.
+    ``recover`` reads what survives of a killed recording (see :class:`BagReader`).
     """
     from .reader import BagReader
 
     sync = FrameSync(require_pose=require_pose, pair_all=pair_all, eager=False, topics=topics)
-    with BagReader(bag_path) as reader:
+    with BagReader(bag_path, recover=recover) as reader:
         yield from bag_stream(reader, topics=topics, sync=sync, strict=strict)

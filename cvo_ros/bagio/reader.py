@@ -25,11 +25,18 @@ class BagReader:
     ``path`` is a bag folder (with metadata.yaml) or a single .mcap / .db3 file. Storage errors
     (a truncated or malformed file) raise BagError naming the last message read; a message that
     does not deserialise raises MessageError naming its topic and log time.
+
+    ``recover=True`` reads what survives of an mcap file whose end is missing (a recorder that
+    was killed): every complete chunk, in time order chunk by chunk; ``recovered`` then says
+    what was wrong (it is None for a sound bag).
     """
 
-    def __init__(self, path):
+    def __init__(self, path, *, recover: bool = False):
         self.path = Path(path)
+        self.recover = recover
+        self.recovered: str | None = None
         self._reader = None
+        self._salvage = None
         self._store = None
 
     def open(self) -> BagReader:
@@ -41,34 +48,38 @@ class BagReader:
             reader = Reader(self.path)
             reader.open()
         except Exception as err:  # the storage plugins raise assorted errors on corrupt files
-            raise BagError(f"{self.path}: cannot open bag (malformed or truncated?): {err}{self._diagnose()}") from err
+            salvage = self._scan()
+            if self.recover and salvage is not None and salvage.count:
+                self._salvage = salvage
+                self.recovered = f"{err}; {salvage.error or 'the file ends early'}"
+                return self
+            raise BagError(f"{self.path}: cannot open bag (malformed or truncated?): {err}"
+                           f"{self._describe(salvage)}") from err
         self._reader = reader
         return self
 
-    def _diagnose(self) -> str:
-        """Where a broken mcap file stops making sense: its last complete message, if any."""
+    def _scan(self):
+        """A forward scan of a broken single-file mcap bag (None for anything else)."""
+        from .salvage import Salvage
+
         files = [self.path] if self.path.suffix == ".mcap" else sorted(self.path.glob("*.mcap"))
         if len(files) != 1 or not files[0].is_file():
-            return ""
-        from mcap.records import Channel, Chunk, Message
-        from mcap.stream_reader import StreamReader, breakup_chunk
+            return None
+        return Salvage.scan(files[0])
 
-        channels, last, count = {}, None, 0
-        try:
-            with files[0].open("rb") as stream:
-                for record in StreamReader(stream, skip_magic=False).records:
-                    for rec in breakup_chunk(record) if isinstance(record, Chunk) else (record,):
-                        if isinstance(rec, Channel):
-                            channels[rec.id] = rec.topic
-                        elif isinstance(rec, Message):
-                            last, count = (channels.get(rec.channel_id, "?"), rec.log_time), count + 1
-        except Exception:  # the first broken record ends the scan: that is what we are looking for
-            pass
-        if last is None:
+    @staticmethod
+    def _describe(salvage) -> str:
+        """Where a broken mcap file stops making sense: its last complete message, if any."""
+        if salvage is None:
+            return ""
+        if not salvage.count:
             return "; no complete message in it"
-        return f"; {count} messages readable, the last on topic {last[0]} at stamp {last[1]}"
+        topic, stamp = salvage.last
+        return (f"; {salvage.count} messages readable, the last on topic {topic} at stamp {stamp}; "
+                f"BagReader(recover=True) reads them")
 
     def close(self) -> None:
+        self._salvage = None
         if self._reader is not None:
             reader, self._reader = self._reader, None
             reader.close()
@@ -80,24 +91,32 @@ class BagReader:
         self.close()
 
     def _require_open(self):
-        if self._reader is None:
+        if self._reader is None and self._salvage is None:
             raise BagError(f"{self.path}: bag is not open (use BagReader as a context manager)")
         return self._reader
 
     @property
     def topics(self) -> dict[str, TopicInfo]:
         """Every topic with its message type and count."""
-        return {name: TopicInfo(info.msgtype or "", int(info.msgcount))
-                for name, info in self._require_open().topics.items()}
+        reader = self._require_open()
+        if reader is None:
+            return {name: TopicInfo(t.typename, t.count) for name, t in self._salvage.topics.items()}
+        return {name: TopicInfo(info.msgtype or "", int(info.msgcount)) for name, info in reader.topics.items()}
 
     @property
     def start_ns(self) -> int:
-        return int(self._require_open().start_time) if self.message_count else 0
+        if not self.message_count:
+            return 0
+        reader = self._require_open()
+        return self._salvage.start_ns if reader is None else int(reader.start_time)
 
     @property
     def end_ns(self) -> int:
         """The log time of the last message (rosbags' end_time is one past it)."""
-        return max(int(self._require_open().end_time) - 1, self.start_ns) if self.message_count else 0
+        if not self.message_count:
+            return 0
+        reader = self._require_open()
+        return self._salvage.end_ns if reader is None else max(int(reader.end_time) - 1, self.start_ns)
 
     @property
     def duration_ns(self) -> int:
@@ -105,11 +124,12 @@ class BagReader:
 
     @property
     def message_count(self) -> int:
-        return int(self._require_open().message_count)
+        reader = self._require_open()
+        return self._salvage.count if reader is None else int(reader.message_count)
 
     def find(self, name: str) -> str | None:
         """The bag's spelling of topic ``name`` (with or without a leading slash), or None."""
-        for topic in self._require_open().topics:
+        for topic in self.topics:
             if _normalise(topic) == _normalise(name):
                 return topic
         return None
@@ -125,6 +145,9 @@ class BagReader:
 
     def raw_messages(self, topics: Iterable[str] | None = None) -> Iterator[tuple[str, str, int, bytes]]:
         """``(topic, typename, log_time_ns, cdr_bytes)`` in log-time order."""
+        if self._require_open() is None:
+            yield from self._salvage.messages(None if topics is None else {self.find(t) for t in topics} - {None})
+            return
         conns = self._connections(topics)
         if conns is None:
             return
@@ -153,9 +176,9 @@ class BagReader:
         if typename not in self._store.types:
             from rosbags.typesys import get_types_from_idl, get_types_from_msg
 
-            info = self._require_open().topics[topic]
+            reader = self._require_open()
             try:
-                text = info.msgdef.data
+                text = self._salvage.topics[topic].msgdef if reader is None else reader.topics[topic].msgdef.data
                 types = get_types_from_idl(text) if text.startswith("=" * 80 + "\nIDL: ") else \
                     get_types_from_msg(text, typename)
                 self._store.register(types)

@@ -30,6 +30,7 @@ class BagSummary:
     collisions: int = 0
     dropped: int = 0
     rejected: int = 0
+    recovered: str | None = None
 
     @property
     def duration_s(self) -> float:
@@ -45,6 +46,8 @@ class BagSummary:
         if self.actions:
             out.append("  pairs per action: " + ", ".join(f"{k} {v}" for k, v in sorted(self.actions.items()))
                        + f"; collisions {self.collisions}")
+        if self.recovered:
+            out.append(f"  recovered from a broken bag: {self.recovered}")
         if self.dropped or self.rejected:
             out.append(f"  dropped incomplete frames {self.dropped}, rejected messages {self.rejected}")
         width = max((len(t) for t in self.topics), default=0)
@@ -52,13 +55,16 @@ class BagSummary:
         return out
 
 
-def summary(bag_path, *, topics: Topics = Topics(), pair_all: bool = False) -> BagSummary:
-    """Describe a bag. Images are not decoded, so this is quick even on large bags."""
+def summary(bag_path, *, topics: Topics = Topics(), pair_all: bool = False, recover: bool = False) -> BagSummary:
+    """Describe a bag. Images are not decoded, so this is quick even on large bags.
+
+    ``recover`` describes what survives of a killed recording (``recovered`` says what was wrong).
+    """
     sync = FrameSync(pair_all=pair_all, eager=False, topics=topics)
     pairer = Pairer()
     frames = pairs = collisions = 0
     episodes, scenes, actions = set(), [], Counter()
-    with BagReader(bag_path) as reader:
+    with BagReader(bag_path, recover=recover) as reader:
         for frame in bag_stream(reader, topics=topics, sync=sync, decode=False):
             frames += 1
             episodes.add(frame.episode)
@@ -83,4 +89,5 @@ def summary(bag_path, *, topics: Topics = Topics(), pair_all: bool = False) -> B
             collisions=collisions,
             dropped=sync.stats.dropped,
             rejected=sync.stats.rejected,
+            recovered=reader.recovered,
         )

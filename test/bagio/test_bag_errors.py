@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from cvo_ros.bagio import BagReader, BagWriter, read_frames, write_frame
+from cvo_ros.bagio import BagReader, BagWriter, read_frames, summary, write_frame
 from cvo_ros.bagio import convert as cv
 from cvo_ros.errors import BagError, MessageError
 from cvo_ros.types import Action
@@ -117,3 +117,62 @@ def test_bad_image_in_bag_names_topic_and_stamp(tmp_path, corrupt, match):
     frames = list(read_frames(tmp_path / "bag", strict=False))
     assert [f.stamp for f in frames] == [P, 3 * P]
     assert frames[0].episode != frames[1].episode
+
+
+def _big_bag(path, n=60):
+    """Several 1 MiB mcap chunks of incompressible images, as a long recording has."""
+    rng = np.random.default_rng(5)
+    with BagWriter(path) as writer:
+        for i in range(n):
+            img = rng.integers(0, 256, (100, 100, 3), dtype=np.uint8)
+            writer.write("rgb/image", cv.image_msg(img, encoding="rgb8", stamp_ns=(i + 1) * P, frame_id="c"),
+                         (i + 1) * P)
+            writer.write("note", cv.string_msg(str(i)), (i + 1) * P + 1)
+    return next(path.glob("*.mcap"))
+
+
+def test_killed_recording_is_recovered_on_request(tmp_path):
+    file = _big_bag(tmp_path / "bag")
+    whole = [(t, s, bytes(d)) for t, _, s, d in BagReader(tmp_path / "bag").open().raw_messages()]
+    # A recorder that dies leaves no metadata.yaml and no mcap summary, and loses its last chunk.
+    (tmp_path / "bag" / "metadata.yaml").unlink()
+    _truncate(file, 0.8)
+    with pytest.raises(BagError, match=r"messages readable, the last on topic \S+ at stamp \d+; .*recover=True"):
+        _read_all(tmp_path / "bag")
+    with BagReader(tmp_path / "bag", recover=True) as reader:
+        assert reader.recovered is not None
+        got = [(t, s, bytes(d)) for t, _, s, d in reader.raw_messages()]
+        assert 0 < len(got) < len(whole)
+        assert got == whole[: len(got)]  # a prefix of the recording, in order, byte for byte
+        assert reader.message_count == len(got) and reader.start_ns == P and reader.end_ns == got[-1][1]
+        assert reader.topics["rgb/image"] == ("sensor_msgs/msg/Image", sum(t == "rgb/image" for t, _, _ in got))
+        notes = [m.data for _, _, m in reader.messages(["/note"])]
+        assert notes == [str(i) for i in range(len(notes))]
+
+
+def test_recover_is_harmless_on_a_sound_bag(tmp_path):
+    _big_bag(tmp_path / "bag", n=3)
+    with BagReader(tmp_path / "bag", recover=True) as reader:
+        assert reader.recovered is None and reader.message_count == 6
+
+
+def test_read_frames_of_a_killed_recording(tmp_path):
+    rng = np.random.default_rng(6)
+    depth = np.ones((60, 80), np.float32)
+    with BagWriter(tmp_path / "bag") as writer:
+        for k in range(90):  # incompressible images: three 1 MiB chunks
+            rgb = rng.integers(0, 256, (60, 80, 3), dtype=np.uint8)
+            rgb[0, 0, 0] = k
+            write_frame(writer, stamp_ns=(k + 1) * P, rgb=rgb, depth_m=depth * (k + 1), period_ns=P,
+                        action=Action.LEFT if k else None)
+    (tmp_path / "bag" / "metadata.yaml").unlink()
+    _truncate(next((tmp_path / "bag").glob("*.mcap")), 0.6)
+    with pytest.raises(BagError):
+        list(read_frames(tmp_path / "bag"))
+    frames = list(read_frames(tmp_path / "bag", recover=True))
+    assert 0 < len(frames) < 90
+    assert [f.stamp for f in frames] == [(k + 1) * P for k in range(len(frames))]
+    assert all(f.rgb[0, 0, 0] == k and f.episode == 0 and f.depth[0, 0] == k + 1 for k, f in enumerate(frames))
+    described = summary(tmp_path / "bag", recover=True)
+    assert described.frames == len(frames) and described.recovered
+    assert any("recovered from a broken bag" in line for line in described.lines())
