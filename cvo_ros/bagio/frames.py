@@ -118,6 +118,7 @@ class FrameSync:
 
     def add_camera_info(self, stamp: int, intrinsics: Intrinsics) -> list[Frame]:
         """Intrinsics in force from ``stamp`` on; one arriving late applies from the next frame."""
+        stamp = int(stamp)
         self._check_order("camera_info", stamp)
         self._accept("camera_info", stamp)
         bisect.insort(self._infos, (max(stamp, self._after_emitted()), intrinsics), key=lambda e: e[0])
@@ -125,6 +126,7 @@ class FrameSync:
 
     def add_action(self, stamp: int, action: Action) -> list[Frame]:
         """A commanded action, stamped when issued."""
+        stamp = int(stamp)
         self._check_order("action", stamp)
         if self._emitted is not None and stamp <= self._emitted:
             self._reject("action", stamp, f"action at stamp {stamp} came after frame {self._emitted} was emitted")
@@ -138,6 +140,7 @@ class FrameSync:
 
     def add_scene(self, stamp: int, scene_id: str) -> list[Frame]:
         """A scene change: ``scene_id`` is in force from ``stamp`` on (from the next frame if late)."""
+        stamp = int(stamp)
         self._check_order("scene", stamp)
         self._accept("scene", stamp)
         self._scenes.append((max(stamp, self._after_emitted()), str(scene_id)))
