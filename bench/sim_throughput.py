@@ -2,8 +2,9 @@
 
 Prints render-only milliseconds per frame (one large apartment), then full generation
 (walk, render, noise, encode, mcap+zstd write) with 1 and 2 worker processes, with the
-per-stage milliseconds per frame. Timings on a shared machine are noisy: compare ratios
-measured within one run.
+per-stage milliseconds per frame and the CPU time per frame (what the frame rate would be
+on idle cores: 1000 / CPU ms per core). Timings on a shared machine are noisy: compare
+ratios measured within one run.
 
     .venv/bin/python bench/sim_throughput.py [--apartments 4] [--frames 150] [--width 341 --height 192]
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -19,6 +21,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def _cpu_seconds() -> float:
+    """CPU seconds of this process and its finished children (the workers)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def render_only(width: int, height: int, frames: int) -> tuple[float, int, int]:
@@ -64,18 +72,21 @@ def main(argv=None) -> int:
         out = Path(tempfile.mkdtemp(prefix="cvo_sim_bench_"))
         try:
             timings = Timings()
+            cpu0 = _cpu_seconds()
             t0 = time.perf_counter()
             generate_dataset(out, apartments=args.apartments, frames_per_apartment=args.frames, seed=123,
                              width=args.width, height=args.height, workers=workers, compressed=args.compressed,
                              progress=False, timings=timings)
             seconds = time.perf_counter() - t0
+            cpu = _cpu_seconds() - cpu0
             size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
         finally:
             shutil.rmtree(out, ignore_errors=True)
         frames = args.apartments * args.frames
         results[workers] = frames / seconds
         stages = ", ".join(f"{k} {v:.2f}" for k, v in timings.per_frame_ms().items())
-        print(f"workers {workers}: {frames} frames in {seconds:.1f} s = {frames / seconds:.0f} frames/s "
+        print(f"workers {workers}: {frames} frames in {seconds:.1f} s = {frames / seconds:.0f} frames/s; "
+              f"{cpu:.1f} CPU s = {1e3 * cpu / frames:.2f} CPU ms/frame, {cpu / seconds:.2f} cores busy "
               f"({size / frames / 1e3:.0f} kB/frame on disk; ms/frame per worker: {stages})")
     print(f"speed-up with 2 workers: {results[2] / results[1]:.2f}x")
     return 0

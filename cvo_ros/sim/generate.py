@@ -150,10 +150,17 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
         else:
             # spawn: each worker gets a fresh process for its own OpenGL context.
             ctx = mp.get_context("spawn")
-            with ctx.Pool(min(workers, apartments)) as pool:
+            pool = ctx.Pool(min(workers, apartments))
+            try:
                 for job, res in zip(jobs, pool.imap(_worker, jobs)):
                     results[job.index] = res
                     bar.update(res.info.frames)
+                pool.close()  # let the workers exit on their own (and free their GL contexts)
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
     finally:
         bar.close()
     infos = [results[i].info for i in range(apartments)]
