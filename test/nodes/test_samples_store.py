@@ -1,0 +1,61 @@
+"""The learner's sample store: durable frames, resume after a crash, apartments in order."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cvo_ros.errors import DatasetError
+from cvo_ros.nodes.samples import SampleStore, depth_to_mm, mm_to_depth
+from cvo_ros.types import Action, Frame
+
+
+def frame(k, episode=0, action=Action.FORWARD):
+    rng = np.random.default_rng(k)
+    depth = rng.uniform(0.2, 9.0, (4, 6)).astype(np.float32)
+    depth[0, 0] = np.nan
+    return Frame(stamp=1000 + k, rgb=rng.integers(0, 256, (4, 6, 3), dtype=np.uint8), depth=depth,
+                 action=None if k == 0 else action, pose=np.array([k * 0.25, 0.0, 0.1 * k]),
+                 collision=bool(k % 2), scene="apt", episode=episode, index=k)
+
+
+def test_frames_round_trip_and_resume_continues_numbering(tmp_path):
+    store = SampleStore(tmp_path)
+    with pytest.raises(DatasetError, match="no apartment open"):
+        store.append(frame(0))
+    store.begin("apt")
+    for k in range(3):
+        store.append(frame(k))
+    # A crash mid-write leaves at most a hidden temporary file, never a partial sample.
+    (store.current.path / ".f_000003.npz.tmp").write_bytes(b"torn")
+    again = SampleStore(tmp_path)           # a restart
+    assert again.current is not None and again.current.scene == "apt"
+    back = again.current.frames()
+    assert [f.stamp for f in back] == [1000, 1001, 1002]
+    assert back[0].action is None and back[1].action == Action.FORWARD and back[1].collision is True
+    np.testing.assert_array_equal(back[2].rgb, frame(2).rgb)
+    np.testing.assert_allclose(back[2].depth, mm_to_depth(depth_to_mm(frame(2).depth)), equal_nan=True)
+    np.testing.assert_allclose(back[2].depth, frame(2).depth, atol=5e-4, equal_nan=True)
+    assert np.isnan(back[2].depth[0, 0])
+    # Frames after the restart start a new episode, numbered after the stored ones.
+    again.append(frame(3, episode=0))
+    assert [f.episode for f in again.current.frames()] == [0, 0, 0, 1]
+    assert len(again.current) == 4
+
+
+def test_apartments_close_in_order(tmp_path):
+    store = SampleStore(tmp_path)
+    a = store.begin("apt/a b")              # unsafe characters are replaced in the folder name
+    store.append(frame(0))
+    b = store.begin("apt_b")
+    assert a.closed and not b.closed and a.path.name == "000_apt_a_b"
+    assert [x.seq for x in store.apartments()] == [0, 1]
+    assert store.close() == b and b.closed and store.current is None
+    assert SampleStore(tmp_path).current is None
+
+
+def test_depth_mm_round_trip_marks_invalid():
+    d = np.array([[0.1, np.nan, 10.0, -1.0]], np.float32)
+    mm = depth_to_mm(d)
+    assert mm.tolist() == [[100, 0, 10000, 0]]
+    assert np.isnan(mm_to_depth(mm)[0, 1]) and mm_to_depth(mm)[0, 2] == pytest.approx(10.0)
