@@ -237,3 +237,50 @@ def test_type_outside_the_jazzy_store_is_read_from_the_bag(tmp_path):
         ((topic, stamp, msg),) = list(reader.messages(["thing"]))  # a leading slash is optional
     assert (topic, stamp, msg.count, msg.label) == ("/thing", 5, 3, "x")
     assert "my_pkg/msg/Thing" not in cv.typestore().types  # the shared store stays pristine
+
+
+@pytest.mark.parametrize("compression", ["zstd", None])
+def test_mcap_is_readable_by_the_reference_mcap_reader(tmp_path, compression):
+    """Other tools (ros2 bag's mcap plugin, Foxglove) read our files: check with the mcap library,
+    including that zstd really compresses the chunks."""
+    from mcap.reader import make_reader
+
+    with BagWriter(tmp_path / "bag", compression=compression) as writer:
+        for i in range(5):
+            writer.write("rgb/image", cv.image_msg(RGB, encoding="rgb8", stamp_ns=STAMP + i, frame_id="cam"), STAMP + i)
+        writer.write("cvo/scene_change", cv.string_msg("apt_001"), STAMP + 9)
+    with open(next((tmp_path / "bag").glob("*.mcap")), "rb") as stream:
+        reader = make_reader(stream)
+        summ = reader.get_summary()
+        assert {c.topic: summ.schemas[c.schema_id].name for c in summ.channels.values()} == {
+            "rgb/image": "sensor_msgs/msg/Image", "cvo/scene_change": "std_msgs/msg/String"}
+        assert {c.message_encoding for c in summ.channels.values()} == {"cdr"}
+        assert {ci.compression for ci in summ.chunk_indexes} == {"zstd" if compression else ""}
+        assert summ.statistics.message_count == 6
+        got = [(ch.topic, msg.log_time, bytes(msg.data)) for _, ch, msg in reader.iter_messages()]
+    with BagReader(tmp_path / "bag") as bag:
+        assert got == [(t, s, bytes(d)) for t, _, s, d in bag.raw_messages()]
+
+
+def test_sqlite3_bag_has_the_rosbag2_schema(tmp_path):
+    """rosbag2's own sqlite3 plugin reads the topics and messages tables; zstd is per message."""
+    import sqlite3
+
+    import yaml
+
+    flat = np.full((48, 64, 3), 90, np.uint8)
+    with BagWriter(tmp_path / "bag", storage="sqlite3") as writer:
+        for i in range(3):
+            writer.write("rgb/image", cv.image_msg(flat, encoding="rgb8", stamp_ns=STAMP + i, frame_id="cam"), STAMP + i)
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert (meta["version"], meta["storage_identifier"]) == (9, "sqlite3")
+    assert (meta["compression_mode"], meta["compression_format"]) == ("message", "zstd")
+    db = sqlite3.connect(next((tmp_path / "bag").glob("*.db3")))
+    try:
+        assert db.execute("SELECT name, type, serialization_format FROM topics").fetchall() == [
+            ("rgb/image", "sensor_msgs/msg/Image", "cdr")]
+        rows = db.execute("SELECT timestamp, length(data) FROM messages ORDER BY timestamp").fetchall()
+    finally:
+        db.close()
+    assert [r[0] for r in rows] == [STAMP, STAMP + 1, STAMP + 2]
+    assert all(size < flat.nbytes / 10 for _, size in rows)  # a flat image compresses to almost nothing
