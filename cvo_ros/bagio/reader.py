@@ -127,6 +127,22 @@ class BagReader:
         reader = self._require_open()
         return self._salvage.count if reader is None else int(reader.message_count)
 
+    def transient_local(self, topic: str) -> bool:
+        """Whether ``topic`` was offered transient local (latched) when it was recorded.
+
+        A player should publish such a topic transient local too: a transient-local subscriber
+        hears nothing from a volatile publisher.
+        """
+        from rosbags.interfaces import QosDurability
+
+        reader = self._require_open()
+        if reader is None:
+            return False  # a salvaged mcap keeps no QoS worth trusting
+        name = self.find(topic)
+        return any(q.durability == QosDurability.TRANSIENT_LOCAL
+                   for c in reader.connections if c.topic == name
+                   for q in getattr(c.ext, "offered_qos_profiles", ()))
+
     def find(self, name: str) -> str | None:
         """The bag's spelling of topic ``name`` (with or without a leading slash), or None."""
         for topic in self.topics:

@@ -2,13 +2,31 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 
 from ..errors import BagError, MessageError
 from .convert import typestore
+from .topics import Topics
 
 STORAGES = ("mcap", "sqlite3")
 COMPRESSIONS = ("zstd", None)
+# Latched topics of the design's ROS interface: transient local, depth 1.
+LATCHED = (Topics().camera_info, Topics().model_updated)
+
+
+def offered_qos(*, latched: bool):
+    """The QoS a recorder notes for a topic: what ``ros2 bag play`` then offers subscribers.
+
+    Reliable, keep last 10 (latched topics: transient local, keep last 1), as design.md's
+    interface table has it; a transient-local subscriber hears nothing from a volatile player.
+    """
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    infinite = QosTime(9223372036, 854775807)  # rmw's "infinite" duration, as rosbag2 writes it
+    return Qos(QosHistory.KEEP_LAST, 1 if latched else 10, QosReliability.RELIABLE,
+               QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE, infinite, infinite,
+               QosLiveliness.AUTOMATIC, infinite, False)
 
 
 class BagWriter:
@@ -17,10 +35,12 @@ class BagWriter:
     ``storage`` is "mcap" or "sqlite3"; ``compression`` "zstd" compresses mcap chunks (what
     ``ros2 bag record -s mcap --storage-preset-profile zstd_fast`` writes, readable by every
     mcap tool) and sqlite3 messages one by one (rosbag2's message compression mode). A topic's
-    connection is made on its first message, from the message's ``__msgtype__``.
+    connection is made on its first message, from the message's ``__msgtype__``, and records the
+    QoS it is offered with (:func:`offered_qos`): transient local for the ``latched`` topics.
     """
 
-    def __init__(self, path, *, storage: str = "mcap", compression: str | None = "zstd"):
+    def __init__(self, path, *, storage: str = "mcap", compression: str | None = "zstd",
+                 latched: Iterable[str] = LATCHED):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
 
         if storage not in STORAGES:
@@ -30,6 +50,7 @@ class BagWriter:
         self.path = Path(path)
         self.storage = storage
         self.compression = compression
+        self.latched = {t.lstrip("/") for t in latched}
         try:
             self._writer = Writer(self.path, version=Writer.VERSION_LATEST,
                                   storage_plugin=StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3)
@@ -78,7 +99,8 @@ class BagWriter:
             if not self._open:
                 raise BagError(f"{self.path}: bag is not open (use BagWriter as a context manager)")
             try:
-                conn = self._writer.add_connection(topic, typename, typestore=typestore())
+                qos = offered_qos(latched=topic.lstrip("/") in self.latched)
+                conn = self._writer.add_connection(topic, typename, typestore=typestore(), offered_qos_profiles=[qos])
             except (WriterError, KeyError) as err:
                 raise MessageError(f"cannot add a connection of type {typename!r}: {err}", topic=topic) from err
             self._connections[topic] = conn

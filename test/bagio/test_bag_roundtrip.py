@@ -284,3 +284,22 @@ def test_sqlite3_bag_has_the_rosbag2_schema(tmp_path):
         db.close()
     assert [r[0] for r in rows] == [STAMP, STAMP + 1, STAMP + 2]
     assert all(size < flat.nbytes / 10 for _, size in rows)  # a flat image compresses to almost nothing
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_latched_topics_are_recorded_transient_local(tmp_path, storage):
+    import yaml
+
+    with BagWriter(tmp_path / "bag", storage=storage) as writer:
+        writer.write("rgb/camera_info", cv.camera_info_msg(INTR, stamp_ns=STAMP), STAMP)
+        writer.write("/cvo/model_updated", cv.string_msg("{}"), STAMP)
+        writer.write("rgb/image", cv.image_msg(RGB, encoding="rgb8", stamp_ns=STAMP, frame_id="cam"), STAMP)
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
+           for t in meta["topics_with_message_count"]}
+    assert [(q["durability"], q["depth"], q["reliability"]) for q in qos["rgb/camera_info"]] == [
+        ("transient_local", 1, "reliable")]
+    assert [(q["durability"], q["depth"]) for q in qos["rgb/image"]] == [("volatile", 10)]
+    with BagReader(tmp_path / "bag") as reader:
+        assert reader.transient_local("rgb/camera_info") and reader.transient_local("cvo/model_updated")
+        assert not reader.transient_local("rgb/image") and not reader.transient_local("missing")
