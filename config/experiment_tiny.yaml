@@ -3,7 +3,7 @@ name: tiny
 data:
   path: data/sim_tiny            # made by the simulator (seed below) when missing
   apartments: 3
-  frames_per_apartment: 80       # 3-4 episodes per apartment: enough for train / val / test
+  frames_per_apartment: 160      # ~4 episodes per apartment: enough for train / val / test
   seed: 1
   width: 64                      # rendered at the model's resolution: nothing to resize
   height: 32

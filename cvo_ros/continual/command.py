@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no action input")
     parser.add_argument("--data", help="override the data set folder")
     parser.add_argument("--cache", help="cache folder for stores and scratch losses (default: OUT/../.cache)")
+    parser.add_argument("--suite", action="store_true",
+                        help="run the paper's whole set (every strategy, replay sizes, joint; with and without "
+                             "action unless --action / --no-action picks one) into OUT/<run>, then compare")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -28,6 +31,7 @@ def run(args) -> int:
     """Run a continual-learning experiment: results.json, PNG plots and markdown tables.
 
     cvo continual CONFIG --out DIR [--strategy NAME] [--memory N] [--action [KIND] | --no-action]
+    cvo continual CONFIG --out DIR --suite [--action [KIND] | --no-action]
     cvo continual compare DIR... [--out DIR]
 
     A run learns the configuration's apartments in sequence with one strategy (naive, ewc,
@@ -78,8 +82,16 @@ def run(args) -> int:
     if config.strategy.name in ("replay", "derpp") and not config.strategy.memory:
         raise ConfigError(f"strategy {config.strategy.name} needs a memory size (strategy.memory or --memory)")
 
-    from .experiment import run_experiment
-    from .report import performance_table
+    from .experiment import run_experiment, run_suite
+    from .report import compare_report, performance_table
+
+    if args.suite:
+        actions = (args.action,) if args.action else ("none", "embedding")
+        runs = run_suite(config, args.out, actions=actions, cache_dir=args.cache, progress=not args.quiet,
+                         plots=not args.no_plots)
+        print(compare_report(runs))
+        print(f"wrote {Path(args.out) / 'compare.md'}")
+        return 0
 
     results = run_experiment(config, args.out, cache_dir=args.cache, progress=not args.quiet,
                              plots=not args.no_plots)

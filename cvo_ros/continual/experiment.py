@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import ExperimentConfig, save_config, to_dict
-from ..errors import ConfigError
+from ..errors import ConfigError, DatasetError
 from . import metrics as M
 from .engine import ContinualLearner, Experience
 
@@ -94,6 +94,10 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
         generate_dataset(root, apartments=d.apartments, frames_per_apartment=d.frames_per_apartment, seed=d.seed,
                          width=d.width, height=d.height, noise=d.noise, held_out=d.held_out, progress=progress)
     dataset = load_dataset(root)
+    made = (dataset.seed, dataset.width, dataset.height)
+    if None not in made and made != (d.seed, d.width, d.height):
+        log.warning("%s was made with seed %s at %sx%s, not the configured seed %s at %sx%s: delete it to regenerate",
+                    root, *made, d.seed, d.width, d.height)
     ids = dataset.sequence[: d.limit] if d.limit else dataset.sequence
     if not ids:
         raise ConfigError(f"{root}: no apartments to learn from")
@@ -102,6 +106,11 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
     # apartment and resolution; it rebuilds a store older than its bag).
     cache = Path(cache_dir) / f"stores-{_digest(to_dict(d), CACHE_VERSION)}" if cache_dir is not None else None
     stores = load_apartments(dataset, ids, width=w, height=h, cache_dir=cache, progress=progress)
+    for apt in ids:
+        empty = [split for split in SPLITS if len(stores[apt][split]) == 0]
+        if empty:
+            raise DatasetError(f"{root}: apartment {apt} has no {' / '.join(empty)} pairs (too few episodes: "
+                               f"more frames per apartment?)")
     return SequenceData(ids=tuple(ids), stores=stores)
 
 
@@ -313,3 +322,52 @@ def load_results(path) -> dict:
         return json.loads(file.read_text())
     except (OSError, ValueError) as err:
         raise ConfigError(f"{file}: not a results file: {err}") from err
+
+
+def suite_runs(config: ExperimentConfig, *, actions=("none", "embedding")) -> list[tuple[str, ExperimentConfig]]:
+    """The paper's set of runs for ``config``: naive, EWC, LwF, replay at each size of
+    ``strategy.options.replay_sizes`` (default 10 and 50 % of an apartment; a size of 1 or more is a count), DER++ at
+    ``strategy.memory``, joint; each with every model action mode of ``actions``.
+    Returns ``[(run folder name, config)]``."""
+    from ..config import with_overrides
+
+    sizes = config.strategy.options.get("replay_sizes", [0.1, 0.5])
+    plan = [("naive", None), ("ewc", None), ("lwf", None), *[("replay", s) for s in sizes],
+            ("derpp", config.strategy.memory or 0.5), ("joint", None)]
+    runs = []
+    for action in actions:
+        for name, memory in plan:
+            strategy = {"name": name, **({"memory": memory} if memory is not None else {})}
+            cfg = with_overrides(config, strategy=strategy, model={"action": action})
+            folder = name + (f"_{memory:g}" if memory is not None else "") + ("" if action == "none" else f"_{action}")
+            runs.append((folder, cfg))
+    return runs
+
+
+def run_suite(config: ExperimentConfig, out_dir, *, actions=("none", "embedding"), cache_dir=None,
+              progress: bool = True, plots: bool = True) -> list[dict]:
+    """Every run of ``suite_runs`` into ``out_dir/<run>``, the data loaded once; runs whose
+    results.json exists are kept (a suite resumes). Writes ``out_dir/compare.md`` and the
+    comparison plots; returns every run's results."""
+    from .plots import plot_compare
+    from .report import compare_report
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cache_dir = Path(cache_dir) if cache_dir is not None else out_dir / ".cache"
+    data = None
+    results = []
+    for folder, cfg in suite_runs(config, actions=actions):
+        run_dir = out_dir / folder
+        if (run_dir / RESULTS_FILE).exists():
+            results.append(load_results(run_dir))
+            continue
+        if data is None:
+            data = prepare_data(config, cache_dir=cache_dir, progress=progress)
+        log.info("suite: %s", folder)
+        results.append(run_experiment(cfg, run_dir, cache_dir=cache_dir, progress=progress, plots=plots, data=data))
+        (out_dir / "compare.md").write_text(compare_report(results))
+    (out_dir / "compare.md").write_text(compare_report(results))
+    if plots:
+        plot_compare(results, out_dir)
+    return results

@@ -126,3 +126,37 @@ def test_run_experiment_on_stores_in_memory(apartments, tmp_path):
     r = run_experiment(cfg, tmp_path / "run", cache_dir=tmp_path / "cache", progress=False, plots=False, data=data)
     check_contract(r, K=3)
     assert r["experiences"] == list(apartments)
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "config").glob("experiment_*.yaml")), ids=lambda p: p.name)
+def test_shipped_configurations_load(path):
+    from cvo_ros.continual.command import STRATEGY_NAMES
+    from cvo_ros.continual.experiment import suite_runs
+
+    cfg = load_config(path)
+    assert cfg.strategy.name in STRATEGY_NAMES and cfg.scratch
+    assert cfg.model.backbone in ("resnet18", "resnet50") and cfg.model.action in ("none", "channel", "embedding")
+    folders = [f for f, _ in suite_runs(cfg)]
+    assert len(folders) == len(set(folders))           # every run of the suite has its own folder
+
+
+def test_suite_resumes_and_compares(tiny_runs, tmp_path):
+    from cvo_ros.continual.experiment import suite_runs
+
+    base, runs = tiny_runs
+    from cvo_ros.config import save_config
+
+    cfg = tmp_path / "tiny.yaml"
+    save_config(with_overrides(load_config(TINY), strategy={"options": {"replay_sizes": [0.5], "batch_size": 32}}), cfg)
+    plan = [f for f, _ in suite_runs(load_config(cfg), actions=("none",))]
+    assert plan == ["naive", "ewc", "lwf", "replay_0.5", "derpp_0.5", "joint"]
+    out = tmp_path / "suite"
+    # Runs already there are kept, not redone: seed the suite with the fixture's naive run.
+    (out / "naive").mkdir(parents=True)
+    (out / "naive" / "results.json").write_text((runs[("naive", ())] / "results.json").read_text().replace(
+        '"label": "Naive"', '"label": "Naive (kept)"'))
+    assert main(["continual", str(cfg), "--out", str(out), "--suite", "--no-action", "--data", str(base / "data"),
+                 "--quiet", "--no-plots"]) == 0
+    text = (out / "compare.md").read_text()
+    assert "| Naive (kept) |" in text and "| Replay 50% |" in text and "| Joint |" in text
+    assert sorted(p.name for p in out.iterdir() if (p / "results.json").exists()) == sorted(plan)
