@@ -419,10 +419,13 @@ def action_msg(action: Action, *, stamp_ns: int, frame_id: str = "base_link"):
     return twist_stamped_msg(*Action(action).command(), stamp_ns=stamp_ns, frame_id=frame_id)
 
 
-def twist_to_action(msg) -> Action:
+def twist_to_action(msg, *, topic: str | None = None) -> Action:
     """The discrete action a TwistStamped (or Twist) commands."""
     twist = getattr(msg, "twist", msg)
-    return Action.from_command(float(twist.linear.x), float(twist.angular.z))
+    linear_x, angular_z = float(twist.linear.x), float(twist.angular.z)
+    if not (np.isfinite(linear_x) and np.isfinite(angular_z)):
+        raise MessageError(f"command is not finite: linear.x {linear_x}, angular.z {angular_z}", **_where(msg, topic))
+    return Action.from_command(linear_x, angular_z)
 
 
 def string_msg(text: str):

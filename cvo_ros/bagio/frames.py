@@ -399,7 +399,7 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
         handlers[depth_topic] = on_depth
     simple = {
         topics.camera_info: lambda msg, stamp, t: sync.add_camera_info(stamp, convert.camera_info_to_intrinsics(msg, topic=t)),
-        topics.action: lambda msg, stamp, t: sync.add_action(stamp, convert.twist_to_action(msg)),
+        topics.action: lambda msg, stamp, t: sync.add_action(stamp, convert.twist_to_action(msg, topic=t)),
         topics.pose: lambda msg, stamp, t: sync.add_pose(stamp, convert.pose_to_xyyaw(msg, topic=t)),
         topics.collision: lambda msg, stamp, t: sync.add_collision(stamp, bool(msg.data)),
         topics.scene: lambda msg, stamp, t: sync.add_scene(stamp, str(msg.data)),

@@ -137,6 +137,9 @@ def test_rclpy_poses_and_commands():
         assert cv.twist_to_action(tw) is action
     tw.header.stamp.sec, tw.header.stamp.nanosec = 2, 3
     assert cv.header_stamp(tw) == 2_000_000_003
+    tw.twist.angular.z = float("nan")
+    with pytest.raises(MessageError, match=r"not finite.*topic action, stamp 2000000003"):
+        cv.twist_to_action(tw, topic="action")
 
 
 def test_depth_to_metres():
