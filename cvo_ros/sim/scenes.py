@@ -54,7 +54,9 @@ class Material:
     # No specular light and no headlight diffuse: shading is then view-independent, like
     # the baked lighting of Habitat's scanned apartments, so colours agree between frames.
     specular: float = 0.0
-    kind: str = "cube"  # 2d for floors and ceilings (their top faces), cube for the rest
+    # "2d" textures map onto a box's local x-y faces (to_mjcf turns walls so that their faces
+    # are those); "cube" maps every face of chunky furniture.
+    kind: str = "cube"
 
 
 @dataclass(frozen=True)
@@ -140,7 +142,7 @@ def _materials(rng: np.random.Generator) -> dict[str, list[Material]]:
             random=round(float(rng.uniform(0.03, 0.15)), 3),
             repeat=(round(float(rng.uniform(*repeat)), 2),) * 2,
             specular=0.0,
-            kind="2d" if kind in ("floor", "ceiling") else "cube",
+            kind="cube" if kind == "furniture" else "2d",
         ))
 
     for i in range(3):
@@ -446,7 +448,7 @@ def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 
         '  <asset>',
     ]
     for m in apartment.materials:
-        size = 64 if m.kind == "2d" else 128
+        size = 128
         mark = f' mark="{m.mark}" markrgb="{_fmt(m.markrgb)}" random="{m.random}"' if m.mark != "none" else ""
         lines.append(f'    <texture name="t_{m.name}" type="{m.kind}" builtin="{m.builtin}" rgb1="{_fmt(m.rgb1)}" '
                      f'rgb2="{_fmt(m.rgb2)}" width="{size}" height="{size}"{mark}/>')
@@ -456,8 +458,19 @@ def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 
     for light in apartment.lights:
         lines.append(f'    <light pos="{_fmt(light.pos)}" dir="0 0 -1" diffuse="{_fmt(light.diffuse)}" '
                      f'specular="0.1 0.1 0.1" castshadow="false" attenuation="1 0.05 0.02" cutoff="90"/>')
+    kinds = {m.name: m.kind for m in apartment.materials}
     for i, b in enumerate(apartment.boxes):
-        lines.append(f'    <geom name="g{i}" type="box" pos="{_fmt(b.center)}" size="{_fmt(b.half)}" '
+        hx, hy, hz = b.half
+        frame = ""
+        size = b.half
+        if kinds.get(b.material) == "2d" and min(hx, hy) < hz:
+            # A vertical slab (wall, picture): turn it so that its faces are the local x-y
+            # plane, which is where a 2d texture maps without stretching.
+            if hy <= hx:
+                size, frame = (hx, hz, hy), ' xyaxes="1 0 0 0 0 1"'
+            else:
+                size, frame = (hy, hz, hx), ' xyaxes="0 1 0 0 0 1"'
+        lines.append(f'    <geom name="g{i}" type="box" pos="{_fmt(b.center)}" size="{_fmt(size)}"{frame} '
                      f'material="{b.material}" contype="0" conaffinity="0"/>')
     lines += ['  </worldbody>', '</mujoco>']
     return "\n".join(lines)
