@@ -131,8 +131,8 @@ def image_to_numpy(msg, *, topic: str | None = None) -> np.ndarray:
 
     rgb8 -> RGB ``uint8 (H, W, 3)`` (a view); bgr8, rgba8, bgra8 -> RGB ``uint8 (H, W, 3)``
     (a contiguous copy, alpha dropped); mono8 -> ``uint8 (H, W)``; 32FC1 -> ``float32 (H, W)``
-    metres; 16UC1 and mono16 -> ``uint16 (H, W)`` (millimetres for depth). Raises MessageError for an unknown encoding or a buffer
-    whose size does not match ``step * height``.
+    metres; 16UC1 and mono16 -> ``uint16 (H, W)`` (millimetres for depth). Raises MessageError
+    for an unknown encoding or a buffer whose size does not match ``step * height``.
     """
     encoding = str(msg.encoding)
     if encoding not in READ_ENCODINGS:

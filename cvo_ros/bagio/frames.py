@@ -398,7 +398,8 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
             return sync.add_depth(stamp, depth)
         handlers[depth_topic] = on_depth
     simple = {
-        topics.camera_info: lambda msg, stamp, t: sync.add_camera_info(stamp, convert.camera_info_to_intrinsics(msg, topic=t)),
+        topics.camera_info: lambda msg, stamp, t: sync.add_camera_info(
+            stamp, convert.camera_info_to_intrinsics(msg, topic=t)),
         topics.action: lambda msg, stamp, t: sync.add_action(stamp, convert.twist_to_action(msg, topic=t)),
         topics.pose: lambda msg, stamp, t: sync.add_pose(stamp, convert.pose_to_xyyaw(msg, topic=t)),
         topics.collision: lambda msg, stamp, t: sync.add_collision(stamp, bool(msg.data)),
@@ -416,7 +417,8 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
         except MessageError as err:
             if strict:
                 if err.topic is None:
-                    raise MessageError(err.reason, topic=topic, stamp=err.stamp if err.stamp is not None else log_time) from err
+                    stamp = err.stamp if err.stamp is not None else log_time
+                    raise MessageError(err.reason, topic=topic, stamp=stamp) from err
                 raise
         except (AttributeError, TypeError, ValueError) as err:
             # A topic of the expected name but of another message type.

@@ -271,7 +271,8 @@ def test_sqlite3_bag_has_the_rosbag2_schema(tmp_path):
     flat = np.full((48, 64, 3), 90, np.uint8)
     with BagWriter(tmp_path / "bag", storage="sqlite3") as writer:
         for i in range(3):
-            writer.write("rgb/image", cv.image_msg(flat, encoding="rgb8", stamp_ns=STAMP + i, frame_id="cam"), STAMP + i)
+            msg = cv.image_msg(flat, encoding="rgb8", stamp_ns=STAMP + i, frame_id="cam")
+            writer.write("rgb/image", msg, STAMP + i)
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert (meta["version"], meta["storage_identifier"]) == (9, "sqlite3")
     assert (meta["compression_mode"], meta["compression_format"]) == ("message", "zstd")

@@ -155,7 +155,8 @@ def test_depth_to_metres():
 def test_unknown_encoding_names_topic_and_stamp():
     msg = rclpy_image(RGB, "rgb8")
     msg.encoding = "yuv422"
-    with pytest.raises(MessageError, match=r"unknown image encoding 'yuv422'.*topic rgb/image, stamp 3000000500") as err:
+    match = r"unknown image encoding 'yuv422'.*topic rgb/image, stamp 3000000500"
+    with pytest.raises(MessageError, match=match) as err:
         cv.image_to_numpy(msg, topic="rgb/image")
     assert (err.value.topic, err.value.stamp) == ("rgb/image", 3_000_000_500)
     with pytest.raises(MessageError, match="cannot write image encoding"):
