@@ -54,6 +54,19 @@ def plot_run(results: dict, out_dir) -> list[Path]:
         fig.suptitle(label)
         written.append(_save(fig, out_dir / "cl_metrics.png"))
 
+    mae = results.get("component_mae") or {}
+    if mae:
+        fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))
+        for ax, comp, unit in zip(axes, ("dx", "dy", "dyaw"), ("m", "m", "rad")):
+            rows = np.array(mae[comp], dtype=float)
+            ax.plot(np.arange(1, len(rows) + 1), rows.mean(axis=1), marker="o", label="all apartments")
+            if len(rows) == rows.shape[1]:
+                ax.plot(k, np.diag(rows), marker=".", ls="--", label="current apartment")
+            ax.set(xlabel="experience", ylabel=f"MAE ({unit})", title=comp)
+        axes[0].legend()
+        fig.suptitle(f"{label}: per-component mean absolute error")
+        written.append(_save(fig, out_dir / "component_mae.png"))
+
     var = results.get("prediction_variability") or {}
     if var:
         fig, axes = plt.subplots(1, 3, figsize=(12, 3.5))

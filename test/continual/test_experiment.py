@@ -66,7 +66,7 @@ def test_every_strategy_writes_the_contract(tiny_runs, name, extra):
     check_contract(r, K=3)
     assert r["strategy"] == name
     assert r["action"] == bool(extra) and r["config"]["model"]["action"] == ("embedding" if extra else "none")
-    for png in ("average_loss.png", "prediction_variability.png") + (
+    for png in ("average_loss.png", "prediction_variability.png", "component_mae.png") + (
             () if name == "joint" else ("past_current_future.png", "cl_metrics.png")):
         assert (d / png).stat().st_size > 1000
     table = (d / "table.md").read_text()
