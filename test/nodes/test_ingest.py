@@ -1,0 +1,81 @@
+"""Live ingest (no ROS graph): a bag's messages fed one by one give the frames and pairs that
+reading the bag offline gives; bad messages are counted by reason and change nothing else."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cvo_ros.bagio import BagReader, Topics, convert, iter_pairs, read_frames
+from cvo_ros.nodes.health import Health
+from cvo_ros.nodes.ingest import Ingest
+from graph_tools import H, W, write_bag
+
+
+def feed(ingest, bag, topics=Topics()):
+    handlers = {
+        topics.scene: ingest.on_scene, topics.action: ingest.on_action, topics.camera_info: ingest.on_camera_info,
+        topics.pose: ingest.on_pose, topics.collision: ingest.on_collision, topics.depth: ingest.on_depth,
+        topics.rgb: ingest.on_rgb,
+        topics.rgb_compressed: lambda m: ingest.on_rgb(m, compressed=True),
+        topics.depth_compressed: lambda m: ingest.on_depth(m, compressed=True),
+    }
+    frames = []
+    with BagReader(bag) as reader:
+        for topic, _t, msg in reader.messages():
+            frames += handlers[topic](msg)
+    frames += ingest.start_scene("")  # end of stream: the last frame is flushed
+    return frames
+
+
+def test_streamed_frames_equal_the_offline_ones(tmp_path):
+    bag = write_bag(tmp_path / "bag", scene="apt_a", episodes=(5, 1, 4), seed=7)
+    health = Health("t")
+    frames = feed(Ingest(health=health, require_pose=True), bag)
+    offline = list(read_frames(bag, require_pose=True))
+    assert [f.stamp for f in frames] == [f.stamp for f in offline]
+    assert [(f.episode, f.action, f.scene, f.collision) for f in frames] == \
+        [(f.episode, f.action, f.scene, f.collision) for f in offline]
+    for a, b in zip(frames, offline):
+        np.testing.assert_array_equal(a.rgb, b.rgb)
+        np.testing.assert_array_equal(a.depth, b.depth)
+        np.testing.assert_allclose(a.pose, b.pose)
+    ingest = Ingest(health=Health("u"))
+    pairs = ingest.pairs(frames)
+    assert [p.stamp for p in pairs] == [p.stamp for p in iter_pairs(offline)] and len(pairs) == 4 + 3
+    assert sum(health.bad.values()) == 0
+
+
+def test_bad_messages_are_counted_by_reason_and_skipped():
+    health = Health("t")
+    ingest = Ingest(health=health, max_invalid_depth=0.5)
+    ingest.start_scene("apt")
+    rgb = np.zeros((H, W, 3), np.uint8)
+    good = convert.image_msg(rgb, encoding="rgb8", stamp_ns=100, frame_id="c")
+    assert ingest.on_rgb(good) == []
+    cases = {
+        "unknown_encoding": lambda: ingest.on_rgb(_with(convert.image_msg(rgb, encoding="rgb8", stamp_ns=200,
+                                                                          frame_id="c"), encoding="yuv422")),
+        "size_mismatch": lambda: ingest.on_rgb(convert.image_msg(rgb[:8], encoding="rgb8", stamp_ns=201, frame_id="c")),
+        "stamp_out_of_order": lambda: ingest.on_rgb(convert.image_msg(rgb, encoding="rgb8", stamp_ns=50, frame_id="c")),
+        "depth_negative": lambda: ingest.on_depth(convert.image_msg(np.full((H, W), -2.0, np.float32),
+                                                                    encoding="32FC1", stamp_ns=300, frame_id="c")),
+        "depth_nan": lambda: ingest.on_depth(convert.image_msg(np.full((H, W), np.nan, np.float32),
+                                                               encoding="32FC1", stamp_ns=301, frame_id="c")),
+        "unknown_action": lambda: ingest.on_action(convert.twist_stamped_msg(float("nan"), 0.0, stamp_ns=302)),
+    }
+    for reason, send in cases.items():
+        before = health.bad[reason]
+        assert send() == []
+        assert health.bad[reason] == before + 1, reason
+    assert sum(health.bad.values()) == len(cases)
+    # Mostly valid depth (a few NaN pixels, as REP-118 allows) is fine.
+    depth = np.ones((H, W), np.float32)
+    depth[0, :5] = np.nan
+    assert len(ingest.on_depth(convert.image_msg(depth, encoding="32FC1", stamp_ns=100, frame_id="c"))) == 0
+    assert ingest.sync.pending == 1 and sum(health.bad.values()) == len(cases)
+
+
+def _with(msg, **fields):
+    for k, v in fields.items():
+        setattr(msg, k, v)
+    return msg

@@ -1,0 +1,72 @@
+"""cvo play: a data set folder is played in dataset.yaml's order, as raw CDR, paced, with /clock."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+
+from cvo_ros.dataset import Dataset, save_dataset
+from cvo_ros.types import ApartmentInfo
+from graph_tools import PERIOD, REPO, write_bag
+
+
+def test_play_a_dataset_folder_in_order_with_clock(tmp_path, ros_env):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Image
+    from std_msgs.msg import String
+
+    from cvo_ros.nodes.qos import STREAM
+
+    root = tmp_path / "ds"
+    # Listed b before a: the order of dataset.yaml, not of the folder names, is the playing order.
+    write_bag(root / "b", scene="apt_b", episodes=(3,), seed=1, t0=5 * 10**9)
+    write_bag(root / "a", scene="apt_a", episodes=(2,), seed=2, t0=10**9)
+    save_dataset(Dataset(root=root, apartments=(ApartmentInfo("apt_b", "b"), ApartmentInfo("apt_a", "a"))))
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("play_probe", context=ctx)
+    got = {"scene": [], "rgb": [], "clock": []}
+    node.create_subscription(String, "cvo/scene_change", lambda m: got["scene"].append(m.data), STREAM)
+    node.create_subscription(Image, "rgb/image", lambda m: got["rgb"].append((time.monotonic(), m.header.stamp.sec,
+                                                                              m.header.stamp.nanosec, m.width)), STREAM)
+    node.create_subscription(Clock, "/clock", lambda m: got["clock"].append(m.clock.sec * 10**9 + m.clock.nanosec), STREAM)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    def loop():
+        while ctx.ok():
+            try:
+                ex.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - the context went down
+                return
+
+    spin = threading.Thread(target=loop, daemon=True)
+    spin.start()
+    try:
+        res = subprocess.run([sys.executable, "-m", "cvo_ros.cli", "play", str(root), "--clock", "--rate", "2",
+                              "--wait-nodes", "play_probe", "--gap", "0.2"],
+                             env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=60)
+        time.sleep(0.5)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        spin.join(2)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "sent" in res.stdout and "rgb/image 3" in res.stdout and "rgb/image 2" in res.stdout
+    assert got["scene"] == ["apt_b", "apt_a"]
+    stamps = [s * 10**9 + ns for _, s, ns, _ in got["rgb"]]
+    assert stamps == [5 * 10**9 + k * PERIOD for k in range(3)] + [10**9 + k * PERIOD for k in range(2)]
+    # Paced at rate 2: frames one period apart in the bag arrive about half a period apart.
+    t = [w for w, _, _, _ in got["rgb"]][:3]
+    assert 0.02 < (t[2] - t[0]) / 2 < 0.2
+    assert got["clock"] and set(stamps) <= set(got["clock"])
+
+
+def test_play_refuses_a_missing_bag(tmp_path, ros_env):
+    res = subprocess.run([sys.executable, "-m", "cvo_ros.cli", "play", str(tmp_path / "nope")], env=ros_env, cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 1 and "no such bag" in res.stderr
