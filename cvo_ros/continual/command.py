@@ -12,7 +12,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dirs", nargs="*", metavar="DIR", help="with 'compare': run folders holding results.json")
     parser.add_argument("--out", help="output folder (required for a run; for compare, default: print only)")
     parser.add_argument("--strategy", choices=STRATEGY_NAMES, help="override the configuration's strategy")
-    parser.add_argument("--memory", type=float, help="replay / DER++ memory: a count, or a fraction (< 1) of an apartment")
+    parser.add_argument("--memory", type=float,
+                        help="replay / DER++ memory: a count, or a fraction (< 1) of an apartment")
     action = parser.add_mutually_exclusive_group()
     action.add_argument("--action", nargs="?", const="embedding", choices=("channel", "embedding"),
                         help="give the model the action (default kind: embedding, the paper's)")

@@ -217,8 +217,8 @@ def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = 
     train_cfg = dataclasses.replace(config.train, **{k: opts[k] for k in ("batch_size", "epochs", "patience", "lr")
                                                     if k in opts})
     model, meta = fresh_model(config)
-    learner = ContinualLearner(model, meta, train=train_cfg, strategy=dataclasses.replace(config.strategy, name="naive"),
-                               progress=progress)
+    learner = ContinualLearner(model, meta, train=train_cfg,
+                               strategy=dataclasses.replace(config.strategy, name="naive"), progress=progress)
     train = PairStore.concat([data.stores[a]["train"] for a in data.ids])
     val = PairStore.concat([data.stores[a]["val"] for a in data.ids])
     result = learner.learn(Experience("joint", 0, train, val))

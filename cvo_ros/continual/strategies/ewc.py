@@ -67,7 +67,8 @@ class EWC(Strategy):
 
     def load_state_dict(self, state: dict) -> None:
         super().load_state_dict(state)
-        self.penalties = [{"fisher": dict(p["fisher"]), "anchor": dict(p["anchor"])} for p in state.get("penalties", [])]
+        self.penalties = [{"fisher": dict(p["fisher"]), "anchor": dict(p["anchor"])}
+                          for p in state.get("penalties", [])]
 
 
 def fisher_information(model, store, *, batch_size: int, device: str = "cpu", max_batches: int | None = None,
