@@ -96,11 +96,60 @@ def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
     return ApartmentResult(info, rec.timings)
 
 
-def _worker(job: ApartmentJob) -> ApartmentResult:
+_PROGRESS = None  # a worker process's queue of finished-frame counts (set by _init_worker)
+_PROGRESS_EVERY = 10
+
+
+def _init_worker(queue) -> None:
+    global _PROGRESS
+    _PROGRESS = queue
     # One process per core already: Mesa's llvmpipe rasteriser threads would only contend
     # (set before the worker's first OpenGL context; a caller's own setting wins).
     os.environ.setdefault("LP_NUM_THREADS", "0")
-    return simulate_apartment(job)
+
+
+def _worker(job: ApartmentJob) -> ApartmentResult:
+    done = [0]
+
+    def tick() -> None:
+        done[0] += 1
+        if done[0] % _PROGRESS_EVERY == 0 and _PROGRESS is not None:
+            _PROGRESS.put(_PROGRESS_EVERY)
+
+    result = simulate_apartment(job, progress=tick)
+    if _PROGRESS is not None and done[0] % _PROGRESS_EVERY:
+        _PROGRESS.put(done[0] % _PROGRESS_EVERY)
+    return result
+
+
+def _run_parallel(jobs: list[ApartmentJob], workers: int, bar) -> list[ApartmentResult]:
+    """Apartments in ``workers`` spawned processes; the bar advances as frames are rendered."""
+    import queue as queue_mod
+
+    # spawn: each worker gets a fresh process for its own OpenGL context.
+    ctx = mp.get_context("spawn")
+    progress = ctx.Queue()
+    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(progress,))
+    try:
+        pending = pool.map_async(_worker, jobs, chunksize=1)
+        while not pending.ready():
+            try:
+                bar.update(progress.get(timeout=0.2))
+            except queue_mod.Empty:
+                pass
+        results = pending.get()  # re-raises a worker's error here
+        while True:
+            try:
+                bar.update(progress.get_nowait())
+            except queue_mod.Empty:
+                break
+        pool.close()  # let the workers exit on their own (and free their GL contexts)
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
+    return results
 
 
 def statistics_table(apartments: list[ApartmentInfo]) -> dict:
@@ -148,19 +197,8 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
             for job in jobs:
                 results[job.index] = simulate_apartment(job, progress=lambda: bar.update(1))
         else:
-            # spawn: each worker gets a fresh process for its own OpenGL context.
-            ctx = mp.get_context("spawn")
-            pool = ctx.Pool(min(workers, apartments))
-            try:
-                for job, res in zip(jobs, pool.imap(_worker, jobs)):
-                    results[job.index] = res
-                    bar.update(res.info.frames)
-                pool.close()  # let the workers exit on their own (and free their GL contexts)
-            except BaseException:
-                pool.terminate()
-                raise
-            finally:
-                pool.join()
+            for job, res in zip(jobs, _run_parallel(jobs, min(workers, apartments), bar)):
+                results[job.index] = res
     finally:
         bar.close()
     infos = [results[i].info for i in range(apartments)]
