@@ -1,4 +1,4 @@
-"""The ``cvo`` command: ``cvo sim | train | eval | continual | play | demo``.
+"""The ``cvo`` command: ``cvo sim | train | eval | continual | play | demo | info``.
 
 Each subpackage declares its subcommands in a light ``command.py`` (argparse only; heavy
 imports happen inside ``run``). This module only assembles them and turns the library's
@@ -16,6 +16,7 @@ from .errors import CvoError
 
 # Modules whose COMMANDS map a subcommand name to (add_arguments(parser), run(args) -> int | None).
 COMMAND_MODULES = (
+    "cvo_ros.bagio.command",
     "cvo_ros.sim.command",
     "cvo_ros.model.command",
     "cvo_ros.continual.command",
