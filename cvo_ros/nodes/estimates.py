@@ -63,32 +63,53 @@ def load_active(path: str | Path, *, version: int, threads: int | None, covarian
 
 
 class ModelSlot:
-    """The active model, and at most one replacement loading in the background."""
+    """The active model, and the newest announced one, loaded by one background thread.
 
-    def __init__(self, active: ActiveModel):
+    ``request`` only records what was announced; the loader thread loads the newest request,
+    swaps it in, and goes on while a newer one came meanwhile (so a burst of announcements
+    costs one load per version still newer than the active one, never a blocked caller).
+    """
+
+    def __init__(self, active: ActiveModel, *, threads: int | None = None, covariance_scale: float = 1.0,
+                 done: Callable[[ActiveModel | None, Exception | None, str], None] = lambda *a: None):
         self.active = active
+        self.threads = threads
+        self.covariance_scale = covariance_scale
+        self.done = done
+        self._wanted: tuple[int, str] | None = None
         self._loading: threading.Thread | None = None
         self._lock = threading.Lock()
 
-    def load_async(self, path: str, *, version: int, threads: int | None, covariance_scale: float,
-                   done: Callable[[ActiveModel | None, Exception | None], None]) -> bool:
-        """Start loading ``path`` off the caller's thread; False when an update is already loading."""
+    def request(self, path: str, *, version: int) -> bool:
+        """Ask for ``version`` at ``path``; False when it is not newer than the active or requested one."""
         with self._lock:
-            if self._loading is not None and self._loading.is_alive():
+            newest = max(self.active.version, self._wanted[0] if self._wanted else -1)
+            if version <= newest:
                 return False
-
-            def work():
-                try:
-                    new = load_active(path, version=version, threads=threads, covariance_scale=covariance_scale)
-                except Exception as err:  # noqa: BLE001 - reported through done(), the node keeps the old model
-                    done(None, err)
-                    return
-                self.active = new          # the swap: one reference, read once per pair
-                done(new, None)
-
-            self._loading = threading.Thread(target=work, name="model-loader", daemon=True)
-            self._loading.start()
+            self._wanted = (version, path)
+            if self._loading is None or not self._loading.is_alive():
+                self._loading = threading.Thread(target=self._run, name="model-loader", daemon=True)
+                self._loading.start()
             return True
+
+    def _run(self) -> None:
+        while True:
+            with self._lock:
+                if self._wanted is None or self._wanted[0] <= self.active.version:
+                    self._wanted = None
+                    return
+                version, path = self._wanted
+            try:
+                new = load_active(path, version=version, threads=self.threads, covariance_scale=self.covariance_scale)
+            except Exception as err:  # noqa: BLE001 - reported through done(); the old model stays
+                with self._lock:
+                    if self._wanted == (version, path):
+                        self._wanted = None
+                self.done(None, err, path)
+                continue
+            with self._lock:
+                self.active = new          # the swap: one reference, read once per pair
+            self.done(new, None, path)
 
     def join(self, timeout: float | None = None) -> None:
         thread = self._loading

@@ -60,7 +60,8 @@ class VoNode(Node):
                              log=self.get_logger().warning)
         path = p.checkpoint or default_checkpoint()
         self.slot = ModelSlot(load_active(path, version=0, threads=p.threads or None,
-                                          covariance_scale=p.covariance_scale))
+                                          covariance_scale=p.covariance_scale),
+                              threads=p.threads or None, covariance_scale=p.covariance_scale, done=self._model_loaded)
         self._set_model_values()
 
         self.pub_disp = self.create_publisher(PoseWithCovarianceStamped, p.topics.displacement, STREAM)
@@ -130,27 +131,17 @@ class VoNode(Node):
             self.health.reject(h.BAD_MESSAGE)
             self.get_logger().warning(f"ignored a model update that does not parse: {err!r}: {msg.data[:200]!r}")
             return
-        if version <= self.slot.active.version:
-            return  # a latched repeat, or older than what runs
-        started = self.slot.load_async(path, version=version, threads=self.params.threads or None,
-                                       covariance_scale=self.params.covariance_scale, done=self._model_loaded)
-        if not started:
-            # One load at a time; the newer announcement stays latched and is retried on the next one.
-            self._pending_update = msg
-            self.health.count("model_updates_deferred")
+        if self.slot.request(path, version=version):
+            self.health.count("model_updates_requested")
 
-    def _model_loaded(self, active, err):
+    def _model_loaded(self, active, err, path):
         if err is not None:
             self.health.count("model_update_failures")
-            self.get_logger().error(f"model update failed, keeping version {self.slot.active.version}: {err}")
+            self.get_logger().error(f"model update {path} failed, keeping version {self.slot.active.version}: {err}")
         else:
             self.health.count("model_updates")
             self._set_model_values()
             self.get_logger().info(f"switched to model version {active.version} ({active.path})")
-        pending = getattr(self, "_pending_update", None)
-        if pending is not None:
-            self._pending_update = None
-            self.on_model_updated(pending)
 
     def _set_model_values(self):
         active = self.slot.active

@@ -1,0 +1,72 @@
+"""The VO node's model slot: background loads, atomic swaps, failures keep the old model."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+import torch
+
+from cvo_ros.nodes.estimates import ModelSlot, covariance6, load_active, sigma_from_meta
+from cvo_ros.types import Action, Frame
+from graph_tools import H, W, tiny_checkpoint
+
+torch.set_num_threads(1)
+
+
+def test_swaps_whole_models_between_estimates_and_survives_a_bad_update(tmp_path):
+    a = tiny_checkpoint(tmp_path / "a.pt", seed=1)
+    b = tiny_checkpoint(tmp_path / "b.pt", seed=2, rmse=(0.1, 0.2, 0.3))
+    events = []
+    done = threading.Event()
+
+    def on_done(active, err, path):
+        events.append((active.version if active else None, type(err).__name__ if err else None, str(path)))
+        if active is not None:
+            done.set()
+
+    slot = ModelSlot(load_active(a, version=0, threads=1, covariance_scale=1.0), threads=1, done=on_done)
+    rng = np.random.default_rng(0)
+    f0, f1 = (Frame(stamp=i, rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+                    depth=rng.uniform(0.5, 5, (H, W)).astype(np.float32)) for i in range(2))
+    ref = {v: load_active(p, version=v, threads=1, covariance_scale=1.0).estimator.estimate(f0, f1, Action.LEFT)
+           for v, p in ((0, a), (1, b))}
+    assert not np.allclose(ref[0], ref[1])
+
+    assert slot.request(str(tmp_path / "missing.pt"), version=1)
+    slot.join(30)
+    assert events[-1][:2] == (None, "CheckpointError") and slot.active.version == 0
+
+    results = []
+    stop = threading.Event()
+
+    def estimate_forever():
+        while not stop.is_set():
+            active = slot.active
+            results.append((active.version, active.estimator.estimate(f0, f1, Action.LEFT)))
+
+    worker = threading.Thread(target=estimate_forever)
+    worker.start()
+    try:
+        assert slot.request(str(b), version=1)
+        assert done.wait(30)
+        deadline = time.monotonic() + 30
+        while not any(v == 1 for v, _ in results) and time.monotonic() < deadline:
+            time.sleep(0.01)
+    finally:
+        stop.set()
+        worker.join(30)
+    assert slot.active.version == 1 and not slot.request(str(a), version=1)  # not newer: ignored
+    for version, d in results:  # every estimate is wholly one model's
+        np.testing.assert_allclose(d, ref[version], atol=1e-6)
+    np.testing.assert_allclose(slot.active.variance, [0.01, 0.04, 0.09])
+
+
+def test_covariance_from_meta_and_layout():
+    assert sigma_from_meta({"val_rmse": {"dx": 0.1, "dy": 0.2, "dyaw": 0.3}}).tolist() == [0.1, 0.2, 0.3]
+    assert sigma_from_meta({"val_mae": [0.5, 0.5, 0.5]}).tolist() == [0.5, 0.5, 0.5]
+    assert sigma_from_meta({"val_rmse": [float("nan"), 1, 1]}).tolist() == [0.05, 0.05, 0.05]
+    cov = np.array(covariance6(np.array([1.0, 2.0, 3.0]))).reshape(6, 6)
+    assert cov[0, 0] == 1.0 and cov[1, 1] == 2.0 and cov[5, 5] == 3.0 and cov[2, 2] == pytest.approx(1e-9)
