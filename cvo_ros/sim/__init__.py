@@ -10,6 +10,8 @@ shortest paths, oracle follower), ``episodes`` (walks), ``noise`` (sensor noise)
 (episodes -> bag), ``generate`` (the engine), ``command`` (``cvo sim``).
 """
 
-from .generate import ApartmentJob, build_apartment, generate_dataset, simulate_apartment, statistics_table
+from .generate import (ApartmentJob, apartment_id, build_apartment, generate_dataset, simulate_apartment,
+                       statistics_table)
 
-__all__ = ["ApartmentJob", "build_apartment", "generate_dataset", "simulate_apartment", "statistics_table"]
+__all__ = ["ApartmentJob", "apartment_id", "build_apartment", "generate_dataset", "simulate_apartment",
+           "statistics_table"]

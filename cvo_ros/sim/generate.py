@@ -22,6 +22,7 @@ from ..types import ApartmentInfo
 from .record import JPEG_QUALITY, Recording, Timings, record_bag
 
 GENERATOR = "cvo_ros.sim 1 (procedural apartments, MuJoCo)"
+SPLIT_STREAM = 7
 
 
 @dataclass(frozen=True)
@@ -38,8 +39,7 @@ class ApartmentJob:
 
     @property
     def apartment_id(self) -> str:
-        # The seed is part of the id: apartments of different data sets never share a name.
-        return f"apt_{self.index:03d}_s{self.seed}"
+        return apartment_id(self.seed, self.index)
 
 
 @dataclass(frozen=True)
@@ -48,18 +48,24 @@ class ApartmentResult:
     timings: Timings
 
 
+def apartment_id(seed: int, index: int) -> str:
+    """``apt_003_s2026``: the seed is part of the id, so apartments of different data sets
+    (a pretrained model's and the demo's) never share a name."""
+    return f"apt_{int(index):03d}_s{int(seed)}"
+
+
 def apartment_streams(seed: int, index: int) -> tuple[np.random.Generator, np.random.Generator, np.random.Generator]:
     """The (layout, motion, sensor) random streams of apartment ``index`` of data set ``seed``."""
     children = np.random.SeedSequence([int(seed), int(index)]).spawn(3)
     return tuple(np.random.default_rng(c) for c in children)
 
 
-def build_apartment(seed: int, index: int, *, apartment_id: str | None = None):
+def build_apartment(seed: int, index: int, *, name: str | None = None):
     """The apartment ``index`` of data set ``seed`` (layout only; cheap, no rendering)."""
     from .scenes import generate_apartment
 
     layout, _, _ = apartment_streams(seed, index)
-    return generate_apartment(layout, apartment_id=apartment_id or f"apt_{index:03d}_s{seed}")
+    return generate_apartment(layout, apartment_id=name or apartment_id(seed, index))
 
 
 def _stats_dict(rec: Recording) -> dict:
@@ -76,7 +82,7 @@ def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
     from .render import Renderer, camera_intrinsics
     from .scenes import to_mjcf
 
-    apt = build_apartment(job.seed, job.index, apartment_id=job.apartment_id)
+    apt = build_apartment(job.seed, job.index, name=job.apartment_id)
     _, motion_rng, sensor_rng = apartment_streams(job.seed, job.index)
     episodes = plan_episodes(apt, motion_rng, frames=job.frames, noise=job.noise)
     intr = camera_intrinsics(job.width, job.height)
@@ -90,7 +96,9 @@ def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
             rgb_noise=bank.rgb if job.noise else None, depth_noise=bank.depth if job.noise else None,
             compressed=job.compressed, jpeg_quality=job.jpeg_quality, on_frame=progress,
         )
-    split = ds.split_episodes(rec.pairs_per_episode, np.random.default_rng([int(job.seed), int(job.index), 7]))
+    # The split has its own stream, so that it does not depend on how many samples the walk drew.
+    split_rng = np.random.default_rng([int(job.seed), int(job.index), SPLIT_STREAM])
+    split = ds.split_episodes(rec.pairs_per_episode, split_rng)
     info = ApartmentInfo(id=job.apartment_id, bag=job.apartment_id, split=split, episodes=len(episodes),
                          frames=rec.frames, stats=_stats_dict(rec))
     return ApartmentResult(info, rec.timings)
@@ -205,9 +213,9 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     if timings is not None:
         for r in results.values():
             timings.add(r.timings)
+    held = tuple(a.id for a in infos[apartments - held_out:]) if held_out else ()
     dataset = ds.Dataset(
-        root=out, apartments=tuple(infos), held_out=tuple(a.id for a in infos[apartments - held_out:]) if held_out else (),
-        seed=int(seed), generator=GENERATOR, width=int(width), height=int(height), statistics=statistics_table(infos),
+        root=out, apartments=tuple(infos), held_out=held, seed=int(seed), generator=GENERATOR, width=int(width), height=int(height), statistics=statistics_table(infos),
     )
     ds.save_dataset(dataset)
     return dataset

@@ -157,7 +157,8 @@ def _materials(rng: np.random.Generator) -> dict[str, list[Material]]:
     return out
 
 
-def _split_rooms(rng: np.random.Generator, width: float, depth: float, target: int) -> tuple[list[Room], list[Door], list[tuple]]:
+def _split_rooms(rng: np.random.Generator, width: float, depth: float,
+                 target: int) -> tuple[list[Room], list[Door], list[tuple]]:
     """Binary space partition: rooms, the doors of the partition walls, and the walls."""
     rooms = [Room(0.0, 0.0, width, depth)]
     doors: list[Door] = []
@@ -332,7 +333,8 @@ _SIZES = {  # (long side, short side) ranges in metres
 }
 
 
-def _place_furniture(rng, room: Room, doors: list[Door], taken: list[tuple], mats: list[Material]) -> tuple[list[Box], list[str]]:
+def _place_furniture(rng, room: Room, doors: list[Door], taken: list[tuple],
+                     mats: list[Material]) -> tuple[list[Box], list[str]]:
     boxes, kinds = [], []
     n = int(rng.integers(1, 4 + int(room.width * room.depth > 10)))
     for _ in range(n * 6):
@@ -410,7 +412,8 @@ def generate_apartment(rng: np.random.Generator, *, apartment_id: str = "apt") -
         r, g, b = colorsys.hsv_to_rgb((0.08 + 0.5 * tint) % 1.0, rng.uniform(0.0, 0.3), 1.0)
         k = intensity * rng.uniform(0.7, 1.2)
         lights.append(Light(
-            ((room.x0 + room.x1) / 2 + rng.uniform(-0.5, 0.5), (room.y0 + room.y1) / 2 + rng.uniform(-0.5, 0.5), WALL_HEIGHT - 0.2),
+            ((room.x0 + room.x1) / 2 + rng.uniform(-0.5, 0.5), (room.y0 + room.y1) / 2 + rng.uniform(-0.5, 0.5),
+             WALL_HEIGHT - 0.2),
             (round(r * k, 3), round(g * k, 3), round(b * k, 3)),
         ))
     amb = float(rng.uniform(0.4, 0.6))
