@@ -12,7 +12,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--height", type=int, default=192, help="image height (default 192)")
     parser.add_argument("--workers", type=int, default=1, help="parallel processes, one apartment each (default 1)")
     parser.add_argument("--held-out", type=int, default=0, help="last N apartments held out of the sequence")
-    parser.add_argument("--no-noise", dest="noise", action="store_false", help="no actuation or sensor noise")
+    parser.add_argument("--no-noise", dest="noise", action="store_false",
+                        help="no sensor noise (RGB, depth) and, unless --actuation-noise, no actuation noise")
+    parser.add_argument("--actuation-noise", dest="actuation_noise", action="store_true", default=None,
+                        help="keep the actuation noise with --no-noise")
+    parser.add_argument("--no-actuation-noise", dest="actuation_noise", action="store_false",
+                        help="exact motion, sensor noise kept")
     parser.add_argument("--compressed", action="store_true",
                         help="write rgb/image/compressed (jpeg) and depth/image/compressedDepth (png)")
     parser.add_argument("--jpeg-quality", type=int, default=75, help="jpeg quality with --compressed (default 75)")
@@ -36,7 +41,8 @@ def run(args) -> int:
     data = generate_dataset(args.out, apartments=args.apartments, frames_per_apartment=args.frames_per_apartment,
                             seed=args.seed, width=args.width, height=args.height, workers=args.workers,
                             noise=args.noise, compressed=args.compressed, held_out=args.held_out,
-                            progress=not args.quiet, jpeg_quality=args.jpeg_quality, timings=timings)
+                            progress=not args.quiet, jpeg_quality=args.jpeg_quality,
+                            actuation_noise=args.actuation_noise, timings=timings)
     seconds = time.perf_counter() - t0
     st = data.statistics
     print(f"wrote {data.root}: {len(data.apartments)} apartments, {st['frames']} frames, {st['episodes']} episodes "

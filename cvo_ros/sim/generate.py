@@ -36,6 +36,11 @@ class ApartmentJob:
     compressed: bool
     out: str
     jpeg_quality: int = JPEG_QUALITY
+    actuation_noise: bool | None = None  # None: as ``noise``
+
+    @property
+    def noisy_motion(self) -> bool:
+        return self.noise if self.actuation_noise is None else self.actuation_noise
 
     @property
     def apartment_id(self) -> str:
@@ -84,7 +89,7 @@ def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
 
     apt = build_apartment(job.seed, job.index, name=job.apartment_id)
     _, motion_rng, sensor_rng = apartment_streams(job.seed, job.index)
-    episodes = plan_episodes(apt, motion_rng, frames=job.frames, noise=job.noise)
+    episodes = plan_episodes(apt, motion_rng, frames=job.frames, noise=job.noisy_motion)
     intr = camera_intrinsics(job.width, job.height)
     bag = Path(job.out) / job.apartment_id
     if bag.exists():
@@ -178,11 +183,12 @@ def statistics_table(apartments: list[ApartmentInfo]) -> dict:
 def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: int, width: int = 341,
                      height: int = 192, workers: int = 1, noise: bool = True, compressed: bool = False,
                      held_out: int = 0, progress: bool = True, jpeg_quality: int = JPEG_QUALITY,
-                     timings: Timings | None = None) -> ds.Dataset:
+                     actuation_noise: bool | None = None, timings: Timings | None = None) -> ds.Dataset:
     """Write a data set folder at ``out``: one mcap bag per apartment plus dataset.yaml.
 
     ``held_out`` apartments (the last ones) are listed as held out: kept out of the continual
-    sequence. ``compressed`` writes jpeg colour (``jpeg_quality``) and compressedDepth instead
+    sequence. ``noise`` False turns off sensor noise (RGB and depth) and, unless
+    ``actuation_noise`` says otherwise, actuation noise too. ``compressed`` writes jpeg colour (``jpeg_quality``) and compressedDepth instead
     of raw images. ``workers`` > 1 renders apartments in parallel processes. ``timings``, when
     given, accumulates the seconds spent per stage over all apartments.
     """
@@ -195,7 +201,7 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [ApartmentJob(i, int(seed), int(frames_per_apartment), int(width), int(height), bool(noise),
-                         bool(compressed), str(out), int(jpeg_quality)) for i in range(apartments)]
+                         bool(compressed), str(out), int(jpeg_quality), actuation_noise) for i in range(apartments)]
     from tqdm import tqdm
 
     bar = tqdm(total=apartments * frames_per_apartment, unit="frame", desc="cvo sim", disable=not progress)
@@ -215,7 +221,9 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
             timings.add(r.timings)
     held = tuple(a.id for a in infos[apartments - held_out:]) if held_out else ()
     dataset = ds.Dataset(
-        root=out, apartments=tuple(infos), held_out=held, seed=int(seed), generator=GENERATOR, width=int(width), height=int(height), statistics=statistics_table(infos),
+        root=out, apartments=tuple(infos), held_out=held, seed=int(seed),
+        generator=f"{GENERATOR}; sensor noise {'on' if noise else 'off'}, "
+                  f"actuation noise {'on' if jobs[0].noisy_motion else 'off'}", width=int(width), height=int(height), statistics=statistics_table(infos),
     )
     ds.save_dataset(dataset)
     return dataset

@@ -116,6 +116,21 @@ def test_compressed_and_noiseless_bags(tmp_path):
             assert np.allclose(p.target, [lin, 0.0, ang], atol=1e-9)
 
 
+def test_actuation_noise_apart_from_sensor_noise(tmp_path):
+    generate_dataset(tmp_path / "a", apartments=1, frames_per_apartment=12, seed=5, width=W, height=H,
+                     noise=False, actuation_noise=True, progress=False)
+    generate_dataset(tmp_path / "b", apartments=1, frames_per_apartment=12, seed=5, width=W, height=H,
+                     actuation_noise=False, progress=False)
+    noisy_walk = list(iter_pairs(_frames(tmp_path / "a", load_dataset(tmp_path / "a").ids[0])))
+    exact_walk = list(iter_pairs(_frames(tmp_path / "b", load_dataset(tmp_path / "b").ids[0])))
+    assert any(not p.collision and abs(p.target[1]) > 1e-6 for p in noisy_walk)
+    for p in exact_walk:
+        if not p.collision:
+            lin, ang = p.action.command()
+            assert np.allclose(p.target, [lin, 0.0, ang], atol=1e-9)
+    assert "sensor noise off, actuation noise on" in load_dataset(tmp_path / "a").generator
+
+
 def test_parallel_workers_give_the_same_data(small, tmp_path):
     generate_dataset(tmp_path / "par", apartments=2, frames_per_apartment=FRAMES, seed=3, width=W, height=H,
                      held_out=1, workers=2, progress=False)
