@@ -1,4 +1,5 @@
-generator: cvo_ros.sim 1 (procedural apartments, MuJoCo)
+generator: cvo_ros.sim 1 (procedural apartments, MuJoCo); sensor noise on, actuation
+  noise on
 seed: 2026
 width: 341
 height: 192
