@@ -157,6 +157,16 @@ class Recorder:
 
 
 # -- orchestration ---------------------------------------------------------------------------
+def _compressed(bag: Path) -> bool:
+    """Whether a bag carries compressed images only (the nodes then subscribe to those)."""
+    from ..bagio import BagReader, Topics
+
+    t = Topics()
+    with BagReader(bag) as reader:
+        raw = reader.find(t.rgb) is not None
+        return not raw and reader.find(t.rgb_compressed) is not None
+
+
 def _config(name: str) -> Path:
     from importlib.resources import files
 
@@ -213,6 +223,7 @@ def run_demo(args) -> int:
         from ..model import pretrained_path
 
         checkpoint = str(pretrained_path())
+    compressed = _compressed(dataset.bag_path(scenes[0]))
     out = Path(args.out)
     state = out / "learner_state"
     shutil.rmtree(state, ignore_errors=True)  # a demo starts from the pretrained model, every time
@@ -227,11 +238,11 @@ def run_demo(args) -> int:
 
     learner_args = ["cvo_ros.nodes.learner_node", "--ros-args", "--params-file", str(_config("learner.yaml")),
                     "-p", f"state_dir:={state.resolve()}", "-p", f"checkpoint:={checkpoint}",
-                    "-p", f"epochs:={args.epochs}"]
+                    "-p", f"epochs:={args.epochs}", "-p", f"compressed:={str(compressed).lower()}"]
     if args.strategy:
         learner_args += ["-p", f"strategy:={args.strategy}"]
     vo_args = ["cvo_ros.nodes.vo_node", "--ros-args", "--params-file", str(_config("vo.yaml")),
-               "-p", f"checkpoint:={checkpoint}"]
+               "-p", f"checkpoint:={checkpoint}", "-p", f"compressed:={str(compressed).lower()}"]
     live = Live()
     procs: dict[str, subprocess.Popen] = {}
     recorder = Recorder(live)
@@ -256,6 +267,10 @@ def run_demo(args) -> int:
         print(f"cvo demo: playback done after {time.monotonic() - started:.0f} s; waiting for the last update",
               flush=True)
         time.sleep(1.0)
+        stored = int(live.diagnostics.get("learner_node", {}).get("frames_stored", "0"))
+        if stored == 0:
+            raise CvoError("the learner stored no frame: do the bags carry the topics the nodes subscribe to? "
+                           f"see {out / 'logs'}")
         recorder.end_of_stream()
         expected = len(scenes)
         finished = _wait(lambda: len(live.updates) >= expected and live.vo_version >= expected,

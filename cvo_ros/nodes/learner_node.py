@@ -44,6 +44,9 @@ class LearnerNode(Node):
         super().__init__(NODE_NAME)
         self.params = p = declare(self, LearnerParams)
         self.health = h.Health(NODE_NAME)
+        for key in ("frames_stored", "scene_changes", h.SCENE_DURING_TRAINING, "model_updates", "experiences_skipped",
+                    "experiences_failed"):
+            self.health.count(key, 0)  # present in /diagnostics from the start
         log = self.get_logger()
         self.store = SampleStore(p.state_dir)
         self.lifelong = Lifelong(p, log=log.info)

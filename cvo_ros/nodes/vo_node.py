@@ -56,6 +56,8 @@ class VoNode(Node):
         super().__init__(NODE_NAME)
         self.params = p = declare(self, VoParams)
         self.health = h.Health(NODE_NAME)
+        for key in ("frames", "pairs", "estimates", "pairs_dropped", "scene_changes", "model_updates"):
+            self.health.count(key, 0)  # present in /diagnostics from the start
         self.ingest = Ingest(health=self.health, pair_all=p.pair_all, max_invalid_depth=p.max_invalid_depth,
                              log=self.get_logger().warning)
         path = p.checkpoint or default_checkpoint()

@@ -120,7 +120,7 @@ def test_kill9_and_restart_lose_no_sample(tmp_path, ros_env):
     learner = spawn(node_command("cvo_ros.nodes.learner_node", params), ros_env, tmp_path / "learner2.log")
     try:
         listener.wait(lambda: listener.diagnostics.get("learner_node", {}).get("current_apartment") == "apt_a"
-                      and listener.diagnostics["learner_node"].get("frames_stored") is None, 60,
+                      and listener.diagnostics["learner_node"].get("frames_stored") == "0", 60,
                       "the restarted learner", [learner])
         play([bag_b], ros_env, tmp_path / "play.log", wait_nodes=["learner_node"])
         listener.wait(lambda: any(u["version"] == 1 for u in listener.updates), 60, "the update", [learner])
