@@ -1,0 +1,34 @@
+"""cvo demo end to end on two tiny apartments: it ends by itself with a report and plots."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from cvo_ros.dataset import Dataset, save_dataset
+from cvo_ros.types import ApartmentInfo
+from graph_tools import REPO, tiny_checkpoint, write_bag
+
+
+def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
+    root = tmp_path / "bags"
+    for i, name in enumerate(["apt_p", "apt_q"]):
+        write_bag(root / name, scene=name, episodes=(5, 4, 4), seed=10 + i, compressed=True)
+    save_dataset(Dataset(root=root, apartments=tuple(ApartmentInfo(n, n) for n in ("apt_p", "apt_q"))))
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    out = tmp_path / "demo"
+    res = subprocess.run([sys.executable, "-m", "cvo_ros.cli", "demo", "--bags", str(root), "--out", str(out),
+                          "--checkpoint", str(ckpt), "--epochs", "1", "--rate", "2", "--timeout", "150"],
+                         env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=200)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "apt_q" in res.stdout and "forgetting" in res.stdout
+    report = json.loads((out / "report.json").read_text())
+    assert report["learned"] == ["apt_p", "apt_q"]
+    second = report["per_apartment"][1]
+    assert second["test_loss_before"] is not None and second["test_loss_after"] is not None
+    assert set(second["forgetting"]) == {"apt_p"}
+    assert report["vo_node"]["estimates"] == report["vo_node"]["pairs"] == str(2 * 10)
+    assert report["loss_matrix"][0][1] is None and report["loss_matrix"][1][0] is not None
+    for png in ("before_after.png", "loss_matrix.png", "live_error.png"):
+        assert (out / png).stat().st_size > 1000
