@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -97,8 +98,13 @@ class Trainer:
         if self.config.threads:
             torch.set_num_threads(int(self.config.threads))
         self.model.to(self.device)
+        if self.config.lr_schedule not in ("constant", "cosine"):
+            from ..errors import ConfigError
+
+            raise ConfigError(f"train.lr_schedule must be constant or cosine, got {self.config.lr_schedule!r}")
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
         self._fits = 0
+        self._step, self._total_steps = 0, 0
 
     def reset_optimizer(self) -> None:
         """A fresh Adam (its moment estimates forgotten)."""
@@ -108,6 +114,10 @@ class Trainer:
         if self.strategy is None:
             return pose_loss(out, batch.target)
         return self.strategy.loss(batch, out)
+
+    def _set_lr(self, lr: float) -> None:
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr
 
     def train_epoch(self, store, rng: np.random.Generator, *, epoch: int = 0) -> tuple[float, int]:
         """One pass over ``store`` in a random order -> (mean loss, samples seen)."""
@@ -129,6 +139,9 @@ class Trainer:
                 batch = self.strategy.extra_batch(batch)
             out = self.model(batch.x, batch.action)
             loss = self._loss(batch, out)
+            if self._total_steps:
+                self._set_lr(self.config.lr * 0.5 * (1.0 + math.cos(math.pi * min(self._step / self._total_steps, 1.0))))
+                self._step += 1
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
@@ -159,6 +172,8 @@ class Trainer:
         history, best_val, best_epoch, best_state, stale, seen = [], float("inf"), 0, None, 0, 0
         if len(train) == 0:
             return FitResult(0, 0, float("nan"), (), 0.0, 0)
+        self._step = 0
+        self._total_steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size) if cfg.lr_schedule == "cosine" else 0
         for epoch in range(1, cfg.epochs + 1):
             t0 = time.perf_counter()
             train_loss, n = self.train_epoch(train, rng, epoch=epoch)
@@ -188,6 +203,8 @@ class Trainer:
                     break
         if best_state is not None:
             self.model.load_state_dict(best_state)
+        self._total_steps = 0
+        self._set_lr(cfg.lr)
         return FitResult(len(history), best_epoch, best_val, tuple(history), time.perf_counter() - started, seen)
 
 

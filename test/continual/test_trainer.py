@@ -114,3 +114,20 @@ def test_summarise_groups():
     assert r.by_action["forward"].count == 2 and r.by_action["forward"].loss == pytest.approx(1.0)
     assert r.by_collision["collision"].count == 1
     np.testing.assert_allclose(r.mae, [0.25, 0.25, 0.5])
+
+
+def test_cosine_schedule_decays_the_learning_rate(stores):
+    train, val = stores
+    seen = []
+
+    class Spy(Recorder):
+        def after_step(self, batch, out):
+            seen.append(trainer.optimizer.param_groups[0]["lr"])
+
+    cfg = dataclasses.replace(TrainConfig(epochs=2, batch_size=32, lr=1e-3), lr_schedule="cosine")
+    trainer = Trainer(build_model(W, H), config=cfg, strategy=Spy(), progress=False)
+    trainer.fit(train, val)
+    assert seen[0] == pytest.approx(1e-3)
+    assert all(a > b for a, b in zip(seen, seen[1:]))
+    assert seen[-1] < 0.2e-3
+    assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)  # restored for the next fit
