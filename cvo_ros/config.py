@@ -49,6 +49,7 @@ class TrainConfig:
     augment: bool = False             # mirror / swap augmentations
     eval_batch_size: int = 64
     device: str = "cpu"
+    lr_schedule: str = "constant"     # constant | cosine (lr decays to 0 over `epochs`, within each fit)
 
 
 @dataclass(frozen=True)
