@@ -136,33 +136,40 @@ def _worker(job: ApartmentJob) -> ApartmentResult:
 
 
 def _run_parallel(jobs: list[ApartmentJob], workers: int, bar) -> list[ApartmentResult]:
-    """Apartments in ``workers`` spawned processes; the bar advances as frames are rendered."""
-    import queue as queue_mod
+    """Apartments in ``workers`` spawned processes; the bar advances as frames are rendered.
 
-    # spawn: each worker gets a fresh process for its own OpenGL context.
-    ctx = mp.get_context("spawn")
-    progress = ctx.Queue()
-    pool = ctx.Pool(workers, initializer=_init_worker, initargs=(progress,))
-    try:
-        pending = pool.map_async(_worker, jobs, chunksize=1)
-        while not pending.ready():
-            try:
-                bar.update(progress.get(timeout=0.2))
-            except queue_mod.Empty:
-                pass
-        results = pending.get()  # re-raises a worker's error here
+    A worker that dies (a crash in the OpenGL driver, say) breaks the pool: that is raised as
+    SimError rather than waited on forever, as ``multiprocessing.Pool`` would.
+    """
+    import queue as queue_mod
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    def drain() -> None:
         while True:
             try:
                 bar.update(progress.get_nowait())
             except queue_mod.Empty:
-                break
-        pool.close()  # let the workers exit on their own (and free their GL contexts)
-    except BaseException:
-        pool.terminate()
-        raise
+                return
+
+    # spawn: each worker gets a fresh process for its own OpenGL context.
+    ctx = mp.get_context("spawn")
+    progress = ctx.Queue()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(progress,))
+    try:
+        futures = [pool.submit(_worker, job) for job in jobs]
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            drain()
+            for future in done:
+                future.result()  # a worker's error is raised here, at once
+        drain()
+        return [f.result() for f in futures]
+    except BrokenProcessPool as err:
+        raise SimError(f"a simulator worker process died: {err}") from err
     finally:
-        pool.join()
-    return results
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def statistics_table(apartments: list[ApartmentInfo]) -> dict:

@@ -43,7 +43,7 @@ class Renderer:
         os.environ.setdefault("MUJOCO_GL", "egl")
         try:
             import mujoco
-        except ImportError as err:
+        except (ImportError, RuntimeError) as err:  # RuntimeError: an unknown MUJOCO_GL
             raise SimError(f"mujoco cannot be imported (MUJOCO_GL={os.environ['MUJOCO_GL']}): {err}") from err
         self._mj = mujoco
         self.width, self.height = int(width), int(height)

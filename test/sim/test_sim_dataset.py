@@ -141,6 +141,14 @@ def test_parallel_workers_give_the_same_data(small, tmp_path):
     assert all(np.array_equal(x.rgb, y.rgb) for x, y in zip(a, b))
 
 
+def test_worker_errors_reach_the_caller(tmp_path, monkeypatch):
+    # Spawned workers import mujoco afresh, with the bad backend they inherit.
+    monkeypatch.setenv("MUJOCO_GL", "no-such-backend")
+    with pytest.raises(SimError, match="MUJOCO_GL"):
+        generate_dataset(tmp_path, apartments=2, frames_per_apartment=10, seed=0, width=W, height=H, workers=2,
+                         progress=False)
+
+
 def test_bad_arguments_are_refused(tmp_path):
     with pytest.raises(SimError, match="held_out"):
         generate_dataset(tmp_path, apartments=2, frames_per_apartment=10, seed=0, held_out=2, progress=False)
