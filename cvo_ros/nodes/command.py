@@ -20,7 +20,7 @@ def _run_play(args) -> int:
     """
     from .player import run_player
 
-    return run_player(args)
+    return run_player(args, say=lambda line: print(line, flush=True))
 
 
 def _add_demo(parser: argparse.ArgumentParser) -> None:
@@ -39,7 +39,7 @@ def _run_demo(args) -> int:
     """
     from .demo import run_demo
 
-    return run_demo(args)
+    return run_demo(args, say=lambda line: print(line, flush=True))
 
 
 COMMANDS = {"play": (_add_play, _run_play), "demo": (_add_demo, _run_demo)}

@@ -209,7 +209,8 @@ def _wait(predicate, timeout: float, procs, what: str) -> bool:
     return False
 
 
-def run_demo(args) -> int:
+def run_demo(args, *, say=lambda line: None) -> int:
+    """The demo; ``say`` receives the progress and report lines (the command prints them)."""
     from ..dataset import load_dataset
 
     started = time.monotonic()
@@ -233,8 +234,8 @@ def run_demo(args) -> int:
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain),
                       RMW_IMPLEMENTATION=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"))
     env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
-    print(f"cvo demo: {len(scenes)} apartments from {dataset.root} ({', '.join(scenes)}), ROS_DOMAIN_ID {domain} "
-          f"(localhost only), starting from {checkpoint}", flush=True)
+    say(f"cvo demo: {len(scenes)} apartments from {dataset.root} ({', '.join(scenes)}), ROS_DOMAIN_ID {domain} "
+          f"(localhost only), starting from {checkpoint}")
 
     learner_args = ["cvo_ros.nodes.learner_node", "--ros-args", "--params-file", str(_config("learner.yaml")),
                     "-p", f"state_dir:={state.resolve()}", "-p", f"checkpoint:={checkpoint}",
@@ -251,7 +252,7 @@ def run_demo(args) -> int:
         procs["VO node"] = _spawn(vo_args, env, out / "logs" / "vo_node.log")
         if not _wait(lambda: {"vo_node", "learner_node"} <= set(live.diagnostics), 90, procs, "the nodes to start"):
             raise CvoError("the nodes did not come up within 90 s; see runs/demo/logs")
-        print(f"cvo demo: nodes up after {time.monotonic() - started:.0f} s; playing", flush=True)
+        say(f"cvo demo: nodes up after {time.monotonic() - started:.0f} s; playing")
         procs["player"] = _spawn(["cvo_ros.nodes.player", str(dataset.root), "--rate", str(args.rate),
                                   "--wait-nodes", "vo_node", "learner_node", "cvo_demo", "--wait-timeout", "30"],
                                  env, out / "logs" / "player.log")
@@ -264,8 +265,7 @@ def run_demo(args) -> int:
             time.sleep(0.5)
         if procs["player"].returncode != 0:
             raise CvoError(f"the player failed (rc {procs['player'].returncode}); see {out / 'logs' / 'player.log'}")
-        print(f"cvo demo: playback done after {time.monotonic() - started:.0f} s; waiting for the last update",
-              flush=True)
+        say(f"cvo demo: playback done after {time.monotonic() - started:.0f} s; waiting for the last update")
         time.sleep(1.0)
         stored = int(live.diagnostics.get("learner_node", {}).get("frames_stored", "0"))
         if stored == 0:
@@ -276,7 +276,7 @@ def run_demo(args) -> int:
         finished = _wait(lambda: len(live.updates) >= expected and live.vo_version >= expected,
                          max(5.0, deadline - time.monotonic()), procs, "the last model update")
         if not finished:
-            print(f"cvo demo: warning: only {len(live.updates)} of {expected} updates before the timeout", flush=True)
+            say(f"cvo demo: warning: only {len(live.updates)} of {expected} updates before the timeout")
         diagnostics = dict(live.diagnostics)
     finally:
         for proc in procs.values():
@@ -285,8 +285,8 @@ def run_demo(args) -> int:
     report = build_report(live, scenes, diagnostics, seconds=time.monotonic() - started)
     write_outputs(report, live, out)
     for line in report_lines(report):
-        print(line)
-    print(f"cvo demo: report, plots and logs in {out}/ ({report['seconds']:.0f} s in all)")
+        say(line)
+    say(f"cvo demo: report, plots and logs in {out}/ ({report['seconds']:.0f} s in all)")
     return 0 if len(live.updates) >= len(scenes) else 1
 
 

@@ -191,23 +191,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gap", type=float, default=0.5, help="seconds of silence between bags")
 
 
-def run_player(args, *, ros_args=None) -> int:
+def run_player(args, *, ros_args=None, say=lambda line: None) -> int:
+    """Play ``args.bags`` in a fresh rclpy context; ``say`` receives the report lines."""
     import rclpy
 
     rclpy.init(args=ros_args)
     try:
         report = play(args.bags, rate=args.rate, clock=args.clock, wait_nodes=args.wait_nodes,
-                      wait_timeout=args.wait_timeout, gap=args.gap, log=lambda line: print(line, flush=True))
+                      wait_timeout=args.wait_timeout, gap=args.gap, log=say)
     except KeyboardInterrupt:
-        print("player: interrupted", flush=True)
+        say("player: interrupted")
         return 130
     finally:
         rclpy.try_shutdown()
     total = sum(b.total for b in report.bags)
-    print(f"player: sent {total} messages from {len(report.bags)} bag(s)", flush=True)
-    print(report.lines()[0], flush=True)
+    say(f"player: sent {total} messages from {len(report.bags)} bag(s)")
+    say(report.lines()[0])
     for line in report.lines()[1:-len(report.bags) or None]:
-        print(line, flush=True)
+        say(line)
     return 0
 
 
@@ -219,7 +220,7 @@ def main(args=None):
     add_arguments(parser)
     ours = parser.parse_args(remove_ros_args(argv)[1:])
     try:
-        return run_player(ours, ros_args=argv)
+        return run_player(ours, ros_args=argv, say=lambda line: print(line, flush=True))
     except BagError as err:
         print(f"player: error: {err}", file=sys.stderr)
         return 1
