@@ -70,7 +70,30 @@ class Lifelong:
     def version(self) -> int:
         return self.learner.version
 
+    def recover(self, store: SampleStore) -> None:
+        """Mark apartments whose learning was saved but not yet marked when the last run died.
+
+        ``learn`` saves the learner state, then exports and marks; a kill in between leaves a
+        learner that already holds an experience whose apartment looks unlearned. Learning it
+        again would count it twice, so it is marked (and exported) from the saved state.
+        """
+        learned = [a for a in store.apartments() if a.trained and "version" in a.trained]
+        pending = [a for a in store.apartments() if a.closed and a.trained is None]
+        if self.learner.version != len(learned) + 1 or not pending:
+            return  # nothing in that window (learning is sequential: at most one apartment can be in it)
+        apt, version = pending[0], self.learner.version
+        result = self.learner.results[-1] if self.learner.results else None
+        path = self.root / "checkpoints" / f"model_v{version:03d}.pt"
+        if not path.exists():
+            path = self.learner.export_checkpoint(path, {"scene": apt.scene})
+        apt.mark_trained({"version": version, "scene": apt.scene, "strategy": self.params.strategy,
+                          "path": str(Path(path).resolve()), "metrics": {
+                              "recovered": True, "epochs": getattr(result, "epochs", None),
+                              "train_seconds": getattr(result, "seconds", None)}})
+        self.log(f"apartment {apt.scene}: learned as version {version} before the restart; marked")
+
     def last_announcement(self, store: SampleStore) -> dict | None:
+        self.recover(store)
         done = [a.trained for a in store.apartments() if a.trained and "version" in a.trained]
         for apt in store.apartments():  # rebuild the held-out sets of what was learned before a restart
             info = apt.trained
