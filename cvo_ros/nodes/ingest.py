@@ -210,6 +210,7 @@ class Ingest:
     def start_scene(self, scene: str, *, topic: str = "cvo/scene_change") -> list[Frame]:
         flushed = self.sync.flush()
         self.scene = scene or None
+        self.size = None  # a new stream may come from another camera
         self._reset()
         if scene:
             self._guard("scene", topic, 0, lambda: self.sync.add_scene(0, scene))
