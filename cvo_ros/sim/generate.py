@@ -9,7 +9,6 @@ noise) keep the layout fixed when, e.g., ``--no-noise`` changes the walk.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -116,9 +115,8 @@ _PROGRESS_EVERY = 10
 def _init_worker(queue) -> None:
     global _PROGRESS
     _PROGRESS = queue
-    # One process per core already: Mesa's llvmpipe rasteriser threads would only contend
-    # (set before the worker's first OpenGL context; a caller's own setting wins).
-    os.environ.setdefault("LP_NUM_THREADS", "0")
+    # Mesa's llvmpipe keeps its own rasteriser threads even with one worker per core: measured
+    # here, LP_NUM_THREADS=0 (none) used more CPU per frame, not less.
 
 
 def _worker(job: ApartmentJob) -> ApartmentResult:
