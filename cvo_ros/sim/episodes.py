@@ -2,9 +2,9 @@
 
 An episode is a pose per frame, ``poses (n + 1, 3)``, and what happened between frames:
 ``actions (n,)`` and ``collisions (n,)``. The follower's STOP ends an episode without a
-frame. An episode also ends when the agent is stuck (several collisions in a few steps) or after
-``max_steps``. Episodes are drawn until the apartment has ``frames`` frames; the last one is
-cut to fit.
+frame. An episode also ends when the agent is stuck (several collisions in a few steps) or
+after ``max_steps``. Episodes are drawn until the apartment has ``frames`` frames; the last
+one is cut to fit.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import SimError
 from ..types import Action
 from .motion import AGENT_RADIUS, NOISE_MULTIPLIER, step
-from .planner import OccupancyGrid, Follower
+from .planner import Follower, OccupancyGrid
 from .scenes import Apartment
 
 MIN_GOAL_M = 2.5

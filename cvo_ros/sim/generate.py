@@ -79,8 +79,11 @@ def _stats_dict(rec: Recording) -> dict:
     return out
 
 
-def simulate_apartment(job: ApartmentJob, progress=None) -> ApartmentResult:
-    """Generate, walk, render and record one apartment; returns its dataset entry."""
+def simulate_apartment(job: ApartmentJob, *, progress=None) -> ApartmentResult:
+    """Generate, walk, render and record one apartment; returns its dataset entry.
+
+    ``progress()``, when given, is called after every frame written.
+    """
     from . import noise as sn
     from .episodes import plan_episodes
     from .render import Renderer, camera_intrinsics

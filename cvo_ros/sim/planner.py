@@ -96,9 +96,7 @@ def distance_field(free: np.ndarray, goal: tuple[int, int], *, resolution: float
         raise SimError(f"goal cell {goal} is not free")
     rows, cols = free.shape
     big = np.inf
-    dist = np.full((rows + 2, cols + 2), big)
-    mask = np.zeros((rows + 2, cols + 2), dtype=bool)
-    mask[1:-1, 1:-1] = free
+    dist = np.full((rows + 2, cols + 2), big)  # an unreachable border: shifts need no bounds checks
     dist[goal[0] + 1, goal[1] + 1] = 0.0
     steps = [(di, dj, resolution * math.hypot(di, dj)) for di, dj in _NEIGHBOURS]
     inner = dist[1:-1, 1:-1]
@@ -131,7 +129,7 @@ class Follower:
     def geodesic(self, xy) -> float:
         return float(self.field[self.grid.cell(xy)])
 
-    def target(self, xy, *, inflate: float = 0.05) -> np.ndarray | None:
+    def target(self, xy, *, inflate: float = LOS_MARGIN) -> np.ndarray | None:
         """The point to head for: the cell nearest the goal in line of sight within LOOKAHEAD."""
         xy = np.asarray(xy, dtype=np.float64)
         if np.linalg.norm(self.goal - xy) <= LOOKAHEAD and self._visible(xy, self.goal[None], inflate)[0]:
