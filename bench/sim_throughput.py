@@ -29,8 +29,9 @@ def _cpu_seconds() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def render_only(width: int, height: int, frames: int) -> tuple[float, int, int]:
-    """Milliseconds per frame rendering the largest of a few apartments, its room and box counts."""
+def render_only(width: int, height: int, frames: int) -> tuple[float, float, int, int]:
+    """Wall and CPU milliseconds per frame rendering the largest of a few apartments, its room
+    and box counts (CPU time counts llvmpipe's rasteriser threads too)."""
     import numpy as np
 
     from cvo_ros.sim.generate import build_apartment
@@ -45,11 +46,12 @@ def render_only(width: int, height: int, frames: int) -> tuple[float, int, int]:
     poses = [(*grid.centre(cells[rng.integers(len(cells))]), rng.uniform(-np.pi, np.pi)) for _ in range(frames)]
     with Renderer(to_mjcf(apt, width=width, height=height), width=width, height=height) as r:
         r.render(poses[0])
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for p in poses:
             r.render(p)
         ms = 1e3 * (time.perf_counter() - t0) / frames
-    return ms, len(apt.rooms), len(apt.boxes)
+        cpu_ms = 1e3 * (time.process_time() - c0) / frames
+    return ms, cpu_ms, len(apt.rooms), len(apt.boxes)
 
 
 def main(argv=None) -> int:
@@ -65,8 +67,17 @@ def main(argv=None) -> int:
     from cvo_ros.sim import generate_dataset
     from cvo_ros.sim.record import Timings
 
-    ms, rooms, boxes = render_only(args.width, args.height, 200)
-    print(f"render only: {ms:.2f} ms/frame ({rooms} rooms, {boxes} boxes, {args.width}x{args.height})")
+    ms, cpu_ms, rooms, boxes = render_only(args.width, args.height, 200)
+    print(f"render only: {ms:.2f} ms/frame, {cpu_ms:.2f} CPU ms/frame ({rooms} rooms, {boxes} boxes, "
+          f"{args.width}x{args.height})")
+    # Two renderers at once, in two processes (the frames/s two workers could reach if only rendering).
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing as mp
+
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as pool:
+        both = list(pool.map(render_only, [args.width] * 2, [args.height] * 2, [300] * 2))
+    rate = sum(1e3 / b[0] for b in both)
+    print(f"render only, 2 processes: {', '.join(f'{b[0]:.2f}' for b in both)} ms/frame = {rate:.0f} frames/s together")
     results = {}
     for workers in (1, 2):
         out = Path(tempfile.mkdtemp(prefix="cvo_sim_bench_"))
