@@ -91,7 +91,7 @@ def play(paths, *, rate: float = 1.0, clock: bool = False, wait_nodes=(), wait_t
     from rosgraph_msgs.msg import Clock
 
     from ..bagio import BagReader
-    from .qos import STREAM, profile_for
+    from .qos import LATCHED, STREAM, profile_for
 
     bags = expand(paths)
     if not bags:
@@ -107,8 +107,10 @@ def play(paths, *, rate: float = 1.0, clock: bool = False, wait_nodes=(), wait_t
             with BagReader(bag) as reader:
                 for topic, info in reader.topics.items():
                     if topic not in pubs:
-                        pubs[topic] = node.create_publisher(message_class(info.typename), topic,
-                                                            profile_for(topic, info.typename))
+                        # The design's profile, latched as well when the recording offered it latched
+                        # (a transient-local subscriber hears nothing from a volatile publisher).
+                        qos = LATCHED if reader.transient_local(topic) else profile_for(topic, info.typename)
+                        pubs[topic] = node.create_publisher(message_class(info.typename), topic, qos)
                         types[topic] = info.typename
         clock_pub = node.create_publisher(Clock, "/clock", STREAM) if clock else None
 
