@@ -53,3 +53,23 @@ def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compre
         rc = stop(vo)
         listener.close()
     assert rc == 0, (tmp_path / "vo.log").read_text()
+
+
+def test_started_without_arguments_it_runs_the_shipped_checkpoint(tmp_path, ros_env):
+    from cvo_ros.errors import CheckpointError
+    from cvo_ros.model import pretrained_path
+
+    try:
+        shipped = str(pretrained_path())
+    except CheckpointError as err:
+        pytest.skip(f"no shipped checkpoint yet: {err}")
+    listener = Listener()
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {}), ros_env, tmp_path / "vo.log")
+    try:
+        listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
+        diag = listener.diagnostics["vo_node"]
+        assert diag["model_path"] == shipped and diag["model_version"] == "0"
+    finally:
+        rc = stop(vo)
+        listener.close()
+    assert rc == 0
