@@ -424,7 +424,9 @@ def generate_apartment(rng: np.random.Generator, *, apartment_id: str = "apt") -
 
 
 def _fmt(values) -> str:
-    return " ".join(f"{float(v):.4g}" for v in values)
+    # Six significant digits: sub-millimetre agreement between the rendered boxes and the
+    # footprints the collision test uses.
+    return " ".join(f"{float(v):.6g}" for v in values)
 
 
 def vertical_fov_deg(width: int, height: int, hfov_deg: float) -> float:

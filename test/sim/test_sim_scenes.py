@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from cvo_ros.sim.generate import build_apartment
 from cvo_ros.sim.planner import OccupancyGrid
 from cvo_ros.sim.scenes import AGENT_HEIGHT, to_mjcf
@@ -48,3 +50,14 @@ def test_mjcf_loads_in_mujoco():
     assert model.nlight == len(apt.lights)
     assert model.nmat == len(apt.materials)
     assert model.stat.extent == 1.0
+    # Walls turned for their textures still fill exactly the boxes the collision model uses.
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    turned = 0
+    for i, box in enumerate(apt.boxes):
+        rot = data.geom_xmat[i].reshape(3, 3)
+        half_world = np.abs(rot) @ model.geom_size[i]
+        turned += not np.allclose(rot, np.eye(3))
+        assert np.allclose(half_world, box.half, atol=1e-4), (i, half_world, box.half)
+        assert np.allclose(data.geom_xpos[i], box.center, atol=1e-4)
+    assert turned > 0
