@@ -22,6 +22,7 @@ from .record import JPEG_QUALITY, Recording, Timings, record_bag
 
 GENERATOR = "cvo_ros.sim 1 (procedural apartments, MuJoCo)"
 SPLIT_STREAM = 7
+MAPS_FOLDER = "maps"  # floor plans for RViz / nav2 (maps.py), beside the bags
 
 
 @dataclass(frozen=True)
@@ -86,10 +87,12 @@ def simulate_apartment(job: ApartmentJob, *, progress=None) -> ApartmentResult:
     """
     from . import noise as sn
     from .episodes import plan_episodes
+    from .maps import write_map
     from .render import Renderer, camera_intrinsics
     from .scenes import to_mjcf
 
     apt = build_apartment(job.seed, job.index, name=job.apartment_id)
+    write_map(apt, Path(job.out) / MAPS_FOLDER)
     _, motion_rng, sensor_rng = apartment_streams(job.seed, job.index)
     episodes = plan_episodes(apt, motion_rng, frames=job.frames, noise=job.noisy_motion)
     intr = camera_intrinsics(job.width, job.height)
@@ -192,7 +195,8 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
                      height: int = 192, workers: int = 1, noise: bool = True, compressed: bool = False,
                      held_out: int = 0, progress: bool = True, jpeg_quality: int = JPEG_QUALITY,
                      actuation_noise: bool | None = None, timings: Timings | None = None) -> ds.Dataset:
-    """Write a data set folder at ``out``: one mcap bag per apartment plus dataset.yaml.
+    """Write a data set folder at ``out``: one mcap bag per apartment plus dataset.yaml, and each
+    apartment's floor plan in ``maps/`` (nav2 map_server format).
 
     ``held_out`` apartments (the last ones) are listed as held out: kept out of the continual
     sequence. ``noise`` False turns off sensor noise (RGB and depth) and, unless

@@ -37,6 +37,7 @@ def test_dataset_yaml_holds_splits_held_out_and_statistics(small):
     assert data.sequence == (data.apartments[0].id,)
     for apt in data.apartments:
         assert apt.frames == FRAMES
+        assert (small / "maps" / f"{apt.id}.yaml").is_file() and (small / "maps" / f"{apt.id}.pgm").is_file()
         eps = sorted(apt.split.train + apt.split.val + apt.split.test)
         assert eps == list(range(apt.episodes))  # every episode in exactly one split
         assert apt.stats["total"]["steps"] == FRAMES - apt.episodes  # one pair per step

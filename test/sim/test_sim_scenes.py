@@ -61,3 +61,24 @@ def test_mjcf_loads_in_mujoco():
         assert np.allclose(half_world, box.half, atol=1e-4), (i, half_world, box.half)
         assert np.allclose(data.geom_xpos[i], box.center, atol=1e-4)
     assert turned > 0
+
+
+def test_floor_plan_map_marks_walls_and_free_space(tmp_path):
+    import yaml
+
+    from cvo_ros.sim.maps import occupancy, write_map
+    from cvo_ros.sim.motion import clearance
+
+    apt = build_apartment(3, 0)
+    occ = occupancy(apt, resolution=0.05)
+    assert occ[0].all() and occ[-1].all() and occ[:, 0].all()  # the outer walls
+    ys, xs = np.nonzero(~occ)
+    pts = np.stack([(xs + 0.5) * 0.05, (ys + 0.5) * 0.05], axis=-1)
+    assert clearance(pts, apt.footprints).min() > 0  # free cells are outside every footprint
+    assert 0.5 < (~occ).mean() < 0.97
+    meta = yaml.safe_load(write_map(apt, tmp_path).read_text())
+    assert meta["resolution"] == 0.05 and meta["origin"] == [0.0, 0.0, 0.0]
+    raw = (tmp_path / meta["image"]).read_bytes()
+    header = f"P5\n{occ.shape[1]} {occ.shape[0]}\n255\n".encode()
+    pixels = np.frombuffer(raw[len(header):], dtype=np.uint8).reshape(occ.shape)
+    assert raw.startswith(header) and np.array_equal(pixels[::-1] == 0, occ)
