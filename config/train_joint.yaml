@@ -1,6 +1,8 @@
-# Joint baseline (`cvo train config/train_joint.yaml --out runs/joint`): every training
-# apartment at once, shuffled. Sized for a 2-core CPU: 10 simulated apartments at the
-# simulator's 341x192 (8 in the sequence, 2 held out), trained at 128x72.
+# Joint baseline (`cvo train config/train_joint.yaml --out runs/joint_channel`; add
+# `--action none` for the model without the action input): every training apartment at once,
+# shuffled. Sized for a 2-core CPU: 10 simulated apartments at the
+# simulator's 341x192 (8 in the sequence, 2 held out), trained at 128x72. Few optimiser steps
+# fit here, so the learning rate is higher than the paper's 2e-4 and decays (cosine).
 name: joint
 data:
   path: data/sim7
@@ -17,11 +19,12 @@ model:
   action: channel
   backbone: resnet18
 train:
-  lr: 2.0e-4
+  lr: 5.0e-4
+  lr_schedule: cosine
   batch_size: 32
-  epochs: 12
-  patience: 4
+  epochs: 10
+  patience: 10
   seed: 0
-  threads: 2
+  threads: 1
   augment: false
   eval_batch_size: 64

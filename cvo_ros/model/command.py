@@ -11,6 +11,7 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--action", choices=("none", "channel", "embedding"), help="override model.action")
     p.add_argument("--epochs", type=int, help="override train.epochs")
     p.add_argument("--threads", type=int, help="override train.threads")
+    p.add_argument("--init", help="start from this checkpoint's weights instead of a random initialisation")
     p.add_argument("--half", action="store_true", help="store the weights as float16 (half the file size)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -52,7 +53,7 @@ def run_train(args) -> int:
 
     handlers = _setup_logging(out / "train.log")
     try:
-        result = train_joint(config, out, progress=not args.no_progress, half=args.half)
+        result = train_joint(config, out, progress=not args.no_progress, half=args.half, init=args.init)
     finally:
         for h in handlers:
             logging.getLogger("cvo_ros").removeHandler(h)

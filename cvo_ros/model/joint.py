@@ -54,7 +54,9 @@ class JointResult:
     summary: dict
 
 
-def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, half: bool = False) -> JointResult:
+def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, half: bool = False,
+                init=None) -> JointResult:
+    """``init``: a checkpoint to start from (its resolution and action mode must match the config's)."""
     import torch
 
     from .checkpoint import save_checkpoint
@@ -80,6 +82,18 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
         torch.set_num_threads(int(config.train.threads))
     torch.manual_seed(config.train.seed)
     model = build_model(m.width, m.height, m.action, m.backbone)
+    started_from = None
+    if init is not None:
+        from .checkpoint import load_checkpoint
+
+        start, start_meta = load_checkpoint(init, width=m.width, height=m.height, action=m.action)
+        if start_meta["backbone"] != m.backbone:
+            from ..errors import CheckpointError
+
+            raise CheckpointError(f"{init}: backbone {start_meta['backbone']!r}, the config asks for {m.backbone!r}")
+        model.load_state_dict(start.state_dict())
+        started_from = str(init)
+        log.info("starting from %s", init)
     fit = Trainer(model, config=config.train, progress=progress).fit(train, val)
 
     prior = action_prior(train)
@@ -103,6 +117,7 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
         "val_loss": fit.best_val,
         "action_prior": prior_to_meta(prior),
         "strategy": "joint",
+        "started_from": started_from,
         "config": to_dict(config),
     }
     checkpoint = save_checkpoint(out / "model.pt", model, meta=meta, half=half)

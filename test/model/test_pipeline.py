@@ -105,6 +105,14 @@ def test_train_then_eval(dataset, tmp_path):
     loss = float(((live - np.stack([p.target for p in pairs])) ** 2).sum(1).mean())
     assert loss == pytest.approx(doc["apartments"]["apt_000"]["model"]["loss"], rel=1e-4)
 
+    # Training on from a checkpoint starts from its weights (and says so); a mismatch is refused.
+    assert main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "more"), "--epochs", "1",
+                 "--init", str(out / "model.pt"), "--no-progress"]) == 0
+    assert load_checkpoint(tmp_path / "more" / "model.pt")[1]["started_from"] == str(out / "model.pt")
+    with pytest.raises(CheckpointError, match="action='channel'"):
+        main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "bad"), "--action", "none",
+              "--init", str(out / "model.pt"), "--no-progress"])
+
 
 def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
     with pytest.raises(CheckpointError, match="no such checkpoint"):
