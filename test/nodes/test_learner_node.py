@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import torch
+from std_msgs.msg import String
 
 from graph_tools import REPO, Listener, node_command, play, spawn, stop, tiny_checkpoint, write_bag
 
@@ -42,7 +43,7 @@ def test_scene_change_updates_the_model_and_the_vo_node_switches_without_losing_
         # apt_b's scene change closed apt_a: version 1 is learned, announced and loaded.
         listener.wait(lambda: listener.diagnostics["vo_node"].get("model_version") == "1", 60, "VO on version 1", procs)
         play(bags[2:], ros_env, tmp_path / "play2.log", wait_nodes=["vo_node", "learner_node"])
-        listener.scene_pub.publish(__import__("std_msgs.msg", fromlist=["String"]).String(data=""))  # end of stream
+        listener.scene_pub.publish(String(data=""))  # end of stream: apt_c becomes an experience
         listener.wait(lambda: listener.diagnostics["vo_node"].get("model_version") == "3", 90, "VO on version 3", procs)
         listener.wait(lambda: listener.diagnostics["vo_node"].get("estimates") == str(len(listener.displacements))
                       and len(listener.displacements) >= 3 * 12, 10, "every estimate", procs)
