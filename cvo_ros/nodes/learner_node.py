@@ -18,9 +18,7 @@ import json
 import queue
 import threading
 import time
-from pathlib import Path
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -33,8 +31,8 @@ from . import health as h
 from .ingest import Ingest
 from .params import LearnerParams, declare
 from .qos import DIAGNOSTICS, LATCHED, STREAM
-from .samples import Apartment, SampleStore
 from .lifelong import Lifelong
+from .samples import Apartment, SampleStore
 
 NODE_NAME = "learner_node"
 

@@ -16,6 +16,7 @@ on where it stopped. Depth is kept as uint16 millimetres (0 = invalid), which is
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -170,8 +171,6 @@ class SampleStore:
         episode = self._episode_offset + frame.episode
         self._max_episode = max(self._max_episode, episode)
         pose = np.full(3, np.nan) if frame.pose is None else np.asarray(frame.pose, dtype=np.float64)
-        import io
-
         buf = io.BytesIO()
         np.savez(buf, stamp=np.int64(frame.stamp), rgb=np.ascontiguousarray(frame.rgb, dtype=np.uint8),
                  depth=depth_to_mm(frame.depth),
