@@ -230,7 +230,9 @@ def run_demo(args, *, say=lambda line: None) -> int:
     shutil.rmtree(state, ignore_errors=True)  # a demo starts from the pretrained model, every time
     (out / "logs").mkdir(parents=True, exist_ok=True)
 
-    domain = args.domain if args.domain is not None else random.randint(100, 199)
+    # 215..232 is a range ROS documents as free of ephemeral-port clashes on Linux, and apart
+    # from the tests' domains (100..199), so a demo never hears a test running beside it.
+    domain = args.domain if args.domain is not None else random.randint(215, 232)
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(domain),
                       RMW_IMPLEMENTATION=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"))
     env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
