@@ -63,6 +63,7 @@ def save_checkpoint(path, model, *, meta: dict | None = None, half: bool = False
     try:
         with os.fdopen(fd, "wb") as f:
             torch.save(doc, f)
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a checkpoint is meant to be shared
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

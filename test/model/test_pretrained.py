@@ -1,0 +1,27 @@
+"""The shipped pretrained checkpoint: present, small, loadable, and what the demo expects."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from cvo_ros.config import load_config
+from cvo_ros.model import Estimator, pretrained_path, read_meta
+from cvo_ros.model.synthetic import synthetic_pairs
+
+
+def test_pretrained_checkpoint_fits_the_demo():
+    torch.set_num_threads(1)
+    path = pretrained_path()
+    assert path.stat().st_size <= 16 * 2**20
+    meta = read_meta(path)
+    config = load_config(path.parents[2] / "config" / "pretrained.yaml")
+    assert (meta["width"], meta["height"], meta["action"]) == (config.model.width, config.model.height, "channel")
+    assert meta["trained_on"]["seed"] == config.data.seed
+    assert set(meta["val_rmse"]) == {"dx", "dy", "dyaw"}
+    estimator = Estimator.from_checkpoint(path)
+    assert all(p.dtype == torch.float32 for p in estimator.model.parameters())
+    # Frames at the camera resolution are resized by the estimator itself.
+    pair = synthetic_pairs(1, width=341, height=192)[0]
+    d = estimator.estimate(pair.prev, pair.curr, pair.action)
+    assert d.shape == (3,) and np.isfinite(d).all()
