@@ -6,7 +6,7 @@
 # 96 x 54 images instead of 341 x 192, 8 epochs (patience 3) instead of 40 (patience 6),
 # learning rate 1e-3 instead of 2e-4 (without the action input, 2e-4 barely moves off the
 # zero-motion loss in the ~80 steps per apartment this budget allows);
-# everything else as in the paper.
+# joint at batch 32 (see options); everything else as in the paper.
 name: small
 data:
   path: data/sim_small           # made by the simulator (seed below) when missing
@@ -39,5 +39,6 @@ strategy:
   derpp_beta: 0.5
   options:
     replay_sizes: [32, 160, 320]  # --suite: ~10 / 50 / 100 % of an apartment, as the paper's 1024 / 5120 / 13888
-    batch_size: 128              # joint: the paper's batch
+    batch_size: 32               # joint: the paper's 128 would give joint 4x fewer steps than one
+                                 # sequential run here, too few to learn (147e-3, near zero motion)
 scratch: true

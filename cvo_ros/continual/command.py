@@ -20,6 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     action.add_argument("--no-action", dest="action", action="store_const", const="none",
                         help="no action input")
     parser.add_argument("--data", help="override the data set folder")
+    parser.add_argument("--seed", type=int, help="override train.seed (initial weights, batch order): a repeat")
     parser.add_argument("--cache", help="cache folder for stores and scratch losses (default: OUT/../.cache)")
     parser.add_argument("--suite", action="store_true",
                         help="run the paper's whole set (every strategy, replay sizes, joint; with and without "
@@ -79,7 +80,8 @@ def run(args) -> int:
         strategy["memory"] = args.memory
     config = with_overrides(config, strategy=strategy,
                             model={"action": args.action} if args.action else {},
-                            data={"path": args.data} if args.data else {})
+                            data={"path": args.data} if args.data else {},
+                            train={"seed": args.seed} if args.seed is not None else {})
     if config.strategy.name in ("replay", "derpp") and not config.strategy.memory:
         raise ConfigError(f"strategy {config.strategy.name} needs a memory size (strategy.memory or --memory)")
 

@@ -27,6 +27,7 @@ import json
 import logging
 import os
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +41,7 @@ from .engine import ContinualLearner, Experience
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val", "test")
+RESIDENT_BYTES = 8 * 2**30      # larger sequences keep only their test splits in memory
 CACHE_VERSION = 1
 RESULTS_FILE = "results.json"
 
@@ -49,10 +51,34 @@ class SequenceData:
     """The apartments of a run, in order, each as ``{"train", "val", "test"}`` PairStores."""
 
     ids: tuple[str, ...]
-    stores: dict
+    stores: Mapping
 
     def split(self, name: str) -> dict:
+        if name == "test" and isinstance(self.stores, LazyStores):
+            return dict(self.stores.tests)
         return {a: self.stores[a][name] for a in self.ids}
+
+
+class LazyStores(Mapping):
+    """Apartments whose training and validation stores are read from the store cache each
+    time they are asked for, while the test stores stay in memory: a sequence too large to
+    hold at once (the paper's 72 x 17,000 frames at 341 x 192 are ~400 GB) then needs one
+    apartment's training data, the test sets and the replay memory in memory."""
+
+    def __init__(self, ids, load, tests: dict):
+        self.ids, self._load, self.tests = tuple(ids), load, tests
+
+    def __getitem__(self, apt: str) -> dict:
+        if apt not in self.tests:
+            raise KeyError(apt)
+        stores = self._load(apt)
+        return {"train": stores["train"], "val": stores["val"], "test": self.tests[apt]}
+
+    def __iter__(self):
+        return iter(self.ids)
+
+    def __len__(self) -> int:
+        return len(self.ids)
 
 
 def label_of(config: ExperimentConfig) -> str:
@@ -105,13 +131,21 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
     # One store cache per data set description (the loader's file names carry only the
     # apartment and resolution; it rebuilds a store older than its bag).
     cache = Path(cache_dir) / f"stores-{_digest(to_dict(d), CACHE_VERSION)}" if cache_dir is not None else None
-    stores = load_apartments(dataset, ids, width=w, height=h, cache_dir=cache, progress=progress)
-    for apt in ids:
-        empty = [split for split in SPLITS if len(stores[apt][split]) == 0]
+
+    def load(apt: str) -> dict:
+        stores = load_apartments(dataset, [apt], width=w, height=h, cache_dir=cache, progress=progress)[apt]
+        empty = [split for split in SPLITS if len(stores[split]) == 0]
         if empty:
             raise DatasetError(f"{root}: apartment {apt} has no {' / '.join(empty)} pairs (too few episodes: "
                                f"more frames per apartment?)")
-    return SequenceData(ids=tuple(ids), stores=stores)
+        return stores
+
+    # Stored frames: uint8 RGB + uint16 depth at the model resolution.
+    estimate = len(ids) * d.frames_per_apartment * w * h * 5
+    if cache is None or estimate <= RESIDENT_BYTES:
+        return SequenceData(ids=tuple(ids), stores={apt: load(apt) for apt in ids})
+    log.info("%s: ~%.0f GB of frames: training splits are read from %s when needed", root, estimate / 1e9, cache)
+    return SequenceData(ids=tuple(ids), stores=LazyStores(ids, load, {apt: load(apt)["test"] for apt in ids}))
 
 
 # -- models -------------------------------------------------------------------------------
@@ -167,6 +201,22 @@ def scratch_losses(config: ExperimentConfig, data: SequenceData, *, cache_dir=No
             file.parent.mkdir(parents=True, exist_ok=True)
             _atomic_json(file, done)
     return {a: done[a] for a in data.ids}
+
+
+def baselines(data: SequenceData) -> dict:
+    """Test losses without learning, per apartment and their mean: zero motion, and the mean
+    displacement of each action over all training splits (dead reckoning with calibrated
+    steps, the floor a learned VO must beat)."""
+    from ..model import PairStore
+    from ..model.evaluate import action_prior
+    from .trainer import summarise
+
+    prior = action_prior(PairStore.concat([data.stores[a]["train"] for a in data.ids]))
+    out = {"zero": [], "action_prior": []}
+    for store in data.split("test").values():
+        for name, pred in (("zero", np.zeros((len(store), 3))), ("action_prior", prior[store.action.astype(int)])):
+            out[name].append(summarise(pred, store.target, store.action, store.collision).loss)
+    return {**{f"{k}_mean": float(np.mean(v)) for k, v in out.items()}, **out}
 
 
 def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool = True,
@@ -283,6 +333,7 @@ def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progres
         "scratch_component_mae": {c: [scratch[a]["mae"][i] if a in scratch else None for a in data.ids]
                                   for i, c in enumerate(M.COMPONENTS)},
         "metrics": metrics,
+        "baselines": baselines(data),
         "train_seconds": body["train_seconds"],
         "samples_seen": body["samples_seen"],
         **{k: v for k, v in body.items() if k not in ("experiences", "loss_matrix", "component_mae",

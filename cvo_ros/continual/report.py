@@ -10,6 +10,8 @@
 
 from __future__ import annotations
 
+import statistics
+
 SCALE = 1e3
 
 
@@ -29,24 +31,37 @@ def _md(header, rows) -> str:
 
 
 def _by_label(runs):
-    """``{label: {False: results, True: results}}`` in order of first appearance (last run wins)."""
+    """``{label: {False: [results...], True: [results...]}}`` in order of first appearance;
+    several runs of one label and side (repeats with other seeds) are kept together."""
     out = {}
     for r in runs:
-        out.setdefault(r.get("label", r["strategy"]), {})[bool(r.get("action"))] = r
+        out.setdefault(r.get("label", r["strategy"]), {}).setdefault(bool(r.get("action")), []).append(r)
     return out
 
 
+def _cell(values, scale: float = SCALE, digits: int = 2) -> str:
+    """One value, or the mean ± standard deviation of repeats."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return ""
+    if len(values) == 1:
+        return _f(values[0], scale, digits)
+    mean, sd = sum(values) / len(values), statistics.stdev(values)
+    return f"{mean * scale:.{digits}f} ± {sd * scale:.{digits}f}"
+
+
 def performance_table(runs) -> str:
-    """The paper's "Intermediate and final performance" (loss x 1e-3) plus training time."""
+    """The paper's "Intermediate and final performance" (loss x 1e-3) plus training time;
+    repeats of a run are shown as mean ± standard deviation."""
     rows = []
     for label, sides in _by_label(runs).items():
         row = [label]
         for action in (False, True):
-            r = sides.get(action)
-            joint = r is not None and r["strategy"] == "joint"
-            row += ["" if r is None or joint else _f(r["metrics"]["average"]),
-                    "" if r is None else _f(r["metrics"]["final"]),
-                    "" if r is None else f"{sum(r['train_seconds']):.0f}"]
+            rs = sides.get(action, [])
+            joint = any(r["strategy"] == "joint" for r in rs)
+            row += ["" if joint else _cell([r["metrics"]["average"] for r in rs]),
+                    _cell([r["metrics"]["final"] for r in rs]),
+                    _cell([sum(r["train_seconds"]) for r in rs], 1.0, 0)]
         rows.append(row)
     return _md(["Method", "Average (no action)", "Final (no action)", "Train s (no action)",
                 "Average (action)", "Final (action)", "Train s (action)"], rows)
@@ -56,13 +71,13 @@ def metrics_table(runs) -> str:
     """The paper's "Continual learning metrics" after the last experience."""
     rows = []
     for label, sides in _by_label(runs).items():
-        if all(r["strategy"] == "joint" for r in sides.values()):
+        if all(r["strategy"] == "joint" for rs in sides.values() for r in rs):
             continue
         row = [label]
         for action in (False, True):
-            r = sides.get(action)
-            m = r["metrics"] if r is not None else {}
-            row += [_f(_last(m.get("bwt"))), _f(_last(m.get("fr")), 100.0, 1), _f(_last(m.get("fwt")))]
+            ms = [r["metrics"] for r in sides.get(action, [])]
+            row += [_cell([_last(m.get("bwt")) for m in ms]), _cell([_last(m.get("fr")) for m in ms], 100.0, 1),
+                    _cell([_last(m.get("fwt")) for m in ms])]
         rows.append(row)
     return _md(["Method", "BWT (no action)", "FR % (no action)", "FWT (no action)",
                 "BWT (action)", "FR % (action)", "FWT (action)"], rows)
@@ -84,12 +99,21 @@ def curve_table(results) -> str:
                 "train s"], rows)
 
 
+def baselines_line(runs) -> str:
+    b = next((r["baselines"] for r in runs if r.get("baselines")), None)
+    if b is None:
+        return ""
+    return (f"Without learning, mean test loss over the apartments: zero motion {_f(b['zero_mean'])}, "
+            f"action means (dead reckoning) {_f(b['action_prior_mean'])}.\n")
+
+
 def run_table(results) -> str:
     """The markdown report of one run."""
     side = "action" if results.get("action") else "no action"
     parts = [f"# {results.get('label', results['strategy'])} ({side})\n",
              "Losses in units of 1e-3 (paper eq. 1); Average = mean over experiences of the mean test loss over "
              "all apartments of the sequence; Final = that mean after the last experience.\n",
+             baselines_line([results]),
              "## Intermediate and final performance\n", performance_table([results]),
              "\n## Continual learning metrics (after the last experience)\n", metrics_table([results]) if
              results["strategy"] != "joint" else "(joint training: no sequence)\n",
@@ -99,6 +123,7 @@ def run_table(results) -> str:
 
 def compare_report(runs) -> str:
     """Several runs side by side: the paper's two tables."""
-    return "\n".join(["# Comparison\n", "Losses in units of 1e-3; FR in per cent; metrics after the last experience.\n",
+    return "\n".join(["# Comparison\n", "Losses in units of 1e-3; FR in per cent; metrics after the last experience; "
+                      "repeats (other seeds) as mean ± standard deviation.\n", baselines_line(runs),
                       "## Intermediate and final performance\n", performance_table(runs),
                       "\n## Continual learning metrics\n", metrics_table(runs)])

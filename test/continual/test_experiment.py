@@ -13,7 +13,7 @@ from cvo_ros.continual.experiment import SequenceData, run_experiment
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "config" / "experiment_tiny.yaml"
 RUNS = [("naive", []), ("ewc", []), ("lwf", []), ("replay", []), ("derpp", []), ("joint", []),
-        ("naive", ["--action"])]
+        ("naive", ["--action"]), ("naive", ["--seed", "1"])]
 
 
 @pytest.fixture(scope="session")
@@ -56,6 +56,9 @@ def check_contract(r: dict, K: int) -> None:
         assert m["average"] == pytest.approx(sum(sum(row) / K for row in r["loss_matrix"]) / K)
     assert len(r["train_seconds"]) == rows and all(t > 0 for t in r["train_seconds"])
     assert len(r["samples_seen"]) == rows and all(n > 0 for n in r["samples_seen"])
+    b = r["baselines"]
+    assert len(b["zero"]) == len(b["action_prior"]) == K
+    assert b["zero_mean"] > b["action_prior_mean"] > 0       # knowing the action's mean step helps
 
 
 @pytest.mark.parametrize("name,extra", RUNS)
@@ -65,7 +68,9 @@ def test_every_strategy_writes_the_contract(tiny_runs, name, extra):
     r = json.loads((d / "results.json").read_text())      # strict JSON: no NaN
     check_contract(r, K=3)
     assert r["strategy"] == name
-    assert r["action"] == bool(extra) and r["config"]["model"]["action"] == ("embedding" if extra else "none")
+    action = "--action" in extra
+    assert r["action"] == action and r["config"]["model"]["action"] == ("embedding" if action else "none")
+    assert r["config"]["train"]["seed"] == (1 if "--seed" in extra else 0)
     for png in ("average_loss.png", "prediction_variability.png", "component_mae.png") + (
             () if name == "joint" else ("past_current_future.png", "cl_metrics.png")):
         assert (d / png).stat().st_size > 1000
@@ -90,7 +95,10 @@ def test_strategies_share_init_and_scratch(tiny_runs):
     replay = res[("replay", ())]
     assert replay["samples_seen"][0] == naive["samples_seen"][0]
     assert all(r > n for r, n in zip(replay["samples_seen"][1:], naive["samples_seen"][1:]))
-    assert len(list((base / "runs" / ".cache").glob("scratch-*.json"))) == 2   # with and without action
+    # One scratch set per model and training configuration: with and without action, seed 1.
+    assert len(list((base / "runs" / ".cache").glob("scratch-*.json"))) == 3
+    # Another seed is another initialisation: a different first model.
+    assert res[("naive", ("--seed", "1"))]["loss_matrix"][0] != pytest.approx(naive["loss_matrix"][0])
 
 
 def test_compare_tables_and_plots(tiny_runs, capsys):
@@ -103,6 +111,12 @@ def test_compare_tables_and_plots(tiny_runs, capsys):
         assert f"| {label} |" in text
     naive_row = next(line for line in text.splitlines() if line.startswith("| Naive |"))
     assert naive_row.count("|  |") == 0                  # both with and without action filled in
+    # Two seeds of naive without action: mean ± sd in each no-action cell, single values with action.
+    cells = [c.strip() for c in naive_row.strip("|").split("|")]
+    assert all("±" in c for c in cells[1:4]) and not any("±" in c for c in cells[4:])
+    finals = [json.loads((runs[k] / "results.json").read_text())["metrics"]["final"]
+              for k in (("naive", ()), ("naive", ("--seed", "1")))]
+    assert float(cells[2].split("±")[0]) == pytest.approx(sum(finals) / 2 * 1e3, abs=0.006)
     assert (out / "loss_vs_time.png").stat().st_size > 1000
     assert capsys.readouterr().out.startswith("# Comparison")
 
@@ -126,6 +140,8 @@ def test_run_experiment_on_stores_in_memory(apartments, tmp_path):
     r = run_experiment(cfg, tmp_path / "run", cache_dir=tmp_path / "cache", progress=False, plots=False, data=data)
     check_contract(r, K=3)
     assert r["experiences"] == list(apartments)
+    zero = [float((s["test"].target.astype(float) ** 2).sum(1).mean()) for s in apartments.values()]
+    assert r["baselines"]["zero"] == pytest.approx(zero)
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "config").glob("experiment_*.yaml")), ids=lambda p: p.name)
@@ -160,3 +176,17 @@ def test_suite_resumes_and_compares(tiny_runs, tmp_path):
     text = (out / "compare.md").read_text()
     assert "| Naive (kept) |" in text and "| Replay 50% |" in text and "| Joint |" in text
     assert sorted(p.name for p in out.iterdir() if (p / "results.json").exists()) == sorted(plan)
+
+
+def test_large_sequences_read_training_splits_lazily(tiny_runs, tmp_path, monkeypatch):
+    from cvo_ros.continual import experiment
+
+    base, runs = tiny_runs
+    monkeypatch.setattr(experiment, "RESIDENT_BYTES", 0)
+    cfg = with_overrides(load_config(TINY), data={"path": str(base / "data")})
+    data = experiment.prepare_data(cfg, cache_dir=base / "runs" / ".cache", progress=False)
+    assert isinstance(data.stores, experiment.LazyStores)
+    r = run_experiment(cfg, tmp_path / "lazy", cache_dir=base / "runs" / ".cache", progress=False, plots=False)
+    resident = json.loads((runs[("naive", ())] / "results.json").read_text())
+    for row, want in zip(r["loss_matrix"], resident["loss_matrix"], strict=True):
+        assert row == pytest.approx(want, rel=1e-6)
