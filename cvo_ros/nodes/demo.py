@@ -36,7 +36,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="runs/demo", help="output folder: report, plots, logs, learner state")
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     parser.add_argument("--strategy", default=None, help="learner strategy (default: config/learner.yaml's)")
-    parser.add_argument("--epochs", type=int, default=3, help="learner epochs per apartment (kept small)")
+    parser.add_argument("--epochs", type=int, default=10,
+                        help="learner epochs per apartment at most (early stopping, patience 2, usually ends it sooner)")
     parser.add_argument("--checkpoint", default="", help="starting checkpoint (default: the shipped pretrained one)")
     parser.add_argument("--timeout", type=float, default=540.0, help="give up after this many seconds")
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: a random one)")
