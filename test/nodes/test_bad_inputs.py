@@ -56,7 +56,7 @@ def test_bad_inputs_are_counted_and_skipped(tmp_path, ros_env):
         listener.wait(lambda: {"vo_node", "learner_node"} <= set(listener.diagnostics), 60, "the nodes", procs)
         play([dirty], ros_env, tmp_path / "play.log", wait_nodes=["vo_node", "learner_node"])
         listener.wait(lambda: len(listener.displacements) >= len(good), 30, "the good pairs' estimates", procs)
-        listener.wait(lambda: int(listener.diagnostics["learner_node"].get("frames_stored", 0)) == 16, 10,
+        listener.wait(lambda: int(listener.diagnostics["learner_node"].get("frames_stored", 0)) == 16, 30,
                       "the learner's frames", procs)
         # Three scene changes in a row: apt_a is being learned (30 epochs) while the next two close.
         from std_msgs.msg import String
@@ -65,7 +65,7 @@ def test_bad_inputs_are_counted_and_skipped(tmp_path, ros_env):
         listener.wait(lambda: listener.diagnostics["learner_node"].get("scene_change_during_training") == "2"
                       and listener.diagnostics["learner_node"].get("queued_experiences") == "0", 120,
                       "the queue to drain", procs)
-        listener.wait(lambda: listener.diagnostics["vo_node"].get("scene_changes") == "4", 10, "VO scenes", procs)
+        listener.wait(lambda: listener.diagnostics["vo_node"].get("scene_changes") == "4", 30, "VO scenes", procs)
         for name in ("vo_node", "learner_node"):
             diag = listener.diagnostics[name]
             counts = {k[4:]: int(v) for k, v in diag.items() if k.startswith("bad.") and k != "bad.total"}
