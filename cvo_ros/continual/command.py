@@ -34,7 +34,7 @@ def run(args) -> int:
 
     cvo continual CONFIG --out DIR [--strategy NAME] [--memory N] [--action [KIND] | --no-action]
     cvo continual CONFIG --out DIR --suite [--action [KIND] | --no-action]
-    cvo continual compare DIR... [--out DIR]
+    cvo continual compare DIR... [--out DIR]      (a DIR may be a --suite folder)
 
     A run learns the configuration's apartments in sequence with one strategy (naive, ewc,
     lwf, replay, derpp) or trains jointly on all of them (joint), evaluates every test split
@@ -52,13 +52,13 @@ def run(args) -> int:
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", stream=sys.stderr)
     if args.config == "compare":
-        from .experiment import load_results
+        from .experiment import find_results, load_results
         from .plots import plot_compare
         from .report import compare_report
 
         if not args.dirs:
             raise ConfigError("compare: name at least one run folder")
-        runs = [load_results(d) for d in args.dirs]
+        runs = [load_results(f) for f in find_results(args.dirs)]
         text = compare_report(runs)
         print(text)
         if args.out:

@@ -365,6 +365,21 @@ def _finite(obj):
     return obj
 
 
+def find_results(paths) -> list[Path]:
+    """The results files named by ``paths``: a run folder, a results.json, or a suite folder
+    (its run folders, in name order)."""
+    found = []
+    for path in map(Path, paths):
+        if path.is_dir() and not (path / RESULTS_FILE).exists():
+            runs = sorted(p / RESULTS_FILE for p in path.iterdir() if (p / RESULTS_FILE).is_file())
+            if not runs:
+                raise ConfigError(f"{path}: no {RESULTS_FILE} in it or in its folders")
+            found += runs
+        else:
+            found.append(path / RESULTS_FILE if path.is_dir() else path)
+    return found
+
+
 def load_results(path) -> dict:
     """A run's results.json (``path`` is the file or its folder)."""
     path = Path(path)

@@ -104,18 +104,18 @@ def plot_compare(runs, out_dir) -> list[Path]:
         ax.legend(fontsize=7)
     written.append(_save(fig, out_dir / "compare_average_loss.png"))
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for r in runs:
-        if r["strategy"] == "joint":
-            continue
-        t = np.cumsum(r["train_seconds"])
-        curve = _none_to_nan(r["metrics"]["average_curve"]) * 1e3
-        style = "-" if r["strategy"] in ("replay", "derpp") else ":"
-        ax.plot(t, curve, style, marker=".",
-                label=f"{r.get('label', r['strategy'])}{' +a' if r.get('action') else ''}")
-    ax.set(xlabel="cumulative training time (s)", ylabel="average test loss (1e-3)",
-           title="loss against training time (replay sizes solid)")
-    ax.legend(fontsize=7)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4))
+    for ax, action in zip(axes, (False, True)):
+        for r in runs:
+            if r["strategy"] == "joint" or bool(r.get("action")) != action:
+                continue
+            t = np.cumsum(r["train_seconds"])
+            curve = _none_to_nan(r["metrics"]["average_curve"]) * 1e3
+            style = "-" if r["strategy"] in ("replay", "derpp") else ":"
+            ax.plot(t, curve, style, marker=".", label=r.get("label", r["strategy"]))
+        ax.set(xlabel="cumulative training time (s)", ylabel="average test loss (1e-3)",
+               title=f"{'action' if action else 'no action'}: loss against training time (replay solid)")
+        ax.legend(fontsize=7)
     written.append(_save(fig, out_dir / "loss_vs_time.png"))
     return written
 

@@ -174,6 +174,10 @@ def test_suite_resumes_and_compares(tiny_runs, tmp_path):
     assert main(["continual", str(cfg), "--out", str(out), "--suite", "--no-action", "--data", str(base / "data"),
                  "--quiet", "--no-plots"]) == 0
     text = (out / "compare.md").read_text()
+    # compare takes the suite folder itself, as well as run folders.
+    assert main(["continual", "compare", str(out), "--out", str(tmp_path / "again"), "--no-plots"]) == 0
+    again = (tmp_path / "again" / "compare.md").read_text()
+    assert sorted(again.splitlines()) == sorted(text.splitlines())     # same rows (in folder-name order)
     assert "| Naive (kept) |" in text and "| Replay 50% |" in text and "| Joint |" in text
     assert sorted(p.name for p in out.iterdir() if (p / "results.json").exists()) == sorted(plan)
 
