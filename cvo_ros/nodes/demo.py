@@ -341,6 +341,15 @@ def report_lines(report: dict) -> list[str]:
         forg = ", ".join(f"{s} {v * 1e3:+.2f}" for s, v in row["forgetting"].items()) or "-"
         lines.append(f"{row['apartment']:<14}{_fmt(row['live_vo_loss']):>9}{_fmt(row['test_loss_before']):>9}"
                      f"{_fmt(row['test_loss_after']):>9}  {forg}")
+    learned = report["learned"]
+    if learned:
+        lines.append("")
+        lines.append("Test loss (x 1e-3) of each apartment after each update (rows: model version):")
+        w = max(len(name) for name in learned) + 2
+        lines.append(" " * 8 + "".join(f"{name:>{w}}" for name in learned))
+        for row, values in zip(report["per_apartment"], report["loss_matrix"]):
+            lines.append(f"{'v' + str(row['version']):<8}" + "".join(f"{_fmt(v).strip():>{w}}" for v in values))
+        lines.append("")
     bwt = [b for b in report["bwt"] if b is not None]
     fr = [f for f in report["fr"] if f is not None]
     if bwt:
