@@ -56,9 +56,18 @@ class Ingest:
         self.scene: str | None = None
         self.size: tuple[int, int] | None = None      # (height, width) of the stream
         self.pairer = Pairer()
+        self._dropped_before = 0
+        self.sync = None
         self._reset()
 
+    @property
+    def frames_dropped(self) -> int:
+        """Stamps that never completed (colour without depth, or the reverse), over every stream."""
+        return self._dropped_before + self.sync.stats.dropped
+
     def _reset(self) -> None:
+        if self.sync is not None:
+            self._dropped_before += self.sync.stats.dropped
         self.sync = FrameSync(require_pose=self.require_pose, pair_all=self.pair_all)
         self._last: dict[str, int] = {}
         self._latest = 0                              # newest frame-part stamp (rgb, depth, pose)

@@ -162,6 +162,7 @@ class LearnerNode(Node):
     # -- diagnostics ---------------------------------------------------------------------------
     def publish_diagnostics(self):
         self.health.set("training", self._busy.is_set())
+        self.health.set("frames_incomplete", self.ingest.frames_dropped)
         self.health.set("queued_experiences", self._pending)
         self.health.set("current_apartment", self.store.current.scene if self.store.current else "")
         self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))

@@ -208,6 +208,7 @@ class VoNode(Node):
     def publish_diagnostics(self):
         with self._wake:
             self.health.set("queue", len(self._queue))
+        self.health.set("frames_incomplete", self.ingest.frames_dropped)
         self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))
 
     def destroy_node(self):

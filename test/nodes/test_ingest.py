@@ -79,3 +79,16 @@ def _with(msg, **fields):
     for k, v in fields.items():
         setattr(msg, k, v)
     return msg
+
+
+def test_incomplete_frames_are_counted_across_streams():
+    ingest = Ingest(health=Health("t"))
+    ingest.start_scene("a")
+    rgb = np.zeros((H, W, 3), np.uint8)
+    ingest.on_rgb(convert.image_msg(rgb, encoding="rgb8", stamp_ns=100, frame_id="c"))  # its depth never comes
+    ingest.start_scene("b")
+    ingest.on_rgb(convert.image_msg(rgb, encoding="rgb8", stamp_ns=100, frame_id="c"))
+    ingest.on_depth(convert.image_msg(np.ones((H, W), np.float32), encoding="32FC1", stamp_ns=100, frame_id="c"))
+    assert ingest.frames_dropped == 1
+    ingest.start_scene("")
+    assert ingest.frames_dropped == 1  # b's frame was complete: flushed, not dropped
