@@ -2,8 +2,9 @@
 # `cvo train config/pretrained.yaml --out runs/p10`, then
 # `cvo train config/pretrained.yaml --init runs/p10/model.pt --out runs/p20` (and so on: each run
 # is one cosine cycle of 10 epochs), then the weights re-saved as float16
-# (cvo_ros.model.save_checkpoint(..., half=True)); the checkpoint's meta says how many cycles. Simulated apartments of seed 7 (the demo bags
-# use seed 2026), 341x192 frames resized to the model's 128x72, action channel.
+# (cvo_ros.model.save_checkpoint(..., half=True)); the checkpoint's meta (made_by) says how
+# many cycles. Simulated apartments of seed 7 (the demo bags use seed 2026), 341x192 frames
+# resized to the model's 128x72, action channel.
 name: pretrained
 data:
   path: data/sim7
