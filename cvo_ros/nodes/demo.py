@@ -280,6 +280,9 @@ def run_demo(args, *, say=lambda line: None) -> int:
                          max(5.0, deadline - time.monotonic()), procs, "the last model update")
         if not finished:
             say(f"cvo demo: warning: only {len(live.updates)} of {expected} updates before the timeout")
+        # One more round of /diagnostics so that the report's counters include the last update.
+        _wait(lambda: live.diagnostics.get("learner_node", {}).get("model_updates") == str(len(live.updates)),
+              3.0, procs, "the final diagnostics")
         diagnostics = dict(live.diagnostics)
     finally:
         for proc in procs.values():
