@@ -29,6 +29,7 @@ def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
     assert second["test_loss_before"] is not None and second["test_loss_after"] is not None
     assert set(second["forgetting"]) == {"apt_p"}
     assert report["vo_node"]["estimates"] == report["vo_node"]["pairs"] == str(2 * 10)
+    assert report["learner_node"]["model_updates"] == "2" and report["learner_node"]["frames_stored"] == "26"
     assert report["loss_matrix"][0][1] is None and report["loss_matrix"][1][0] is not None
     for png in ("before_after.png", "loss_matrix.png", "live_error.png"):
         assert (out / png).stat().st_size > 1000
