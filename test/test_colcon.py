@@ -19,7 +19,7 @@ PACKAGE = "cvo_ros"
 PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg")
 PACKAGE_DIRS = ("resource", "cvo_ros", "config")
 # Executables that must answer --help with a usage text and exit code 0.
-ANSWER_HELP = ("cvo", "player")
+ANSWER_HELP = ("cvo", "player", "vo_node", "learner_node")
 
 
 @pytest.fixture(scope="module")

@@ -22,16 +22,16 @@ import time
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Bool, String
 
 from . import health as h
 from .ingest import Ingest
+from .lifelong import Lifelong
 from .params import LearnerParams, declare
 from .qos import DIAGNOSTICS, LATCHED, STREAM
-from .lifelong import Lifelong
+from .runner import run_node
 from .samples import Apartment, SampleStore
 
 NODE_NAME = "learner_node"
@@ -174,22 +174,8 @@ class LearnerNode(Node):
         return super().destroy_node()
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = LearnerNode()
-    except Exception as err:  # noqa: BLE001 - a node that cannot start says why and exits non-zero
-        print(f"learner_node: cannot start: {err}", flush=True)
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args=None) -> int:
+    return run_node(LearnerNode, name=NODE_NAME, doc=__doc__, params_cls=LearnerParams, args=args)
 
 
 if __name__ == "__main__":

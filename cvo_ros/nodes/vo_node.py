@@ -22,7 +22,6 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 from nav_msgs.msg import Odometry
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import String
@@ -34,6 +33,7 @@ from .estimates import ModelSlot, covariance6, load_active
 from .ingest import Ingest
 from .params import VoParams, declare
 from .qos import DIAGNOSTICS, LATCHED, STREAM
+from .runner import run_node
 
 NODE_NAME = "vo_node"
 
@@ -219,22 +219,8 @@ class VoNode(Node):
         return super().destroy_node()
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    try:
-        node = VoNode()
-    except Exception as err:  # noqa: BLE001 - a node that cannot start says why and exits non-zero
-        print(f"vo_node: cannot start: {err}", flush=True)
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args=None) -> int:
+    return run_node(VoNode, name=NODE_NAME, doc=__doc__, params_cls=VoParams, args=args)
 
 
 if __name__ == "__main__":
