@@ -30,11 +30,21 @@ def _md(header, rows) -> str:
     return "\n".join(lines) + "\n"
 
 
+ORDER = ("naive", "ewc", "lwf", "replay", "derpp", "joint")
+
+
+def _rank(r) -> tuple:
+    """The paper's row order: naive, EWC, LwF, replay by size, DER++, joint."""
+    name = r["strategy"]
+    memory = float((r.get("config") or {}).get("strategy", {}).get("memory") or 0)
+    return (ORDER.index(name) if name in ORDER else len(ORDER), memory if name in ("replay", "derpp") else 0.0)
+
+
 def _by_label(runs):
-    """``{label: {False: [results...], True: [results...]}}`` in order of first appearance;
+    """``{label: {False: [results...], True: [results...]}}`` in the paper's row order;
     several runs of one label and side (repeats with other seeds) are kept together."""
     out = {}
-    for r in runs:
+    for r in sorted(runs, key=_rank):
         out.setdefault(r.get("label", r["strategy"]), {}).setdefault(bool(r.get("action")), []).append(r)
     return out
 

@@ -177,7 +177,10 @@ def test_suite_resumes_and_compares(tiny_runs, tmp_path):
     # compare takes the suite folder itself, as well as run folders.
     assert main(["continual", "compare", str(out), "--out", str(tmp_path / "again"), "--no-plots"]) == 0
     again = (tmp_path / "again" / "compare.md").read_text()
-    assert sorted(again.splitlines()) == sorted(text.splitlines())     # same rows (in folder-name order)
+    assert again == text                                 # rows in the paper's order, whatever the folders' order
+    rows = [line.split("|")[1].strip() for line in text.split("## Continual")[0].splitlines() if line.startswith("|")]
+    rows = [r for r in rows if r not in ("Method", "---")]
+    assert rows == ["Naive (kept)", "EWC", "LwF", "Replay 50%", "DER++ 50%", "Joint"]
     assert "| Naive (kept) |" in text and "| Replay 50% |" in text and "| Joint |" in text
     assert sorted(p.name for p in out.iterdir() if (p / "results.json").exists()) == sorted(plan)
 
