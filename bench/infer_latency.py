@@ -4,7 +4,7 @@ Batch 1 at 341 x 192 (``--width/--height``), eval mode under inference_mode, 1 a
 threads. The pipeline starts from a ``types.Frame`` pair at the camera resolution (uint8 RGB,
 float32 metres depth) and includes preprocessing, packing and the forward; each new frame is
 prepared once (the previous one is cached, as in a stream). The bare figure feeds a ready
-float tensor. Rounds alternate between the two so that load from other processes hits both.
+float tensor. The two alternate call by call so that load from other processes hits both alike.
 """
 
 from __future__ import annotations
@@ -49,16 +49,20 @@ def main() -> None:
                 model(x, a)
         bare, pipe = [], []
         for _ in range(args.rounds):
-            t0 = time.perf_counter()
-            with torch.inference_mode():
-                for _ in range(args.iters):
-                    model(x, a)
-            bare.append((time.perf_counter() - t0) / args.iters * 1e3)
             estimator._cache = []
-            t0 = time.perf_counter()
+            tb = tp = 0.0
+            # Interleaved call by call, so that load from other processes hits both alike.
             for p in pairs:
+                t0 = time.perf_counter()
+                with torch.inference_mode():
+                    model(x, a)
+                t1 = time.perf_counter()
                 estimator.estimate(p.prev, p.curr, p.action)
-            pipe.append((time.perf_counter() - t0) / args.iters * 1e3)
+                t2 = time.perf_counter()
+                tb += t1 - t0
+                tp += t2 - t1
+            bare.append(tb / len(pairs) * 1e3)
+            pipe.append(tp / len(pairs) * 1e3)
         b, q = statistics.median(bare), statistics.median(pipe)
         print(f"threads {threads}: bare forward {b:6.2f} ms, Estimator {q:6.2f} ms per pair, "
               f"overhead {100 * (q / b - 1):+5.1f} % (min {min(bare):.2f} / {min(pipe):.2f} ms)")

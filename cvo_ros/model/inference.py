@@ -8,6 +8,8 @@ is cached, so that a stream of pairs (k-1, k), (k, k+1) resizes each frame once.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from ..errors import CheckpointError
@@ -30,6 +32,8 @@ class Estimator:
         if (getattr(model, "width", self.width), getattr(model, "height", self.height)) != (self.width, self.height):
             raise CheckpointError(f"model is {model.width}x{model.height} but meta says {self.width}x{self.height}")
         self._cache: list[tuple[object, tuple[np.ndarray, np.ndarray]]] = []
+        self._input = None
+        self._lock = threading.Lock()
 
     @classmethod
     def from_checkpoint(cls, path, *, threads: int | None = None, device: str = "cpu", **expect) -> Estimator:
@@ -81,13 +85,20 @@ class Estimator:
         """Frames already in stored form: uint8 (B, h, w, 3), uint16 mm (B, h, w), action (B,)."""
         import torch
 
-        x = pack(rgb_prev, depth_prev, rgb_curr, depth_curr)
-        act = torch.as_tensor(np.asarray(action, dtype=np.int64))
-        with torch.inference_mode():
-            if self.device != "cpu":
-                x, act = x.to(self.device), act.to(self.device)
-            out = self.model(x, act)
-        return out.float().cpu().numpy().astype(np.float64)
+        # The input tensor is reused between calls of one size: the model never keeps it, and a
+        # fresh 2 MB allocation per frame measured about 1 ms at 341x192 with two threads.
+        b = int(np.shape(depth_prev)[0])
+        with self._lock:  # one caller at a time owns the reused input
+            if self._input is None or self._input.shape[0] != b:
+                self._input = None
+            x = pack(rgb_prev, depth_prev, rgb_curr, depth_curr, out=self._input)
+            self._input = x
+            act = torch.as_tensor(np.asarray(action, dtype=np.int64))
+            with torch.inference_mode():
+                if self.device != "cpu":
+                    x, act = x.to(self.device), act.to(self.device)
+                out = self.model(x, act)
+            return out.float().cpu().numpy().astype(np.float64)
 
     def estimate_store(self, store, *, batch_size: int = 64, progress: bool = False) -> np.ndarray:
         """Every pair of a ``PairStore`` (at the model resolution) -> float64 (N, 3)."""

@@ -84,17 +84,23 @@ def prepare_frame(rgb: np.ndarray, depth_m: np.ndarray, *, width: int, height: i
     return resize_rgb(rgb, width, height), resize_depth_mm(mm, width, height)
 
 
-def pack(rgb_prev: np.ndarray, depth_prev: np.ndarray, rgb_curr: np.ndarray, depth_curr: np.ndarray):
+def pack(rgb_prev: np.ndarray, depth_prev: np.ndarray, rgb_curr: np.ndarray, depth_curr: np.ndarray,
+         *, out=None):
     """Stored frames -> network input.
 
     rgb_*: uint8 (B, h, w, 3); depth_*: uint16 mm (B, h, w) -> float32 tensor (B, 8, h, w).
+    ``out``: a float32 CPU tensor of that shape to fill instead of a new one (its owner must not
+    hand it out while it is reused).
     """
     import torch
 
     b, h, w = np.shape(depth_prev)
     # Allocated by torch (64-byte aligned): a numpy-allocated input (16-byte aligned) measured
     # about 20 % slower through the first convolution.
-    tensor = torch.empty((b, 8, h, w), dtype=torch.float32)
+    if out is not None and tuple(out.shape) == (b, 8, h, w) and out.dtype == torch.float32:
+        tensor = out
+    else:
+        tensor = torch.empty((b, 8, h, w), dtype=torch.float32)
     out = tensor.numpy()
     table = depth_table()
     for offset, rgb, depth in ((0, rgb_prev, depth_prev), (4, rgb_curr, depth_curr)):
