@@ -7,6 +7,7 @@ learner_node:
     strategy: naive           # naive | ewc | lwf | replay | derpp
     epochs: 5                 # per apartment (early stopping on its validation episodes)
     patience: 2
+    keep_initial: true        # an update that does not beat the current model on validation is not published
     batch_size: 16
     lr: 0.0002
     memory: 0.0               # replay / DER++ memory: a count (>= 1) or a fraction of an apartment (< 1)

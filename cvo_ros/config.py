@@ -50,6 +50,8 @@ class TrainConfig:
     eval_batch_size: int = 64
     device: str = "cpu"
     lr_schedule: str = "constant"     # constant | cosine (lr decays to 0 over `epochs`, within each fit)
+    keep_initial: bool = False        # the starting weights compete as epoch 0: an update that does not
+                                      # beat them on validation leaves the model as it was
 
 
 @dataclass(frozen=True)

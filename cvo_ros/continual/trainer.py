@@ -162,7 +162,9 @@ class Trainer:
         """Train on ``train`` until ``config.epochs`` or early stopping on ``val``'s loss.
 
         The best weights (lowest validation loss; the last epoch when ``val`` is empty) are
-        restored at the end.
+        restored at the end. With ``config.keep_initial`` the starting weights compete as
+        epoch 0, so a fit that never beats them on validation changes nothing (``best_epoch`` 0):
+        what a live learner wants before it replaces a working model.
         """
         cfg = self.config
         _seed(cfg.seed + self._fits)
@@ -174,6 +176,10 @@ class Trainer:
             return FitResult(0, 0, float("nan"), (), 0.0, 0)
         self._step = 0
         self._total_steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size) if cfg.lr_schedule == "cosine" else 0
+        if cfg.keep_initial and val is not None and len(val):
+            best_val = evaluate(self.model, val, batch_size=cfg.eval_batch_size, device=self.device,
+                                predictions=False).loss
+            best_state = copy.deepcopy(self.model.state_dict())
         for epoch in range(1, cfg.epochs + 1):
             t0 = time.perf_counter()
             train_loss, n = self.train_epoch(train, rng, epoch=epoch)

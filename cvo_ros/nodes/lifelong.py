@@ -40,6 +40,7 @@ class Lifelong:
         else:
             model, meta = self._initial_model()
             train = TrainConfig(lr=p.lr, batch_size=p.batch_size, epochs=p.epochs, patience=p.patience, seed=p.seed,
+                                keep_initial=p.keep_initial,
                                 threads=p.threads or None, eval_batch_size=max(p.batch_size, 16))
             strategy = StrategyConfig(name=p.strategy, memory=p.memory)
             self.learner = ContinualLearner(model, meta, train=train, strategy=strategy)

@@ -37,6 +37,7 @@ class LearnerParams:
     strategy: str = "naive"           # naive | ewc | lwf | replay | derpp
     epochs: int = 5
     patience: int = 2
+    keep_initial: bool = True         # publish an update only if it beats the current model on validation
     batch_size: int = 16
     lr: float = 2e-4
     memory: float = 0.0               # replay memory: a count (>= 1) or a fraction of an apartment

@@ -131,3 +131,23 @@ def test_cosine_schedule_decays_the_learning_rate(stores):
     assert all(a > b for a, b in zip(seen, seen[1:]))
     assert seen[-1] < 0.2e-3
     assert trainer.optimizer.param_groups[0]["lr"] == pytest.approx(1e-3)  # restored for the next fit
+
+
+@pytest.mark.parametrize("keep_initial", [False, True])
+def test_keep_initial_refuses_an_update_worse_than_the_start(stores, keep_initial):
+    """A ruinous learning rate wrecks the model unless the starting weights compete as epoch 0."""
+    train, val = stores
+    torch.manual_seed(0)
+    model = build_model(W, H)
+    Trainer(model, config=TrainConfig(epochs=3, patience=3, batch_size=16), progress=False).fit(train, val)
+    start = {k: v.clone() for k, v in model.state_dict().items()}
+    before = evaluate(model, val).loss
+    config = TrainConfig(epochs=2, patience=2, batch_size=16, lr=5.0, keep_initial=keep_initial)
+    result = Trainer(model, config=config, progress=False).fit(train, val)
+    unchanged = all(torch.equal(start[k], v) for k, v in model.state_dict().items())
+    if keep_initial:
+        assert result.best_epoch == 0 and unchanged
+        assert evaluate(model, val).loss == pytest.approx(before, rel=1e-6)
+    else:
+        assert result.best_epoch >= 1 and not unchanged
+        assert evaluate(model, val).loss > before
