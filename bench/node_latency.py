@@ -193,8 +193,12 @@ class Feeder:
     def close(self):
         import rclpy
 
-        self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        # Join the spinning thread before the interpreter exits: a C++ thread torn down while
+        # it still waits in the executor aborts the process ("terminate called ...").
+        self.thread.join(timeout=2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
 
 
 def _spawn(module, params, env, log):

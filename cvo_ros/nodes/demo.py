@@ -322,6 +322,8 @@ def build_report(live: Live, scenes: list[str], diagnostics: dict, *, seconds: f
             "test_loss_after": m.get("test_loss_after", {}).get(u["scene"]),
             "forgetting": m.get("forgetting", {}),
             "pairs": m.get("pairs"), "epochs": m.get("epochs"), "train_seconds": m.get("train_seconds"),
+            # 0: no epoch beat the model in force on validation, so the update kept its weights
+            "best_epoch": m.get("best_epoch"),
         })
     vo = diagnostics.get("vo_node", {})
     learner = diagnostics.get("learner_node", {})
@@ -337,13 +339,17 @@ def _fmt(v, scale=1e3):
     return "   -  " if v is None or (isinstance(v, float) and np.isnan(v)) else f"{v * scale:6.2f}"
 
 
+def _epoch(best_epoch) -> str:
+    return "-" if best_epoch is None else ("kept" if best_epoch == 0 else str(best_epoch))
+
+
 def report_lines(report: dict) -> list[str]:
     lines = ["", "Lifelong VO, per apartment (losses: sum of squared errors of (dx, dy, dyaw), x 1e-3):",
-             f"{'apartment':<14}{'live VO':>9}{'before':>9}{'after':>9}  forgetting on earlier apartments (after - own)"]
+             f"{'apartment':<14}{'live VO':>9}{'before':>9}{'after':>9}{'epoch':>7}  forgetting on earlier apartments (after - own)"]
     for row in report["per_apartment"]:
         forg = ", ".join(f"{s} {v * 1e3:+.2f}" for s, v in row["forgetting"].items()) or "-"
         lines.append(f"{row['apartment']:<14}{_fmt(row['live_vo_loss']):>9}{_fmt(row['test_loss_before']):>9}"
-                     f"{_fmt(row['test_loss_after']):>9}  {forg}")
+                     f"{_fmt(row['test_loss_after']):>9}{_epoch(row.get('best_epoch')):>7}  {forg}")
     learned = report["learned"]
     if learned:
         lines.append("")
@@ -359,7 +365,8 @@ def report_lines(report: dict) -> list[str]:
         lines.append(f"BWT after the last update: {bwt[-1] * 1e3:+.2f} e-3 (negative = forgetting); "
                      f"FR: {fr[-1]:.1%}")
     lines.append("live VO: the model in force while driving there (before its own update); before / after: its "
-                 "held-out test episodes, just before and after learning it.")
+                 "held-out test episodes, just before and after learning it; epoch: the one whose weights were "
+                 "published, 'kept' when none beat the model in force on validation.")
     vo = report["vo_node"]
     if vo:
         lines.append(f"VO node: {vo.get('estimates', '0')} estimates of {vo.get('pairs', '0')} pairs, "
