@@ -32,8 +32,10 @@ def test_scene_change_updates_the_model_and_the_vo_node_switches_without_losing_
             for i, name in enumerate(["apt_a", "apt_b", "apt_c"])]
     ckpt = tiny_checkpoint(tmp_path / "model.pt")
     listener = Listener()
+    # keep_initial off: every update must change the weights, so that each estimate names its model.
     learner = spawn(node_command("cvo_ros.nodes.learner_node", {"checkpoint": ckpt, "state_dir": tmp_path / "state",
-                                                               **LEARN}), ros_env, tmp_path / "learner.log")
+                                                               **LEARN, "keep_initial": False}),
+                    ros_env, tmp_path / "learner.log")
     vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3}), ros_env,
                tmp_path / "vo.log")
     procs = [learner, vo]
