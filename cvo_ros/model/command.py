@@ -12,6 +12,9 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--epochs", type=int, help="override train.epochs")
     p.add_argument("--threads", type=int, help="override train.threads")
     p.add_argument("--init", help="start from this checkpoint's weights instead of a random initialisation")
+    p.add_argument("--drop-action-plane", action="store_true",
+                   help="with --init and --action none: start from an action=channel checkpoint, its action "
+                        "plane's input weights dropped")
     p.add_argument("--half", action="store_true", help="store the weights as float16 (half the file size)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -53,7 +56,8 @@ def run_train(args) -> int:
 
     handlers = _setup_logging(out / "train.log")
     try:
-        result = train_joint(config, out, progress=not args.no_progress, half=args.half, init=args.init)
+        result = train_joint(config, out, progress=not args.no_progress, half=args.half, init=args.init,
+                             drop_action_plane=args.drop_action_plane)
     finally:
         for h in handlers:
             logging.getLogger("cvo_ros").removeHandler(h)

@@ -55,8 +55,14 @@ class JointResult:
 
 
 def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, half: bool = False,
-                init=None) -> JointResult:
-    """``init``: a checkpoint to start from (its resolution and action mode must match the config's)."""
+                init=None, drop_action_plane: bool = False) -> JointResult:
+    """``init``: a checkpoint to start from (its resolution and action mode must match the config's).
+
+    ``drop_action_plane``: also accept an ``action="channel"`` checkpoint for an
+    ``action="none"`` model: every weight is taken but the stem's input weights for the action
+    plane (``network.drop_action_plane``). The encoder and head then start from what the
+    action model learnt about motion, and only have to learn to tell the action from the frames.
+    """
     import torch
 
     from .checkpoint import save_checkpoint
@@ -86,14 +92,20 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     if init is not None:
         from .checkpoint import load_checkpoint
 
-        start, start_meta = load_checkpoint(init, width=m.width, height=m.height, action=m.action)
-        if start_meta["backbone"] != m.backbone:
-            from ..errors import CheckpointError
+        from ..errors import CheckpointError
+        from .network import drop_action_plane as without_plane
 
+        dropping = drop_action_plane and m.action == "none"
+        start, start_meta = load_checkpoint(init, width=m.width, height=m.height,
+                                            action="channel" if dropping else m.action)
+        if start_meta["backbone"] != m.backbone:
             raise CheckpointError(f"{init}: backbone {start_meta['backbone']!r}, the config asks for {m.backbone!r}")
-        model.load_state_dict(start.state_dict())
-        started_from = str(init)
-        log.info("starting from %s", init)
+        state = start.state_dict()
+        if dropping:
+            state = without_plane(state)
+        model.load_state_dict(state)
+        started_from = str(init) + (" (action plane dropped)" if dropping else "")
+        log.info("starting from %s", started_from)
     fit = Trainer(model, config=config.train, progress=progress).fit(train, val)
 
     prior = action_prior(train)

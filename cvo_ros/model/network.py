@@ -193,5 +193,19 @@ def build_model(width: int, height: int, action: str = "none", backbone: str = "
     return VONet(width, height, action=action, backbone=backbone)
 
 
+def drop_action_plane(state: dict) -> dict:
+    """An ``action="channel"`` model's state dict -> one for the same network with
+    ``action="none"``: the stem's input weights for the action plane (its last input channel)
+    are removed, everything else is kept. Exact for pairs whose plane is 0 (forward steps)."""
+    key = "encoder.stem.0.weight"
+    weight = state[key]
+    if weight.shape[1] != IMAGE_CHANNELS + 1:
+        raise ValueError(f"{key} takes {weight.shape[1]} input channels; an action-plane model takes "
+                         f"{IMAGE_CHANNELS + 1}")
+    out = dict(state)
+    out[key] = weight[:, :IMAGE_CHANNELS].clone()
+    return out
+
+
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())

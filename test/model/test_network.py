@@ -69,3 +69,18 @@ def test_last_layer_starts_orthogonal_with_zero_bias():
     w = last.weight.detach()
     torch.testing.assert_close(w @ w.T, torch.eye(3), atol=1e-5, rtol=0)
     assert torch.count_nonzero(last.bias) == 0
+
+
+def test_drop_action_plane_keeps_what_the_forward_plane_computed():
+    from cvo_ros.model.network import drop_action_plane
+
+    torch.manual_seed(0)
+    channel = build_model(64, 48, "channel").eval()
+    none = build_model(64, 48, "none").eval()
+    none.load_state_dict(drop_action_plane(channel.state_dict()))
+    x = torch.rand(3, 8, 48, 64)
+    forward = torch.ones(3, dtype=torch.long)  # Action.FORWARD: the plane is 0
+    with torch.no_grad():
+        torch.testing.assert_close(none(x), channel(x, forward))
+    with pytest.raises(ValueError, match="input channels"):
+        drop_action_plane(none.state_dict())

@@ -112,6 +112,11 @@ def test_train_then_eval(dataset, tmp_path):
     with pytest.raises(CheckpointError, match="action='channel'"):
         main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "bad"), "--action", "none",
               "--init", str(out / "model.pt"), "--no-progress"])
+    # ... unless the action plane is dropped on purpose: the action model then starts the other.
+    assert main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "plain"), "--action", "none",
+                 "--epochs", "1", "--init", str(out / "model.pt"), "--drop-action-plane", "--no-progress"]) == 0
+    started = load_checkpoint(tmp_path / "plain" / "model.pt", action="none")[1]["started_from"]
+    assert started == str(out / "model.pt") + " (action plane dropped)"
 
 
 def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
