@@ -26,10 +26,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from ..config import StrategyConfig, TrainConfig, from_dict, to_dict
 from ..errors import CheckpointError
+from ..model.checkpoint import plain
 from .strategies import make_strategy
 
 STATE_POINTER = "CURRENT"
@@ -177,7 +176,7 @@ class ContinualLearner:
             doc = {"format": STATE_FORMAT, "meta": self.meta, "train": to_dict(self.train_config),
                    "strategy": to_dict(self.strategy_config), "seen": self.seen,
                    "results": [r.to_dict() for r in self.results]}
-            (tmp / "learner.json").write_text(json.dumps(_jsonable(doc), indent=1))
+            (tmp / "learner.json").write_text(json.dumps(plain(doc), indent=1))
             os.replace(tmp, final)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -221,18 +220,6 @@ def _current(directory: Path) -> Path | None:
         return None
     path = directory / pointer.read_text().strip()
     return path if path.is_dir() else None
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer, np.bool_)):
-        return obj.item()
-    return obj
 
 
 def _save_tree(tree: dict, directory: Path, name: str) -> None:

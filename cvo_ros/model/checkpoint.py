@@ -22,14 +22,15 @@ FORMAT_VERSION = 1
 REQUIRED_META = ("width", "height", "action", "backbone")
 
 
-def _plain(value):
-    """meta made of plain types (weights_only=True refuses arbitrary objects)."""
+def plain(value):
+    """``value`` made of plain JSON types (checkpoint meta: weights_only=True refuses arbitrary
+    objects; learner state files: JSON)."""
     import numpy as np
 
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {str(k): plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, np.generic):
@@ -57,7 +58,7 @@ def save_checkpoint(path, model, *, meta: dict | None = None, half: bool = False
     full = {**model_meta(model), **(meta or {})}
     state = {k: (v.detach().cpu().half() if half and v.is_floating_point() else v.detach().cpu().clone())
              for k, v in model.state_dict().items()}
-    doc = {"format": FORMAT, "version": FORMAT_VERSION, "meta": _plain(full), "state_dict": state}
+    doc = {"format": FORMAT, "version": FORMAT_VERSION, "meta": plain(full), "state_dict": state}
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
