@@ -27,6 +27,7 @@ class DataConfig:
     height: int = 192
     held_out: int = 0                 # apartments kept out of the sequence entirely
     noise: bool = True
+    compressed: bool = False          # simulator: JPEG colour and PNG depth in the bags (7x smaller)
     limit: int | None = None          # use only the first N apartments of the sequence
 
 

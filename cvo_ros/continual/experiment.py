@@ -108,18 +108,12 @@ def _atomic_json(path: Path, doc) -> None:
 # -- data ---------------------------------------------------------------------------------
 def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = True) -> SequenceData:
     """The run's apartments as PairStores; generates the data set first when it is missing."""
-    from ..dataset import DATASET_FILE, load_dataset
     from ..model.data import load_apartments
+    from ..sim import ensure_dataset
 
     d = config.data
     root = Path(d.path)
-    if not (root / DATASET_FILE).exists():
-        from ..sim import generate_dataset
-
-        log.info("generating data set %s (seed %d)", root, d.seed)
-        generate_dataset(root, apartments=d.apartments, frames_per_apartment=d.frames_per_apartment, seed=d.seed,
-                         width=d.width, height=d.height, noise=d.noise, held_out=d.held_out, progress=progress)
-    dataset = load_dataset(root)
+    dataset = ensure_dataset(d, progress=progress)
     made = (dataset.seed, dataset.width, dataset.height)
     if None not in made and made != (d.seed, d.width, d.height):
         log.warning("%s was made with seed %s at %sx%s, not the configured seed %s at %sx%s: delete it to regenerate",

@@ -1,7 +1,7 @@
 """The joint baseline: one model trained on every training apartment at once, shuffled.
 
 ``train_joint(config, out_dir)`` is what ``cvo train`` runs: it makes the data set when
-``config.data.path`` does not exist yet (``cvo_ros.sim.generate_dataset``), loads the
+``config.data.path`` does not exist yet (``cvo_ros.sim.ensure_dataset``), loads the
 sequence's apartments, trains with the shared ``Trainer``, evaluates on each apartment's test
 split beside the baselines, and writes ``model.pt``, ``config.yaml`` and ``summary.json``.
 """
@@ -18,28 +18,12 @@ import numpy as np
 
 from ..config import DataConfig, ExperimentConfig, save_config, to_dict
 from ..continual.trainer import COMPONENTS, FitResult, Trainer, predict
-from ..dataset import DATASET_FILE, Dataset, load_dataset
+from ..dataset import Dataset
 from ..errors import DatasetError
 from .data import PairStore, load_apartments
 from .evaluate import action_prior, combine, evaluate_store, format_table, prior_to_meta, report_json
 
 log = logging.getLogger(__name__)
-
-
-def ensure_dataset(data: DataConfig, *, progress: bool = True) -> Dataset:
-    """The data set at ``data.path``, generated with the simulator first if it is not there."""
-    root = Path(data.path)
-    if (root / DATASET_FILE).is_file():
-        return load_dataset(root)
-    if root.exists() and any(root.iterdir()):
-        raise DatasetError(f"{root}: exists but holds no {DATASET_FILE}; refusing to generate into it")
-    from ..sim import generate_dataset
-
-    log.info("generating data set %s: %d apartments x %d frames, seed %d, %dx%d", root, data.apartments,
-             data.frames_per_apartment, data.seed, data.width, data.height)
-    return generate_dataset(root, apartments=data.apartments, frames_per_apartment=data.frames_per_apartment,
-                            seed=data.seed, width=data.width, height=data.height, noise=data.noise,
-                            held_out=data.held_out, progress=progress)
 
 
 def sequence_of(dataset: Dataset, data: DataConfig) -> tuple[str, ...]:
@@ -71,6 +55,8 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_config(config, out / "config.yaml")
+    from ..sim import ensure_dataset
+
     dataset = ensure_dataset(config.data, progress=progress)
     ids = sequence_of(dataset, config.data)
     if not ids:

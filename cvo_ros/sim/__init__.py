@@ -2,7 +2,7 @@
 
 Public API::
 
-    from cvo_ros.sim import generate_dataset, build_apartment, simulate_apartment
+    from cvo_ros.sim import generate_dataset, ensure_dataset, build_apartment, simulate_apartment
 
 Modules: ``scenes`` (floor plans, furniture, materials, lights, MJCF), ``render`` (MuJoCo
 offscreen colour + depth), ``motion`` (actuation noise, collisions), ``planner`` (grid
@@ -10,8 +10,8 @@ shortest paths, oracle follower), ``episodes`` (walks), ``noise`` (sensor noise)
 (episodes -> bag), ``generate`` (the engine), ``command`` (``cvo sim``).
 """
 
-from .generate import (ApartmentJob, apartment_id, build_apartment, generate_dataset, simulate_apartment,
-                       statistics_table)
+from .generate import (ApartmentJob, apartment_id, build_apartment, ensure_dataset, generate_dataset,
+                       simulate_apartment, statistics_table)
 
-__all__ = ["ApartmentJob", "apartment_id", "build_apartment", "generate_dataset", "simulate_apartment",
-           "statistics_table"]
+__all__ = ["ApartmentJob", "apartment_id", "build_apartment", "ensure_dataset", "generate_dataset",
+           "simulate_apartment", "statistics_table"]

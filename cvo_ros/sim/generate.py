@@ -8,7 +8,9 @@ noise) keep the layout fixed when, e.g., ``--no-noise`` changes the walk.
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,9 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from .. import dataset as ds
-from ..errors import SimError
+from ..config import DataConfig
+from ..errors import DatasetError, SimError
 from ..types import ApartmentInfo
 from .record import JPEG_QUALITY, Recording, Timings, record_bag
+
+log = logging.getLogger(__name__)
 
 GENERATOR = "cvo_ros.sim 1 (procedural apartments, MuJoCo)"
 SPLIT_STREAM = 7
@@ -239,3 +244,25 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     )
     ds.save_dataset(dataset)
     return dataset
+
+
+def ensure_dataset(data: DataConfig, *, progress: bool = True) -> ds.Dataset:
+    """The data set at ``data.path``, generated first (on every core) if it is not there.
+
+    The drivers (``cvo train``, ``cvo continual``) call this, so a configuration names its data
+    and a fresh machine makes it; a folder that exists without a ``dataset.yaml`` is refused
+    rather than written into.
+    """
+    root = Path(data.path)
+    if (root / ds.DATASET_FILE).is_file():
+        return ds.load_dataset(root)
+    if root.exists() and any(root.iterdir()):
+        raise DatasetError(f"{root}: exists but holds no {ds.DATASET_FILE}; refusing to generate into it")
+    log.info("generating data set %s: %d apartments x %d frames, seed %d, %dx%d%s", root, data.apartments,
+             data.frames_per_apartment, data.seed, data.width, data.height, ", compressed" if data.compressed else "")
+    # Workers change nothing in the output (each apartment has its own seed), only the wall time.
+    workers = max(1, min(os.cpu_count() or 1, data.apartments))
+    return generate_dataset(root, apartments=data.apartments, frames_per_apartment=data.frames_per_apartment,
+                            seed=data.seed, width=data.width, height=data.height, noise=data.noise,
+                            compressed=data.compressed, held_out=data.held_out, workers=workers,
+                            progress=progress)

@@ -155,3 +155,23 @@ def test_bad_arguments_are_refused(tmp_path):
         generate_dataset(tmp_path, apartments=2, frames_per_apartment=10, seed=0, held_out=2, progress=False)
     with pytest.raises(SimError, match="at least"):
         generate_dataset(tmp_path, apartments=0, frames_per_apartment=10, seed=0, progress=False)
+
+
+def test_ensure_dataset_makes_what_the_config_names_once(tmp_path):
+    from cvo_ros.config import DataConfig
+    from cvo_ros.errors import DatasetError
+    from cvo_ros.sim import ensure_dataset
+
+    config = DataConfig(path=str(tmp_path / "made"), apartments=2, frames_per_apartment=12, seed=5, width=W,
+                        height=H, held_out=1, compressed=True)
+    made = ensure_dataset(config)
+    assert made.seed == 5 and made.held_out == (made.ids[1],) and [a.frames for a in made.apartments] == [12, 12]
+    with BagReader(made.bag_path(made.ids[0])) as reader:
+        assert Topics().rgb_compressed in reader.topics
+    stamp = made.bag_path(made.ids[0]).stat().st_mtime_ns
+    assert ensure_dataset(config).ids == made.ids and made.bag_path(made.ids[0]).stat().st_mtime_ns == stamp
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    with pytest.raises(DatasetError, match="refusing"):
+        ensure_dataset(DataConfig(path=str(tmp_path / "other"), apartments=1, frames_per_apartment=12))
+    assert (tmp_path / "other" / "notes.txt").read_text() == "mine"
