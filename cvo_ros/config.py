@@ -53,8 +53,6 @@ class TrainConfig:
     lr_schedule: str = "constant"     # constant | cosine (lr decays to 0 over `epochs`, within each fit)
     keep_initial: bool = False        # the starting weights compete as epoch 0: an update that does not
                                       # beat them on validation leaves the model as it was
-    ema: float = 0.0                  # decay of a moving average of the weights (e.g. 0.999), which is what
-                                      # validation scores and the fit keeps; 0 trains without one
 
 
 @dataclass(frozen=True)

@@ -10,8 +10,7 @@ Per batch, exactly::
 
 ``strategy=None`` is plain ``pose_loss``. The trainer owns the optimiser (Adam); a strategy
 adds batches and loss terms and never calls ``backward``. ``fit`` runs epochs with early
-stopping on the validation loss and restores the best weights (of a moving average of the
-weights, with ``config.ema``: it smooths the step-to-step noise of small-batch Adam); ``evaluate`` is the paper's
+stopping on the validation loss and restores the best weights; ``evaluate`` is the paper's
 loss (eq. 1) and component errors (eq. 2) on a store.
 """
 
@@ -106,7 +105,6 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=self.config.lr)
         self._fits = 0
         self._step, self._total_steps = 0, 0
-        self._average = None             # the weights' moving average during a fit with config.ema
 
     def reset_optimizer(self) -> None:
         """A fresh Adam (its moment estimates forgotten)."""
@@ -147,8 +145,6 @@ class Trainer:
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
-            if self._average is not None:
-                self._average.update_parameters(self.model)
             if self.strategy is not None:
                 self.strategy.after_step(batch, out)
             n = len(idx)
@@ -184,15 +180,12 @@ class Trainer:
             best_val = evaluate(self.model, val, batch_size=cfg.eval_batch_size, device=self.device,
                                 predictions=False).loss
             best_state = copy.deepcopy(self.model.state_dict())
-        if cfg.ema:
-            self._average = _moving_average(self.model, cfg.ema)
-        scored = self.model if self._average is None else self._average.module
         for epoch in range(1, cfg.epochs + 1):
             t0 = time.perf_counter()
             train_loss, n = self.train_epoch(train, rng, epoch=epoch)
             seen += n
             if val is not None and len(val):
-                val_loss = evaluate(scored, val, batch_size=cfg.eval_batch_size, device=self.device,
+                val_loss = evaluate(self.model, val, batch_size=cfg.eval_batch_size, device=self.device,
                                     predictions=False).loss
             else:
                 val_loss = float("nan")
@@ -204,12 +197,11 @@ class Trainer:
                 self.on_epoch(record)
             score = val_loss if not np.isnan(val_loss) else None
             if score is None:
-                best_epoch, best_val = epoch, val_loss
-                best_state = None if scored is self.model else copy.deepcopy(scored.state_dict())
+                best_epoch, best_val, best_state = epoch, val_loss, None
                 continue
             if score < best_val:
                 best_val, best_epoch, stale = score, epoch, 0
-                best_state = copy.deepcopy(scored.state_dict())
+                best_state = copy.deepcopy(self.model.state_dict())
             else:
                 stale += 1
                 if stale >= cfg.patience:
@@ -217,21 +209,9 @@ class Trainer:
                     break
         if best_state is not None:
             self.model.load_state_dict(best_state)
-        self._average = None
         self._total_steps = 0
         self._set_lr(cfg.lr)
         return FitResult(len(history), best_epoch, best_val, tuple(history), time.perf_counter() - started, seen)
-
-
-def _moving_average(model: torch.nn.Module, decay: float):
-    """An exponential moving average of ``model``'s weights (and buffers), updated per step."""
-    if not 0.0 < decay < 1.0:
-        from ..errors import ConfigError
-
-        raise ConfigError(f"train.ema must be a decay in (0, 1), got {decay!r}")
-    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
-
-    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
 def _group(err: np.ndarray, mask: np.ndarray) -> GroupResult:

@@ -151,33 +151,3 @@ def test_keep_initial_refuses_an_update_worse_than_the_start(stores, keep_initia
     else:
         assert result.best_epoch >= 1 and not unchanged
         assert evaluate(model, val).loss > before
-
-
-def test_ema_keeps_and_scores_the_moving_average_of_the_weights(stores):
-    """With ``ema`` the fit keeps avg_t = d * avg_{t-1} + (1 - d) * w_t (avg_1 = w_1) and its
-    validation loss is the average's, not the last step's."""
-    train, val = stores
-    decay, steps = 0.8, []
-
-    class Spy(Recorder):
-        def after_step(self, batch, out):
-            steps.append(trainer.model.head.net[-1].weight.detach().clone())
-
-    torch.manual_seed(0)
-    cfg = TrainConfig(epochs=1, patience=1, batch_size=16, lr=1e-3, ema=decay)
-    trainer = Trainer(build_model(W, H), config=cfg, strategy=Spy(), progress=False)
-    result = trainer.fit(train, val)
-    expected = steps[0]
-    for w in steps[1:]:
-        expected = decay * expected + (1 - decay) * w
-    kept = trainer.model.head.net[-1].weight.detach()
-    assert len(steps) == len(train) // 16
-    assert torch.allclose(kept, expected, atol=1e-6) and not torch.allclose(kept, steps[-1], atol=1e-6)
-    assert evaluate(trainer.model, val).loss == pytest.approx(result.best_val, rel=1e-5)
-
-
-def test_ema_decay_out_of_range_is_a_config_error(stores):
-    from cvo_ros.errors import ConfigError
-
-    with pytest.raises(ConfigError, match="ema"):
-        Trainer(build_model(W, H), config=TrainConfig(epochs=1, ema=1.5), progress=False).fit(*stores)
