@@ -1,18 +1,20 @@
-# Joint baseline (`cvo train config/train_joint.yaml --out runs/joint_channel`; add
-# `--action none` for the model without the action input): every training apartment at once,
-# shuffled. Sized for a 2-core CPU: 10 simulated apartments at the
-# simulator's 341x192 (8 in the sequence, 2 held out), trained at 128x72. Few optimiser steps
-# fit here, so the learning rate is higher than the paper's 2e-4 and decays (cosine).
+# Joint baseline with the action input (`cvo train config/train_joint.yaml --out runs/joint`):
+# every training apartment at once, shuffled. Sized for a 2-core CPU: 10 simulated apartments
+# at the simulator's 341x192 (8 in the sequence, 2 held out; made on first use, about 90 s on
+# 2 cores, 2.4 GB compressed), trained at 128x72. Few optimiser steps fit here, so the learning
+# rate is higher than the paper's 2e-4 and decays (cosine). About 15 minutes on 2 cores.
+# The shipped cvo_ros/data/pretrained.pt is this run's model.pt, saved with --half.
 name: joint
 data:
-  path: data/sim7
+  path: data/sim11
   apartments: 10
-  frames_per_apartment: 600
-  seed: 7
+  frames_per_apartment: 3000
+  seed: 11
   width: 341
   height: 192
   held_out: 2
   noise: true
+  compressed: true
 model:
   width: 128
   height: 72
@@ -22,9 +24,9 @@ train:
   lr: 5.0e-4
   lr_schedule: cosine
   batch_size: 32
-  epochs: 10
-  patience: 10
+  epochs: 15
+  patience: 15
   seed: 0
-  threads: 1
+  threads: 2
   augment: false
   eval_batch_size: 64
