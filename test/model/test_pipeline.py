@@ -122,3 +122,13 @@ def test_train_then_eval(dataset, tmp_path):
 def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         main(["eval", str(tmp_path / "none.pt"), str(dataset.root)])
+
+
+@pytest.mark.parametrize("name", ["train_joint.yaml", "train_joint_noaction.yaml", "train_tiny.yaml"])
+def test_shipped_training_configurations_load(name):
+    """A key the dataclasses do not know would only fail after minutes of data generation."""
+    from cvo_ros.model.network import build_model
+
+    cfg = load_config(CONFIG_DIR / name)
+    assert cfg.data.apartments - cfg.data.held_out >= 1 and cfg.train.epochs >= 1
+    build_model(cfg.model.width, cfg.model.height, action=cfg.model.action, backbone=cfg.model.backbone)
