@@ -106,15 +106,15 @@ def read_meta(path) -> dict:
 
 
 def load_checkpoint(path, *, width: int | None = None, height: int | None = None,
-                    action: str | None = None):
+                    action: str | None = None, backbone: str | None = None):
     """``(model, meta)`` from ``path``; the model is float32, on the CPU, in eval mode.
 
-    ``width`` / ``height`` / ``action``, when given, are the use the caller has in mind: a
+    ``width`` / ``height`` / ``action`` / ``backbone``, when given, are the use the caller has in mind: a
     checkpoint made for another raises ``CheckpointError`` saying so.
     """
     doc = _read(path)
     meta = dict(doc["meta"])
-    wanted = {"width": width, "height": height, "action": action}
+    wanted = {"width": width, "height": height, "action": action, "backbone": backbone}
     for key, value in wanted.items():
         if value is not None and meta[key] != value:
             raise CheckpointError(f"{path}: checkpoint has {key}={meta[key]!r}, but {value!r} was requested "

@@ -87,10 +87,7 @@ class Estimator:
 
         # The input tensor is reused between calls of one size: the model never keeps it, and a
         # fresh 2 MB allocation per frame measured about 1 ms at 341x192 with two threads.
-        b = int(np.shape(depth_prev)[0])
-        with self._lock:  # one caller at a time owns the reused input
-            if self._input is None or self._input.shape[0] != b:
-                self._input = None
+        with self._lock:  # one caller at a time owns the reused input (pack makes a new one on a size change)
             x = pack(rgb_prev, depth_prev, rgb_curr, depth_curr, out=self._input)
             self._input = x
             act = torch.as_tensor(np.asarray(action, dtype=np.int64))

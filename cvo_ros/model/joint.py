@@ -77,15 +77,11 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     started_from = None
     if init is not None:
         from .checkpoint import load_checkpoint
-
-        from ..errors import CheckpointError
         from .network import drop_action_plane as without_plane
 
         dropping = drop_action_plane and m.action == "none"
-        start, start_meta = load_checkpoint(init, width=m.width, height=m.height,
-                                            action="channel" if dropping else m.action)
-        if start_meta["backbone"] != m.backbone:
-            raise CheckpointError(f"{init}: backbone {start_meta['backbone']!r}, the config asks for {m.backbone!r}")
+        start, _ = load_checkpoint(init, width=m.width, height=m.height, backbone=m.backbone,
+                                   action="channel" if dropping else m.action)
         state = start.state_dict()
         if dropping:
             state = without_plane(state)
