@@ -3,14 +3,24 @@
 Each section is a small frozen dataclass; unknown keys are errors (a typo must not silently
 fall back to a default). ``load_config(path)`` reads an experiment file with the sections
 ``data``, ``model``, ``train`` and ``strategy``; ``with_overrides`` applies command-line flags.
+
+Every value is checked against its field's type when it is loaded or overridden, and the
+error names the key's path (``train.lr: expected a number, got 'fast'``): names (strategy,
+action mode, backbone, schedule) are ``Literal`` types, so a misspelt one stops a run before
+any data set is made. A string that spells a decimal number (``2e-4``, which YAML 1.1 reads as
+a string because it has no dot) is accepted for a float field and converted; integers are
+accepted for float fields; nothing else is converted.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import re
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import yaml
 
@@ -35,8 +45,8 @@ class DataConfig:
 class ModelConfig:
     width: int = 341                  # network input resolution (frames are resized to it)
     height: int = 192
-    action: str = "none"              # none | channel | embedding
-    backbone: str = "resnet18"        # resnet18 | resnet50
+    action: Literal["none", "channel", "embedding"] = "none"
+    backbone: Literal["resnet18", "resnet50"] = "resnet18"
 
 
 @dataclass(frozen=True)
@@ -50,17 +60,18 @@ class TrainConfig:
     augment: bool = False             # mirror / swap augmentations
     eval_batch_size: int = 64
     device: str = "cpu"
-    lr_schedule: str = "constant"     # constant | cosine (lr decays to 0 over `epochs`, within each fit)
+    lr_schedule: Literal["constant", "cosine"] = "constant"  # cosine: lr decays to 0 over `epochs`, within each fit
     keep_initial: bool = False        # the starting weights compete as epoch 0: an update that does not
                                       # beat them on validation leaves the model as it was
 
 
 @dataclass(frozen=True)
 class StrategyConfig:
-    name: str = "naive"
+    # "joint" is not a strategy but the offline protocol's upper bound (cvo continual runs it).
+    name: Literal["naive", "ewc", "lwf", "replay", "derpp", "joint"] = "naive"
     ewc_lambda: float = 0.25
     lwf_alpha: float = 0.5
-    memory: float = 0                 # replay memory: a count (>= 1) or a fraction of an apartment (< 1)
+    memory: float = 0.0               # replay memory: a count (>= 1) or a fraction of an apartment (< 1)
     derpp_alpha: float = 0.5
     derpp_beta: float = 0.5
     options: dict = field(default_factory=dict)
@@ -76,25 +87,74 @@ class ExperimentConfig:
     scratch: bool = True              # train a model from scratch per apartment (for FWT)
 
 
+ACTION_MODES = typing.get_args(typing.get_type_hints(ModelConfig)["action"])
+BACKBONES = typing.get_args(typing.get_type_hints(ModelConfig)["backbone"])
+LR_SCHEDULES = typing.get_args(typing.get_type_hints(TrainConfig)["lr_schedule"])
+STRATEGY_NAMES = typing.get_args(typing.get_type_hints(StrategyConfig)["name"])
+
+_DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+
+
+def _type_name(hint) -> str:
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string",
+            dict: "a mapping"}.get(hint, getattr(hint, "__name__", str(hint)))
+
+
+def check_value(hint, value, where: str):
+    """``value`` as field type ``hint`` wants it, or a ``ConfigError`` naming ``where``."""
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        choices = typing.get_args(hint)
+        if value not in choices:
+            raise ConfigError(f"{where}: expected one of {', '.join(map(str, choices))}, got {value!r}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(hint)
+        if value is None and type(None) in options:
+            return None
+        for option in options:
+            if option is not type(None):
+                try:
+                    return check_value(option, value, where)
+                except ConfigError:
+                    pass
+        wanted = " or ".join(_type_name(o) if o is not type(None) else "null" for o in options)
+        raise ConfigError(f"{where}: expected {wanted}, got {value!r}")
+    if dataclasses.is_dataclass(hint):
+        return from_dict(hint, value, where)
+    ok = {
+        bool: isinstance(value, bool),
+        int: isinstance(value, int) and not isinstance(value, bool),
+        float: isinstance(value, (int, float)) and not isinstance(value, bool),
+        str: isinstance(value, str),
+        dict: isinstance(value, dict),
+    }.get(origin or hint)
+    if ok is None:
+        raise TypeError(f"{where}: no check for field type {hint!r}")  # a new field type: add its check here
+    if hint is float and isinstance(value, str) and _DECIMAL.fullmatch(value.strip()):
+        return float(value)
+    if not ok:
+        shown = repr(value) if isinstance(value, (str, bool, int, float)) or value is None else type(value).__name__
+        raise ConfigError(f"{where}: expected {_type_name(origin or hint)}, got {shown}")
+    return float(value) if hint is float else value
+
+
 def from_dict(cls, raw, where: str = ""):
-    """Build dataclass ``cls`` from a mapping, recursing into nested dataclass fields."""
+    """Build dataclass ``cls`` from a mapping, checking every value against its field's type.
+
+    ``where`` is the key path of ``raw`` (``"train"``); errors name the full path of the key.
+    """
     if raw is None:
         return cls()
     if not isinstance(raw, dict):
         raise ConfigError(f"{where or cls.__name__}: expected a mapping, got {type(raw).__name__}")
     hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(raw) - names)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(map(str, set(raw) - set(names)))
     if unknown:
         raise ConfigError(f"{where or cls.__name__}: unknown keys {unknown} (known: {sorted(names)})")
-    kwargs = {}
-    for key, value in raw.items():
-        hint = hints[key]
-        if dataclasses.is_dataclass(hint):
-            kwargs[key] = from_dict(hint, value, f"{where}.{key}".lstrip("."))
-        else:
-            kwargs[key] = value
-    return cls(**kwargs)
+    return cls(**{key: check_value(hints[key], value, f"{where}.{key}" if where else str(key))
+                  for key, value in raw.items()})
 
 
 def to_dict(config) -> dict:
@@ -109,7 +169,10 @@ def load_config(path, cls=ExperimentConfig):
         raise ConfigError(f"no configuration file {path}") from err
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: invalid YAML: {err}") from err
-    return from_dict(cls, raw, path.name)
+    try:
+        return from_dict(cls, raw)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from err
 
 
 def save_config(config, path) -> None:
@@ -117,9 +180,10 @@ def save_config(config, path) -> None:
 
 
 def with_overrides(config, **sections):
-    """``with_overrides(cfg, strategy={"name": "ewc"}, model={"action": "channel"})``."""
+    """``with_overrides(cfg, strategy={"name": "ewc"}, model={"action": "channel"})``, checked as a file is."""
     changes = {}
     for name, values in sections.items():
         if values:
-            changes[name] = dataclasses.replace(getattr(config, name), **values)
+            section = getattr(config, name)
+            changes[name] = from_dict(type(section), {**to_dict(section), **values}, name)
     return dataclasses.replace(config, **changes)

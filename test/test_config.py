@@ -1,0 +1,73 @@
+"""Typed configuration: every value is checked against its field's type when it is loaded."""
+
+from __future__ import annotations
+
+import pytest
+
+from cvo_ros.config import (ACTION_MODES, BACKBONES, LR_SCHEDULES, STRATEGY_NAMES, ExperimentConfig, load_config,
+                            save_config, with_overrides)
+from cvo_ros.errors import ConfigError
+
+
+def write(tmp_path, text: str):
+    path = tmp_path / "experiment.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_an_exponent_without_a_dot_loads_as_a_float(tmp_path):
+    # YAML 1.1 (PyYAML) reads 2e-4 as the string '2e-4'; a float field takes it as the number.
+    config = load_config(write(tmp_path, "train:\n  lr: 2e-4\nstrategy:\n  memory: 160\n"))
+    assert config.train.lr == pytest.approx(2e-4) and isinstance(config.train.lr, float)
+    assert config.strategy.memory == 160.0 and isinstance(config.strategy.memory, float)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("train:\n  lr: fast\n", r"experiment.yaml: train\.lr: expected a number, got 'fast'"),
+    ("train:\n  epochs: 2.5\n", r"train\.epochs: expected an integer, got 2\.5"),
+    ("train:\n  epochs: '40'\n", r"train\.epochs: expected an integer, got '40'"),
+    ("train:\n  augment: 1\n", r"train\.augment: expected true or false, got 1"),
+    ("train:\n  threads: many\n", r"train\.threads: expected an integer or null, got 'many'"),
+    ("data:\n  path: 3\n", r"data\.path: expected a string, got 3"),
+    ("strategy:\n  options: [1, 2]\n", r"strategy\.options: expected a mapping, got list"),
+    ("train: 3\n", r"train: expected a mapping, got int"),
+    ("train:\n  lr_rate: 0.1\n", r"train: unknown keys \['lr_rate'\]"),
+])
+def test_a_wrong_type_is_refused_with_the_keys_path(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize("section,key,value", [
+    ("strategy", "name", "ewcc"), ("model", "action", "embeding"), ("model", "backbone", "resnet34"),
+    ("train", "lr_schedule", "linear"),
+])
+def test_a_misspelt_name_is_refused_at_load_and_at_override(tmp_path, section, key, value):
+    with pytest.raises(ConfigError, match=rf"{section}\.{key}: expected one of .*, got '{value}'"):
+        load_config(write(tmp_path, f"{section}:\n  {key}: {value}\n"))
+    with pytest.raises(ConfigError, match=rf"{section}\.{key}: expected one of"):
+        with_overrides(ExperimentConfig(), **{section: {key: value}})
+
+
+def test_overrides_are_checked_and_converted_like_the_file():
+    config = with_overrides(ExperimentConfig(), train={"lr": "1e-3", "threads": None}, strategy={"name": "ewc"})
+    assert config.train.lr == 1e-3 and config.train.threads is None and config.strategy.name == "ewc"
+    with pytest.raises(ConfigError, match=r"train\.seed: expected an integer"):
+        with_overrides(config, train={"seed": "x"})
+
+
+def test_a_saved_config_loads_back_equal(tmp_path):
+    config = with_overrides(ExperimentConfig(), train={"lr": 3e-5, "threads": 2},
+                            strategy={"name": "derpp", "memory": 0.5, "options": {"replay_batch": 8}})
+    save_config(config, tmp_path / "saved.yaml")
+    assert load_config(tmp_path / "saved.yaml") == config
+
+
+def test_the_names_are_the_ones_the_code_accepts():
+    from cvo_ros.continual.command import STRATEGY_NAMES as CLI_NAMES
+    from cvo_ros.continual.strategies import STRATEGIES
+    from cvo_ros.model import network
+
+    assert set(STRATEGY_NAMES) == set(STRATEGIES) | {"joint"} == set(CLI_NAMES)
+    assert ACTION_MODES == network.ACTION_MODES and BACKBONES == network.BACKBONES
+    assert LR_SCHEDULES == ("constant", "cosine")
