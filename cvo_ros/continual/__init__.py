@@ -3,7 +3,7 @@
 Public API (imported lazily so that ``import cvo_ros.continual`` and the ``cvo`` command stay
 light): ``ContinualLearner``, ``Experience``, ``LearnResult`` (engine), ``STRATEGIES``,
 ``make_strategy`` (strategies), ``ReplayMemory`` (memory), ``run_experiment``,
-``load_results`` (experiment), ``Trainer``, ``pose_loss``, ``evaluate`` (trainer).
+``load_results`` (experiment), ``Trainer``, ``pose_loss`` (trainer), ``train_joint`` (joint).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ _EXPORTS = {
     "load_results": "experiment",
     "Trainer": "trainer",
     "pose_loss": "trainer",
-    "evaluate": "trainer",
+    "train_joint": "joint",
 }
 
 __getattr__, __dir__, __all__ = lazy_exports(__name__, _EXPORTS)

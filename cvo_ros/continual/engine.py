@@ -4,7 +4,7 @@ Used unchanged by the offline experiment (``cvo continual``) and the live learne
 
     learner = ContinualLearner(model, meta, train=TrainConfig(...), strategy=StrategyConfig(name="replay", memory=1024))
     result = learner.learn(Experience("apt_003", learner.experiences, train_store, val_store))
-    losses = learner.evaluate({"apt_003": test_store})          # {id: trainer.EvalResult}
+    losses = learner.evaluate({"apt_003": test_store})          # {id: metrics.EvalResult}
     learner.save_state("state/")                                 # atomic; resume with
     learner = ContinualLearner.load_state("state/")              # ... everything restored
     learner.export_checkpoint("model.pt", {"scene": "apt_003"})  # what the VO node loads
@@ -103,7 +103,7 @@ class ContinualLearner:
 
     def learn(self, exp: Experience) -> LearnResult:
         """Train on ``exp.train`` with early stopping on ``exp.val``, through the strategy."""
-        from .trainer import evaluate
+        from ..model.metrics import evaluate
 
         trainer = self._trainer(exp.index)
         t0 = time.perf_counter()
@@ -128,8 +128,8 @@ class ContinualLearner:
         return result
 
     def evaluate(self, stores: dict, *, predictions: bool = False) -> dict:
-        """``{name: trainer.EvalResult}`` of the current model on each ``PairStore``."""
-        from .trainer import evaluate
+        """``{name: metrics.EvalResult}`` of the current model on each ``PairStore``."""
+        from ..model.metrics import evaluate
 
         return {name: evaluate(self.model, store, batch_size=self.train_config.eval_batch_size,
                                device=self.train_config.device, predictions=predictions)

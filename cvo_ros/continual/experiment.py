@@ -2,8 +2,8 @@
 
 ``run_experiment(config, out_dir)``:
 
-1. data: the configuration's data set folder (generated with ``cvo_ros.sim.generate_dataset``
-   from the configured seed when it is missing); each apartment's bag is read once into
+1. data: the configuration's data set folder (``cvo continual`` makes it from the configured
+   seed when it is missing); each apartment's bag is read once into
    ``PairStore``s at the model resolution (and cached as .npz in the cache folder);
 2. the sequence: a ``ContinualLearner`` learns the apartments in order; after each
    experience every test split is evaluated (the K x K loss matrix, including the future
@@ -35,6 +35,7 @@ import numpy as np
 
 from ..config import ExperimentConfig, save_config, to_dict
 from ..errors import ConfigError, DatasetError
+from ..model.metrics import COMPONENTS
 from . import metrics as M
 from .engine import ContinualLearner, Experience
 
@@ -107,13 +108,13 @@ def _atomic_json(path: Path, doc) -> None:
 
 # -- data ---------------------------------------------------------------------------------
 def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = True) -> SequenceData:
-    """The run's apartments as PairStores; generates the data set first when it is missing."""
+    """The run's apartments as PairStores, from the data set at ``config.data.path``."""
+    from ..dataset import load_dataset
     from ..model.data import load_apartments
-    from ..sim import ensure_dataset
 
     d = config.data
     root = Path(d.path)
-    dataset = ensure_dataset(d, progress=progress)
+    dataset = load_dataset(root)
     made = (dataset.seed, dataset.width, dataset.height)
     if None not in made and made != (d.seed, d.width, d.height):
         log.warning("%s was made with seed %s at %sx%s, not the configured seed %s at %sx%s: delete it to regenerate",
@@ -158,7 +159,7 @@ def fresh_model(config: ExperimentConfig):
 
 def _row(results: dict, ids) -> tuple[list, dict]:
     loss = [float(results[a].loss) for a in ids]
-    mae = {c: [float(results[a].mae[i]) for a in ids] for i, c in enumerate(M.COMPONENTS)}
+    mae = {c: [float(results[a].mae[i]) for a in ids] for i, c in enumerate(COMPONENTS)}
     return loss, mae
 
 
@@ -175,7 +176,8 @@ def scratch_losses(config: ExperimentConfig, data: SequenceData, *, cache_dir=No
                    progress: bool = True) -> dict:
     """``{apartment: {"loss", "mae", "seconds"}}`` of a model trained from scratch on each
     apartment alone, evaluated on its test split; cached per configuration in ``cache_dir``."""
-    from .trainer import Trainer, evaluate
+    from ..model.metrics import evaluate
+    from .trainer import Trainer
 
     key = _digest(to_dict(config.data), to_dict(config.model), to_dict(config.train), CACHE_VERSION)
     file = Path(cache_dir) / f"scratch-{key}.json" if cache_dir is not None else None
@@ -203,7 +205,7 @@ def baselines(data: SequenceData) -> dict:
     steps, the floor a learned VO must beat)."""
     from ..model import PairStore
     from ..model.evaluate import action_prior
-    from .trainer import summarise
+    from ..model.metrics import summarise
 
     prior = action_prior(PairStore.concat([data.stores[a]["train"] for a in data.ids]))
     out = {"zero": [], "action_prior": []}
@@ -219,7 +221,7 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
     model, meta = fresh_model(config)
     learner = ContinualLearner(model, meta, train=config.train, strategy=config.strategy, progress=progress)
     tests = data.split("test")
-    loss_matrix, mae = [], {c: [] for c in M.COMPONENTS}
+    loss_matrix, mae = [], {c: [] for c in COMPONENTS}
     learned, eval_seconds = [], []
     for index, apt in enumerate(data.ids):
         s = data.stores[apt]
@@ -228,7 +230,7 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
         row, row_mae = _row(learner.evaluate(tests), data.ids)
         eval_seconds.append(time.perf_counter() - t0)
         loss_matrix.append(row)
-        for c in M.COMPONENTS:
+        for c in COMPONENTS:
             mae[c].append(row_mae[c])
         learned.append(result)
         log.info("%s %d/%d %s: %d epochs, %.1f s, current test loss %.4e, mean %.4e", config.strategy.name,
@@ -270,7 +272,7 @@ def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = 
     return {
         "experiences": list(data.ids),
         "loss_matrix": [row],
-        "component_mae": {c: [row_mae[c]] for c in M.COMPONENTS},
+        "component_mae": {c: [row_mae[c]] for c in COMPONENTS},
         "train_seconds": [result.seconds],
         "samples_seen": [result.samples_seen],
         "epochs": [result.epochs],
@@ -325,7 +327,7 @@ def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progres
         **{k: body[k] for k in ("experiences", "loss_matrix", "component_mae")},
         "scratch_loss": scratch_loss,
         "scratch_component_mae": {c: [scratch[a]["mae"][i] if a in scratch else None for a in data.ids]
-                                  for i, c in enumerate(M.COMPONENTS)},
+                                  for i, c in enumerate(COMPONENTS)},
         "metrics": metrics,
         "baselines": baselines(data),
         "train_seconds": body["train_seconds"],

@@ -27,9 +27,6 @@ import numpy as np
 
 from .. import types
 
-COMPONENTS = ("dx", "dy", "dyaw")
-
-
 def _matrix(loss_matrix) -> np.ndarray:
     m = np.asarray(loss_matrix, dtype=np.float64)
     if m.ndim != 2 or m.shape[0] != m.shape[1]:

@@ -10,8 +10,8 @@ Per batch, exactly::
 
 ``strategy=None`` is plain ``pose_loss``. The trainer owns the optimiser (Adam); a strategy
 adds batches and loss terms and never calls ``backward``. ``fit`` runs epochs with early
-stopping on the validation loss and restores the best weights; ``evaluate`` is the paper's
-loss (eq. 1) and component errors (eq. 2) on a store.
+stopping on the validation loss (``cvo_ros.model.metrics.evaluate``) and restores the best
+weights.
 """
 
 from __future__ import annotations
@@ -20,18 +20,16 @@ import copy
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 import torch
 
 from ..config import TrainConfig
-from ..types import Action
+from ..model.metrics import evaluate
 
 log = logging.getLogger(__name__)
-
-COMPONENTS = ("dx", "dy", "dyaw")
 
 
 def pose_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -59,24 +57,6 @@ class FitResult:
     history: tuple[EpochLog, ...]
     seconds: float
     samples_seen: int            # training samples through forward + backward (after extra_batch)
-
-
-@dataclass(frozen=True)
-class GroupResult:
-    count: int
-    loss: float
-    mae: np.ndarray              # (3,)
-
-
-@dataclass(frozen=True)
-class EvalResult:
-    loss: float                  # paper eq. 1
-    mae: np.ndarray              # (3,) paper eq. 2, (dx, dy, dyaw)
-    by_action: dict[str, GroupResult]
-    by_collision: dict[str, GroupResult]
-    predictions: np.ndarray      # (N, 3)
-    rmse: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    count: int = 0
 
 
 def _seed(seed: int) -> None:
@@ -212,62 +192,3 @@ class Trainer:
         self._total_steps = 0
         self._set_lr(cfg.lr)
         return FitResult(len(history), best_epoch, best_val, tuple(history), time.perf_counter() - started, seen)
-
-
-def _group(err: np.ndarray, mask: np.ndarray) -> GroupResult:
-    e = err[mask]
-    if not len(e):
-        return GroupResult(0, float("nan"), np.full(3, np.nan))
-    return GroupResult(int(len(e)), float((e ** 2).sum(1).mean()), np.abs(e).mean(0))
-
-
-def summarise(predictions: np.ndarray, target: np.ndarray, action: np.ndarray,
-              collision: np.ndarray) -> EvalResult:
-    """Eq. 1 / eq. 2 figures of ``predictions`` (N, 3) against ``target`` (N, 3), overall and
-    by action and by collision; shared by the network and the baselines of ``cvo eval``."""
-    predictions = np.asarray(predictions, np.float64).reshape(-1, 3)
-    err = predictions - np.asarray(target, np.float64).reshape(-1, 3)
-    n = len(err)
-    action = np.asarray(action)
-    collision = np.asarray(collision, bool)
-    by_action = {a.name.lower(): _group(err, action == int(a)) for a in Action if (action == int(a)).any()}
-    by_collision = {"collision": _group(err, collision), "free": _group(err, ~collision)}
-    if n:
-        loss, mae, rmse = float((err ** 2).sum(1).mean()), np.abs(err).mean(0), np.sqrt((err ** 2).mean(0))
-    else:
-        loss, mae, rmse = float("nan"), np.full(3, np.nan), np.full(3, np.nan)
-    return EvalResult(loss=loss, mae=mae, by_action=by_action, by_collision=by_collision,
-                      predictions=predictions.astype(np.float32), rmse=rmse, count=n)
-
-
-def predict(model: torch.nn.Module, store, *, batch_size: int = 64, device="cpu",
-            progress: bool = False) -> np.ndarray:
-    """The model's outputs (N, 3) on every pair of ``store``, in eval mode."""
-    was_training = model.training
-    model.eval()
-    out = np.zeros((len(store), 3), np.float32)
-    starts = range(0, len(store), batch_size)
-    if progress:
-        from tqdm import tqdm
-
-        starts = tqdm(starts, desc="eval", unit="batch", leave=False)
-    try:
-        with torch.inference_mode():
-            for start in starts:
-                idx = np.arange(start, min(start + batch_size, len(store)))
-                batch = store.batch(idx, device=device)
-                out[idx] = model(batch.x, batch.action).float().cpu().numpy()
-    finally:
-        model.train(was_training)
-    return out
-
-
-def evaluate(model: torch.nn.Module, store, *, batch_size: int = 64, device="cpu",
-             predictions: bool = True, progress: bool = False) -> EvalResult:
-    """Loss (eq. 1), MAE (eq. 2), RMSE, by action and by collision of ``model`` on ``store``."""
-    pred = predict(model, store, batch_size=batch_size, device=device, progress=progress)
-    result = summarise(pred, store.target, store.action, store.collision)
-    if not predictions:
-        result = EvalResult(result.loss, result.mae, result.by_action, result.by_collision,
-                            np.zeros((0, 3), np.float32), result.rmse, result.count)
-    return result

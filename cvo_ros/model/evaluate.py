@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..continual.trainer import COMPONENTS, EvalResult, GroupResult, summarise
 from ..types import Action
+from .metrics import COMPONENTS, EvalResult, GroupResult, summarise
 
 METHODS = ("model", "zero", "prior")
 

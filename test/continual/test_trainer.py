@@ -9,8 +9,9 @@ import pytest
 import torch
 
 from cvo_ros.config import TrainConfig
-from cvo_ros.continual.trainer import Trainer, evaluate, pose_loss, summarise
+from cvo_ros.continual.trainer import Trainer, pose_loss
 from cvo_ros.model import build_model
+from cvo_ros.model.metrics import evaluate, summarise
 from cvo_ros.model.synthetic import synthetic_store
 
 W, H = 32, 16

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from cvo_ros.continual.trainer import predict
 from cvo_ros.errors import CheckpointError
 from cvo_ros.model import Estimator, PairStore, build_model, load_checkpoint, read_meta, save_checkpoint
+from cvo_ros.model.metrics import predict
 from cvo_ros.model.synthetic import synthetic_pairs
 
 

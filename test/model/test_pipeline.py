@@ -22,13 +22,14 @@ CONFIG_DIR = Path(__file__).resolve().parents[2] / "config"
 
 
 def main(argv):
-    """`cvo train|eval ARGS` through this area's own command table (the other areas' commands
-    are not needed here, nor imported)."""
+    """`cvo train|eval ARGS` through the command tables that hold them (`cvo train` is joint
+    training, with the trainer in continual; the other areas' commands are not imported)."""
     import argparse
 
-    from cvo_ros.model.command import COMMANDS
+    from cvo_ros.continual.command import COMMANDS as CONTINUAL
+    from cvo_ros.model.command import COMMANDS as MODEL
 
-    add_arguments, run = COMMANDS[argv[0]]
+    add_arguments, run = {**MODEL, **CONTINUAL}[argv[0]]
     parser = argparse.ArgumentParser(prog=f"cvo {argv[0]}")
     add_arguments(parser)
     return run(parser.parse_args(argv[1:]))

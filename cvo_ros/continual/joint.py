@@ -1,9 +1,9 @@
 """The joint baseline: one model trained on every training apartment at once, shuffled.
 
-``train_joint(config, out_dir)`` is what ``cvo train`` runs: it makes the data set when
-``config.data.path`` does not exist yet (``cvo_ros.sim.ensure_dataset``), loads the
-sequence's apartments, trains with the shared ``Trainer``, evaluates on each apartment's test
-split beside the baselines, and writes ``model.pt``, ``config.yaml`` and ``summary.json``.
+``train_joint(config, out_dir)`` is what ``cvo train`` runs: it loads the sequence's
+apartments from the data set at ``config.data.path`` (the command makes it first when it is
+missing), trains with the shared ``Trainer``, evaluates on each apartment's test split beside
+the baselines, and writes ``model.pt``, ``config.yaml`` and ``summary.json``.
 """
 
 from __future__ import annotations
@@ -17,11 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from ..config import DataConfig, ExperimentConfig, save_config, to_dict
-from ..continual.trainer import COMPONENTS, FitResult, Trainer, predict
-from ..dataset import Dataset
+from ..dataset import Dataset, load_dataset
 from ..errors import DatasetError
-from .data import PairStore, load_apartments
-from .evaluate import action_prior, combine, evaluate_store, format_table, prior_to_meta, report_json
+from ..model.data import PairStore, load_apartments
+from ..model.evaluate import action_prior, combine, evaluate_store, format_table, prior_to_meta, report_json
+from ..model.metrics import COMPONENTS, predict
+from .trainer import FitResult, Trainer
 
 log = logging.getLogger(__name__)
 
@@ -49,15 +50,13 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     """
     import torch
 
-    from .checkpoint import save_checkpoint
-    from .network import build_model
+    from ..model.checkpoint import save_checkpoint
+    from ..model.network import build_model
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_config(config, out / "config.yaml")
-    from ..sim import ensure_dataset
-
-    dataset = ensure_dataset(config.data, progress=progress)
+    dataset = load_dataset(config.data.path)
     ids = sequence_of(dataset, config.data)
     if not ids:
         raise DatasetError(f"{dataset.root}: no apartments to train on")
@@ -76,8 +75,8 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     model = build_model(m.width, m.height, m.action, m.backbone)
     started_from = None
     if init is not None:
-        from .checkpoint import load_checkpoint
-        from .network import drop_action_plane as without_plane
+        from ..model.checkpoint import load_checkpoint
+        from ..model.network import drop_action_plane as without_plane
 
         dropping = drop_action_plane and m.action == "none"
         start, _ = load_checkpoint(init, width=m.width, height=m.height, backbone=m.backbone,
