@@ -10,6 +10,28 @@ from ..errors import BagError, MessageError
 from .convert import typestore
 
 
+# rosbag2 stores a type's IDL definition with those of the types it uses, each section headed
+# by this separator and an "IDL: pkg/msg/Type" line (the header is not IDL).
+IDL_SEPARATOR = "=" * 80 + "\n"
+
+
+def types_from_definition(text: str, typename: str, *, idl: bool = False) -> dict:
+    """The types a bag's message definition declares, ready for ``Typestore.register``.
+
+    ``text`` is ros2msg (``typename``'s fields, then its dependencies after separator lines) or
+    ros2idl: rosbag2's concatenation of headed IDL sections, or, with ``idl``, bare IDL.
+    """
+    from rosbags.typesys import get_types_from_idl, get_types_from_msg
+
+    if text.startswith(IDL_SEPARATOR + "IDL: "):
+        types = {}
+        for section in text.split(IDL_SEPARATOR)[1:]:
+            _header, _, body = section.partition("\n")
+            types.update(get_types_from_idl(body))
+        return types
+    return get_types_from_idl(text) if idl else get_types_from_msg(text, typename)
+
+
 class TopicInfo(NamedTuple):
     typename: str
     count: int
@@ -190,14 +212,16 @@ class BagReader:
 
             self._store = get_typestore(Stores.ROS2_JAZZY)
         if typename not in self._store.types:
-            from rosbags.typesys import get_types_from_idl, get_types_from_msg
+            from rosbags.interfaces import MessageDefinitionFormat
 
             reader = self._require_open()
             try:
-                text = self._salvage.topics[topic].msgdef if reader is None else reader.topics[topic].msgdef.data
-                types = get_types_from_idl(text) if text.startswith("=" * 80 + "\nIDL: ") else \
-                    get_types_from_msg(text, typename)
-                self._store.register(types)
+                if reader is None:
+                    text, idl = self._salvage.topics[topic].msgdef, False
+                else:
+                    msgdef = reader.topics[topic].msgdef
+                    text, idl = msgdef.data, msgdef.format == MessageDefinitionFormat.IDL
+                self._store.register(types_from_definition(text, typename, idl=idl))
             except Exception as err:
                 raise MessageError(f"unknown message type {typename!r} and its definition does not parse: {err!r}",
                                    topic=topic) from err

@@ -304,3 +304,46 @@ def test_latched_topics_are_recorded_transient_local(tmp_path, storage):
     with BagReader(tmp_path / "bag") as reader:
         assert reader.transient_local("rgb/camera_info") and reader.transient_local("cvo/model_updated")
         assert not reader.transient_local("rgb/image") and not reader.transient_local("missing")
+
+
+IDL_THING = """module my_pkg {
+  module msg {
+    struct Thing {
+      int32 count;
+      my_pkg::msg::Label label;
+    };
+  };
+};
+"""
+IDL_LABEL = """module my_pkg {
+  module msg {
+    struct Label {
+      string text;
+    };
+  };
+};
+"""
+
+
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_type_defined_in_idl_is_read_from_the_bag(tmp_path, storage):
+    """rosbag2 stores IDL definitions as headed sections (type and dependencies): each is parsed."""
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_types_from_idl, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    store.register({**get_types_from_idl(IDL_LABEL), **get_types_from_idl(IDL_THING)})
+    sep = "=" * 80 + "\n"
+    msgdef = f"{sep}IDL: my_pkg/msg/Thing\n{IDL_THING}{sep}IDL: my_pkg/msg/Label\n{IDL_LABEL}"
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(tmp_path / "bag", version=9, storage_plugin=plugin) as writer:
+        conn = writer.add_connection("/thing", "my_pkg/msg/Thing", msgdef=msgdef,
+                                     rihs01=store.hash_rihs01("my_pkg/msg/Thing"))
+        assert conn.msgdef.format == MessageDefinitionFormat.IDL
+        msg = store.types["my_pkg/msg/Thing"](count=3, label=store.types["my_pkg/msg/Label"](text="x"))
+        writer.write(conn, 5, store.serialize_cdr(msg, "my_pkg/msg/Thing"))
+    with BagReader(tmp_path / "bag") as reader:
+        ((topic, stamp, msg),) = list(reader.messages(["thing"]))
+    assert (topic, stamp, msg.count, msg.label.text) == ("/thing", 5, 3, "x")
+    assert "my_pkg/msg/Thing" not in cv.typestore().types
