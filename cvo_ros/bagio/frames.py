@@ -9,8 +9,14 @@ Messages that share one stamp may arrive in any order (a bag lists equal log tim
 order; a network reorders topics). A frame whose RGB and depth are in is therefore emitted at
 once only when everything the previous frame had (pose, collision, camera info, action) is in
 too; otherwise it waits until a message with a later stamp shows that its stamp is over (or
-until :meth:`FrameSync.flush`). A stamp that goes backwards raises MessageError and leaves the
-synchroniser as it was, so a live node can count the message and carry on.
+until :meth:`FrameSync.flush`).
+
+No single message decides the stream's clock. A stamp off the clock (back before its topic's
+previous one, or further than ``max_jump_ns`` from the newest stamp, either way) raises
+:class:`StampError` and leaves the synchroniser as it was, so that a live node can count the
+message and carry on; only when ``confirm`` such messages in a row agree on a new clock (a bag
+that loops, a simulator reset, a clock switched to wall time) does the stream restart from
+there, as a new episode.
 """
 
 from __future__ import annotations
@@ -28,18 +34,33 @@ from .topics import Topics
 
 # The optional per-stamp contents a frame may be expected to wait for.
 _EXPECTABLE = frozenset({"pose", "collision", "camera_info", "action"})
+# The parts that stamp a frame (a collision without a stamp of its own belongs to the newest).
+_FRAME_PARTS = frozenset({"rgb", "depth", "pose", "collision"})
+
+MAX_JUMP_NS = 10_000_000_000   # a larger step of the clock, either way, is a jump (episode gaps are ~1 s)
+CONFIRM = 3                    # messages in a row that must agree on a jumped clock
+
+
+class StampError(MessageError):
+    """A message whose stamp is off the stream's clock; ``direction`` is "back" or "forward"."""
+
+    def __init__(self, message: str, *, direction: str, topic: str | None = None, stamp: int | None = None):
+        super().__init__(message, topic=topic, stamp=stamp)
+        self.direction = direction
 
 
 @dataclass
 class SyncStats:
     """What a FrameSync did so far: frames emitted, incomplete stamps dropped, messages rejected
-    (stamp going backwards or arriving after its frame; raised as MessageError) and late extras
-    (a pose or collision for a frame already emitted; ignored)."""
+    (stamp off the clock or arriving after its frame; raised as MessageError), late extras (a
+    pose or collision for a frame already emitted; ignored) and restarts on a confirmed jump of
+    the clock."""
 
     frames: int = 0
     dropped: int = 0
     rejected: int = 0
     late: int = 0
+    restarts: int = 0
 
 
 @dataclass
@@ -73,15 +94,25 @@ class FrameSync:
     stamp or :meth:`flush`, which is immune to any order of equal stamps.
     ``topics`` only names the topics in the errors raised. At most ``max_pending`` incomplete
     stamps are kept (the oldest are dropped beyond that).
+
+    The clock: a stamp before its topic's previous one (topics arrive in order), or more than
+    ``max_jump_ns`` before or after the newest stamp so far, raises :class:`StampError`; when
+    ``confirm`` such messages come in a row, each within ``max_jump_ns`` of the one before,
+    the clock has jumped: the old stream's complete frames are emitted, its incomplete ones
+    dropped, and the stream restarts at the last of them with a new episode (intrinsics and
+    scene carry over). One stray stamp, however far, is thus an outlier and changes nothing.
     """
 
     def __init__(self, *, require_pose: bool = False, pair_all: bool = False, max_gap_ns: int | None = None,
-                 eager: bool = True, max_pending: int = 32, topics: Topics = Topics()):
+                 eager: bool = True, max_pending: int = 32, max_jump_ns: int = MAX_JUMP_NS, confirm: int = CONFIRM,
+                 topics: Topics = Topics()):
         self.require_pose = require_pose
         self.eager = eager
         self.pair_all = pair_all
         self.max_gap_ns = max_gap_ns
         self.max_pending = max(1, int(max_pending))
+        self.max_jump_ns = int(max_jump_ns)
+        self.confirm = max(1, int(confirm))
         self.topics = topics
         self.stats = SyncStats()
         self._slots: dict[int, _Slot] = {}
@@ -89,7 +120,9 @@ class FrameSync:
         self._scenes: list[tuple[int, str]] = []
         self._infos: list[tuple[int, Intrinsics]] = []
         self._last: dict[str, int] = {}
-        self._horizon: int | None = None
+        self._horizon: int | None = None       # the clock: the newest stamp accepted
+        self._newest_part: int | None = None   # the newest stamp of a frame part
+        self._jump: list[int] = []             # the stamps of the off-clock messages in a row
         self._emitted: int | None = None
         self._expected: frozenset | None = None
         self._gap = False  # an incomplete frame was dropped since the last emitted one
@@ -112,22 +145,30 @@ class FrameSync:
         """The ground-truth pose ``(x, y, yaw)`` of base_link in ``map`` at ``stamp``."""
         return self._add_part("pose", stamp, np.asarray(xyyaw, dtype=np.float64).reshape(3))
 
-    def add_collision(self, stamp: int, collided: bool) -> list[Frame]:
-        """Whether the step that ended at ``stamp`` collided."""
+    def add_collision(self, stamp: int | None, collided: bool) -> list[Frame]:
+        """Whether the step that ended at ``stamp`` collided.
+
+        ``stamp`` None (a message without a header, as std_msgs/Bool): it belongs to the newest
+        frame part's stamp, and says nothing about the clock.
+        """
+        if stamp is None:
+            if self._newest_part is None:
+                return []  # no frame to belong to yet
+            return self._add_part("collision", self._newest_part, bool(collided), clocked=False)
         return self._add_part("collision", stamp, bool(collided))
 
     def add_camera_info(self, stamp: int, intrinsics: Intrinsics) -> list[Frame]:
         """Intrinsics in force from ``stamp`` on; one arriving late applies from the next frame."""
         stamp = int(stamp)
-        self._check_order("camera_info", stamp)
+        out = self._check_clock("camera_info", stamp)
         self._accept("camera_info", stamp)
         bisect.insort(self._infos, (max(stamp, self._after_emitted()), intrinsics), key=lambda e: e[0])
-        return self._release()
+        return out + self._release()
 
     def add_action(self, stamp: int, action: Action) -> list[Frame]:
         """A commanded action, stamped when issued."""
         stamp = int(stamp)
-        self._check_order("action", stamp)
+        out = self._check_clock("action", stamp)
         if self._emitted is not None and stamp <= self._emitted:
             self._reject("action", stamp, f"action at stamp {stamp} came after frame {self._emitted} was emitted")
         self._accept("action", stamp)
@@ -136,15 +177,15 @@ class FrameSync:
             # Commands without images (a camera that died): the oldest could never pair anyway,
             # since the next frame's window then holds several actions and starts an episode.
             del self._actions[0]
-        return self._release()
+        return out + self._release()
 
     def add_scene(self, stamp: int, scene_id: str) -> list[Frame]:
         """A scene change: ``scene_id`` is in force from ``stamp`` on (from the next frame if late)."""
         stamp = int(stamp)
-        self._check_order("scene", stamp)
+        out = self._check_clock("scene", stamp)
         self._accept("scene", stamp)
         self._scenes.append((max(stamp, self._after_emitted()), str(scene_id)))
-        return self._release()
+        return out + self._release()
 
     def flush(self) -> list[Frame]:
         """Emit every complete frame still waiting (at the end of a stream) and drop the rest."""
@@ -152,6 +193,11 @@ class FrameSync:
         for stamp in list(self._slots):
             self._discard(stamp)
         return out
+
+    @property
+    def clock(self) -> int | None:
+        """The stream's clock: the newest stamp accepted (None before the first, or after a restart)."""
+        return self._horizon
 
     @property
     def last_stamp(self) -> int | None:
@@ -175,18 +221,56 @@ class FrameSync:
         self.stats.rejected += 1
         raise MessageError(why, topic=self._topic(kind), stamp=stamp)
 
-    def _check_order(self, kind: str, stamp: int) -> None:
-        last = self._last.get(kind)
+    def _check_clock(self, kind: str, stamp: int) -> list[Frame]:
+        """Raise StampError for a stamp off the clock, unless it confirms a jump: then restart.
+
+        Returns the old stream's last frames when the stream restarts, else nothing.
+        """
+        clock, last = self._horizon, self._last.get(kind)
+        if clock is None:
+            return []
         if last is not None and stamp < last:
-            self._reject(kind, stamp, f"{kind} stamp {stamp} goes back before the previous one, {last}")
+            direction, why = "back", f"{kind} stamp {stamp} goes back before the previous one, {last}"
+        elif stamp < clock - self.max_jump_ns:
+            direction, why = "back", f"{kind} stamp {stamp} is {(clock - stamp) * 1e-9:.1f} s before the clock {clock}"
+        elif stamp > clock + self.max_jump_ns:
+            direction, why = "forward", f"{kind} stamp {stamp} is {(stamp - clock) * 1e-9:.1f} s after the clock {clock}"
+        else:
+            self._jump.clear()  # on the clock: whatever came off it before was an outlier
+            return []
+        if self._jump and abs(stamp - self._jump[-1]) > self.max_jump_ns:
+            self._jump.clear()  # not the clock the previous off-clock messages agreed on
+        self._jump.append(stamp)
+        if len(self._jump) < self.confirm:
+            self.stats.rejected += 1
+            raise StampError(f"{why} (refused unless {self.confirm} messages in a row confirm the jump)",
+                             direction=direction, topic=self._topic(kind), stamp=stamp)
+        return self._restart()
+
+    def _restart(self) -> list[Frame]:
+        """A new stream on a jumped clock: the old one's complete frames out, then a new episode."""
+        out = self.flush()
+        if self._infos:
+            self._intrinsics = self._infos[-1][1]
+        for _stamp, scene in self._scenes:
+            self._scene = scene
+        self._infos, self._scenes, self._actions = [], [], []
+        if self._emitted is not None:
+            self._episode += 1
+        self._last, self._horizon, self._newest_part, self._jump = {}, None, None, []
+        self._emitted, self._expected, self._gap = None, None, False
+        self.stats.restarts += 1
+        return out
 
     def _accept(self, kind: str, stamp: int) -> None:
         self._last[kind] = stamp
         self._horizon = stamp if self._horizon is None else max(self._horizon, stamp)
+        if kind in _FRAME_PARTS:
+            self._newest_part = stamp if self._newest_part is None else max(self._newest_part, stamp)
 
-    def _add_part(self, kind: str, stamp: int, value) -> list[Frame]:
+    def _add_part(self, kind: str, stamp: int, value, *, clocked: bool = True) -> list[Frame]:
         stamp = int(stamp)
-        self._check_order(kind, stamp)
+        out = self._check_clock(kind, stamp) if clocked else []
         slot = self._slots.get(stamp)
         if kind in ("rgb", "depth") and slot is not None and kind in slot.kinds:
             self._reject(kind, stamp, f"a second {kind} image at stamp {stamp}")
@@ -205,7 +289,7 @@ class FrameSync:
         slot.kinds.add(kind)
         if len(self._slots) > self.max_pending:
             self._discard(min(self._slots))
-        return self._release()
+        return out + self._release()
 
     def _discard(self, stamp: int) -> None:
         slot = self._slots.pop(stamp)
@@ -300,7 +384,8 @@ class FrameSync:
 class Pairer:
     """Form training pairs from consecutive frames of one episode and one scene.
 
-    ``push(frame)`` returns the pair (previous frame, this frame) or None. The pair's action is
+    ``push(frame)`` returns the pair (previous frame, this frame) or None; a frame that is not
+    after the previous one of its episode raises MessageError. The pair's action is
     the frame's action (STOP for an action-free stream), its target the previous pose's
     displacement to this one when both poses are known, its collision flag this frame's.
     """
@@ -314,11 +399,12 @@ class Pairer:
 
     def push(self, frame: Frame) -> Pair | None:
         prev = self._prev
-        if prev is not None and frame.stamp <= prev.stamp:
+        same = prev is not None and frame.episode == prev.episode and frame.scene == prev.scene
+        if same and frame.stamp <= prev.stamp:  # a new episode may restart the clock; one episode may not
             raise MessageError(f"frame at stamp {frame.stamp} is not after the previous one, {prev.stamp}",
                                stamp=frame.stamp)
         self._prev = frame
-        if prev is None or frame.episode != prev.episode or frame.scene != prev.scene:
+        if not same:
             return None
         target = None
         if prev.pose is not None and frame.pose is not None:

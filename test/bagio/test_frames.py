@@ -7,6 +7,7 @@ import pytest
 
 from cvo_ros.bagio import BagWriter, FrameSync, Pairer, iter_pairs, read_frames, summary, write_frame, write_scene
 from cvo_ros.bagio import convert as cv
+from cvo_ros.bagio.frames import StampError
 from cvo_ros.errors import MessageError
 from cvo_ros.geometry import compose, relative
 from cvo_ros.types import Action, Frame, Intrinsics
@@ -247,8 +248,10 @@ def test_pairer_rules():
     assert pairer.push(frame(3, 0, pose=None)).target is None
     assert pairer.push(frame(4, 1)) is None
     assert pairer.push(frame(5, 1, scene="other")) is None
+    assert pairer.push(frame(6, 1, scene="other")) is not None
     with pytest.raises(MessageError, match="not after the previous"):
-        pairer.push(frame(5, 1))
+        pairer.push(frame(6, 1, scene="other"))
+    assert pairer.push(frame(2, 2, scene="other")) is None  # a new episode may restart the clock
 
 
 def _write_plan(path, events, *, storage="mcap", compressed=False):
@@ -420,3 +423,66 @@ def test_summary_of_a_bag_without_frames(tmp_path):
     assert set(s.topics) == {"cvo/model_updated", "odom"} and s.topics["odom"].typename == "nav_msgs/msg/Odometry"
     text = "\n".join(s.lines())
     assert "frames 0, pairs 0" in text and "nav_msgs/msg/Odometry" in text
+
+
+def _feed_counting(sync, events):
+    """Feed events, counting StampErrors by direction instead of raising."""
+    frames, refused = [], {"back": 0, "forward": 0}
+    for kind, stamp, value in events:
+        try:
+            frames += getattr(sync, f"add_{kind}")(stamp, value)
+        except StampError as err:
+            refused[err.direction] += 1
+    return frames + sync.flush(), refused
+
+
+FAR = 2**31 * 1_000_000_000 - 1  # about 2^31 s: the largest a builtin_interfaces/Time holds
+
+
+def test_one_far_future_stamp_is_an_outlier_and_poisons_nothing():
+    events, expected = episode_plan([6])
+    at = next(i for i, e in enumerate(events) if e[0] == "rgb" and e[1] == 2 * P)
+    events[at + 1:at + 1] = [("rgb", FAR, events[at][2]), ("depth", FAR, events[at - 1][2])]
+    sync = FrameSync()
+    frames, refused = _feed_counting(sync, events)
+    assert summarise(frames) == as_expected(expected)  # every frame, one episode: nothing lost
+    assert refused == {"back": 0, "forward": 2} and sync.stats.restarts == 0
+    assert len(list(iter_pairs(frames))) == 5
+
+
+@pytest.mark.parametrize("eager", [True, False], ids=["live", "bag"])
+def test_a_jump_back_restarts_the_stream_as_a_new_episode(eager):
+    """A bag that loops: the second pass starts back at the first stamp and is paired again."""
+    events, expected = episode_plan([5], scenes=["a"])
+    looped = events + [e for e in events if e[0] != "scene"]
+    sync = FrameSync(eager=eager)
+    frames, refused = _feed_counting(sync, looped)
+    # The messages that confirm the jump before it is taken are refused: the second pass's first
+    # action, camera info and pose; its first frame then lacks nothing it needs.
+    assert refused == {"back": CONFIRM_REFUSED, "forward": 0} and sync.stats.restarts == 1
+    assert [f.stamp for f in frames] == [e["stamp"] for e in expected] * 2
+    assert [f.episode for f in frames] == [0] * 5 + [1] * 5
+    assert all(f.scene == "a" and f.intrinsics == INTR for f in frames)
+    pairs = list(iter_pairs(frames))
+    assert len(pairs) == 2 * 4 and {p.prev.episode for p in pairs} == {0, 1}
+
+
+CONFIRM_REFUSED = 2  # FrameSync's default: the third off-clock message in a row takes the jump
+
+
+def test_a_confirmed_jump_forward_restarts_and_a_single_one_does_not():
+    events, expected = episode_plan([4, 4])
+    second = next(i for i, e in enumerate(events) if e[1] >= expected[4]["stamp"] - P)
+    shift = 3600 * 10**9  # the clock jumps an hour ahead before the second episode
+    jumped = events[:second] + [(k, s + shift, v) for k, s, v in events[second:]]
+    sync = FrameSync()
+    frames, refused = _feed_counting(sync, jumped)
+    assert refused == {"back": 0, "forward": 2} and sync.stats.restarts == 1
+    # The jump's first frame lost its camera info and pose to the confirmation, nothing it needs.
+    assert [f.stamp for f in frames] == [e["stamp"] for e in expected[:4]] + [e["stamp"] + shift for e in expected[4:]]
+    assert [f.episode for f in frames] == [0] * 4 + [1] * 4
+    # Off-clock messages that do not agree with each other never confirm anything.
+    sync = FrameSync()
+    stray = [("rgb", FAR - i * 20 * 10**9, np.zeros((H, W, 3), np.uint8)) for i in range(5)]
+    frames, refused = _feed_counting(sync, events[:10] + stray + events[10:])
+    assert refused["forward"] == 5 and sync.stats.restarts == 0 and len(frames) == len(expected)
