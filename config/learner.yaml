@@ -4,23 +4,37 @@ learner_node:
   ros__parameters:
     checkpoint: ""            # starting model; "" = the shipped pretrained checkpoint
     state_dir: learner_state  # stored samples, learner state, exported checkpoints (resumed on restart)
-    strategy: naive           # naive | ewc | lwf | replay | derpp
-    epochs: 5                 # per apartment (early stopping on its validation episodes)
-    patience: 2
-    keep_initial: true        # an update that does not beat the current model on validation is not published
-    batch_size: 16
-    lr: 0.0002
-    memory: 0.0               # replay / DER++ memory: a count (>= 1) or a fraction of an apartment (< 1)
-    threads: 1                # torch threads of the training worker
     width: 0                  # model resolution; 0 = the checkpoint's (a different value is an error)
     height: 0
     val_fraction: 0.06        # share of an apartment's pairs, by whole episodes, for early stopping
     test_fraction: 0.12       # ... held out, never trained on: the forgetting measurements
-    seed: 0
     compressed: false         # true: subscribe to the compressed image topics
     pair_all: false
     max_invalid_depth: 0.5
     diagnostics_period: 1.0
+    # train and strategy: the sections of an experiment configuration (cvo continual), every key.
+    # A restart must give the values its state_dir was trained with (threads, device and
+    # eval_batch_size may change); all parameters are read-only once the node runs.
+    train:
+      lr: 0.0002
+      batch_size: 16
+      epochs: 5               # per apartment (early stopping on its validation episodes)
+      patience: 2
+      seed: 0                 # batch order; also splits each apartment's episodes
+      threads: 1              # torch threads of the training worker; 0 = torch's default
+      augment: false
+      eval_batch_size: 16
+      device: cpu
+      lr_schedule: constant   # constant | cosine
+      keep_initial: true      # an update that does not beat the model in force on validation is not published
+    strategy:
+      name: naive             # naive | ewc | lwf | replay | derpp
+      ewc_lambda: 0.25
+      lwf_alpha: 0.5
+      memory: 0.0             # replay / DER++ memory: a count (>= 1) or a fraction of an apartment (< 1)
+      derpp_alpha: 0.5
+      derpp_beta: 0.5
+      options: "{}"           # a YAML mapping, e.g. "{replay_batch: 8, fisher_batches: 4}"
     topics:
       rgb: rgb/image
       rgb_compressed: rgb/image/compressed

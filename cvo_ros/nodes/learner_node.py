@@ -4,12 +4,20 @@ Every synchronised frame (with its ground-truth pose) is written durably into th
 directory as it arrives (``samples.SampleStore``). A scene change closes the apartment; a
 background worker turns it into an experience (its episodes split into train / val / test),
 learns it with the shared ``ContinualLearner`` and the configured strategy, saves the learner
-state, exports a checkpoint atomically and announces it on ``cvo/model_updated`` (latched) as
-JSON ``{version, scene, strategy, path, metrics}``. Buffering goes on while it trains; scene
-changes that arrive meanwhile are queued, counted and reported. A restart (even after kill -9)
-resumes from the state directory: stored frames, learner state, apartments still to learn.
+state and, if the update changed the model (with ``train.keep_initial``, only when it beat the
+model in force on validation), exports a checkpoint atomically and announces it on
+``cvo/model_updated`` (latched) as JSON ``{version, scene, strategy, path, metrics}``; an
+update that did not is recorded as kept and announces nothing. Buffering goes on while it
+trains; scene changes that arrive meanwhile are queued, counted and reported. A restart (even
+after kill -9) resumes from the state directory: stored frames, learner state, apartments
+still to learn.
 
-    learner_node --ros-args --params-file config/learner.yaml -p state_dir:=/var/lib/cvo
+Parameters are read once and declared read-only. ``train.*`` and ``strategy.*`` are the
+sections of an experiment configuration (``cvo continual``); once a state directory holds a
+learner, a restart must give the settings it was trained with (or it refuses to start).
+
+    learner_node --ros-args --params-file config/learner.yaml -p state_dir:=/var/lib/cvo \
+        -p strategy.name:=ewc -p strategy.ewc_lambda:=0.5
 """
 
 from __future__ import annotations
@@ -40,10 +48,10 @@ NODE_NAME = "learner_node"
 class LearnerNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
-        self.params = p = declare(self, LearnerParams)
+        self.params = p = declare(self, LearnerParams, read_only=True, refuse_unknown=True)
         self.health = h.Health(NODE_NAME)
-        for key in ("frames_stored", "scene_changes", h.SCENE_DURING_TRAINING, "model_updates", "experiences_skipped",
-                    "experiences_failed"):
+        for key in ("frames_stored", "scene_changes", h.SCENE_DURING_TRAINING, "model_updates", "experiences_kept",
+                    "experiences_skipped", "experiences_failed"):
             self.health.count(key, 0)  # present in /diagnostics from the start
         log = self.get_logger()
         self.store = SampleStore(p.state_dir)
@@ -86,7 +94,7 @@ class LearnerNode(Node):
                 self._enqueue(apt)
         self.health.set("model_version", self.lifelong.version)
         self._worker.start()
-        log.info(f"learning with {p.strategy} into {p.state_dir}; model version {self.lifelong.version}, "
+        log.info(f"learning with {self.lifelong.strategy} into {p.state_dir}; model version {self.lifelong.version}, "
                  f"{self._pending} apartments to learn")
 
     # -- input ---------------------------------------------------------------------------------
@@ -147,10 +155,11 @@ class LearnerNode(Node):
 
     def _learn(self, apt: Apartment):
         t0 = time.perf_counter()
-        info = self.lifelong.learn(apt)
-        if info is None:
-            self.health.count("experiences_skipped")
+        outcome = self.lifelong.learn(apt)
+        if outcome.status != "published":
+            self.health.count(f"experiences_{outcome.status}")  # kept: learned, the model in force stays
             return
+        info = outcome.info
         self.pub_update.publish(String(data=json.dumps(info)))
         self.health.count("model_updates")
         self.health.set("model_version", info["version"])

@@ -4,23 +4,52 @@
 previous run saved one), turns a closed apartment's stored frames into train / val / test
 ``PairStore``s (split by episode with ``dataset.split_episodes``), learns it, evaluates every
 apartment's held-out test episodes before and after (the forgetting the demo reports), saves the
-learner state, exports the checkpoint and returns the announcement.
+learner state and, when the update changed the model, exports the checkpoint and returns the
+announcement. With ``train.keep_initial`` an update that no epoch of which beat the model in
+force on validation leaves the weights as they were: it is recorded as kept and nothing is
+published (the VO node has nothing to reload).
+
+The training and strategy settings are the learner's own once it has saved a state: a restart
+whose parameters say otherwise is refused (``ConfigError``), so what is announced is what
+trained. Only how training runs (``RUNTIME_KEYS``) follows the parameters.
 """
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 
 from ..bagio import iter_pairs
-from ..config import StrategyConfig, TrainConfig
+from ..config import to_dict
 from ..dataset import split_episodes
 from ..errors import ConfigError
 from .samples import Apartment, SampleStore
 
 MIN_PAIRS = 4
+RUNTIME_KEYS = ("threads", "device", "eval_batch_size")  # train.* keys that change how, not what, it learns
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What learning one apartment did: ``published`` (a new model; ``info`` is its
+    announcement), ``kept`` (learned, but the model in force stayed: nothing to announce) or
+    ``skipped`` (too few pairs). ``info`` is what the apartment's ``trained.json`` holds."""
+
+    status: Literal["published", "kept", "skipped"]
+    info: dict
+
+
+def _learned(info: dict | None) -> bool:
+    """The apartment is one of the learner's experiences (published or kept)."""
+    return bool(info) and not info.get("skipped")
+
+
+def _published(info: dict | None) -> bool:
+    return _learned(info) and not info.get("kept")
 
 
 def _null(_text: str) -> None:
@@ -37,13 +66,10 @@ class Lifelong:
         self.learner_dir = self.root / "learner"
         if (self.learner_dir / "CURRENT").exists():
             self.learner = ContinualLearner.load_state(self.learner_dir)
+            self._check_restart()
         else:
             model, meta = self._initial_model()
-            train = TrainConfig(lr=p.lr, batch_size=p.batch_size, epochs=p.epochs, patience=p.patience, seed=p.seed,
-                                keep_initial=p.keep_initial,
-                                threads=p.threads or None, eval_batch_size=max(p.batch_size, 16))
-            strategy = StrategyConfig(name=p.strategy, memory=p.memory)
-            self.learner = ContinualLearner(model, meta, train=train, strategy=strategy)
+            self.learner = ContinualLearner(model, meta, train=p.train, strategy=p.strategy)
         self.width, self.height = int(self.learner.meta["width"]), int(self.learner.meta["height"])
         if (p.width and p.width != self.width) or (p.height and p.height != self.height):
             raise ConfigError(f"learner resolution {p.width}x{p.height} does not fit the model's "
@@ -67,9 +93,28 @@ class Lifelong:
             model = build_model(p.width, p.height)
             return model, model_meta(model)
 
+    def _check_restart(self) -> None:
+        """Refuse parameters that contradict the saved settings; adopt the runtime ones."""
+        p, saved = self.params, self.learner
+        pairs = (("train", saved.train_config, p.train), ("strategy", saved.strategy_config, p.strategy))
+        differ = [f"{section}.{key} was {value!r}, the parameter says {getattr(given, key)!r}"
+                  for section, old, given in pairs for key, value in to_dict(old).items()
+                  if value != getattr(given, key) and not (section == "train" and key in RUNTIME_KEYS)]
+        if differ:
+            raise ConfigError(f"{self.learner_dir} was trained with other settings: {'; '.join(differ)}. "
+                              f"Restart with the saved values, or give a new state_dir")
+        saved.train_config = dataclasses.replace(saved.train_config,
+                                                 **{key: getattr(p.train, key) for key in RUNTIME_KEYS})
+
+    @property
+    def strategy(self) -> str:
+        """The strategy that trains (and trained) this learner."""
+        return self.learner.strategy_config.name
+
     @property
     def version(self) -> int:
-        return self.learner.version
+        """The version of the model in force: the last experience that changed the weights (0: none)."""
+        return max((i + 1 for i, r in enumerate(self.learner.results) if r.best_epoch > 0), default=0)
 
     def recover(self, store: SampleStore) -> None:
         """Mark apartments whose learning was saved but not yet marked when the last run died.
@@ -78,27 +123,22 @@ class Lifelong:
         learner that already holds an experience whose apartment looks unlearned. Learning it
         again would count it twice, so it is marked (and exported) from the saved state.
         """
-        learned = [a for a in store.apartments() if a.trained and "version" in a.trained]
+        learned = [a for a in store.apartments() if _learned(a.trained)]
         pending = [a for a in store.apartments() if a.closed and a.trained is None]
         if self.learner.version != len(learned) + 1 or not pending:
             return  # nothing in that window (learning is sequential: at most one apartment can be in it)
-        apt, version = pending[0], self.learner.version
-        result = self.learner.results[-1] if self.learner.results else None
-        path = self.root / "checkpoints" / f"model_v{version:03d}.pt"
-        if not path.exists():
-            path = self.learner.export_checkpoint(path, {"scene": apt.scene})
-        apt.mark_trained({"version": version, "scene": apt.scene, "strategy": self.params.strategy,
-                          "path": str(Path(path).resolve()), "metrics": {
-                              "recovered": True, "epochs": getattr(result, "epochs", None),
-                              "train_seconds": getattr(result, "seconds", None)}})
-        self.log(f"apartment {apt.scene}: learned as version {version} before the restart; marked")
+        apt, result = pending[0], self.learner.results[-1]
+        outcome = self._finish(apt, result, {"recovered": True, "epochs": result.epochs,
+                                             "best_epoch": result.best_epoch, "train_seconds": result.seconds})
+        self.log(f"apartment {apt.scene}: learned as experience {self.learner.version} before the restart "
+                 f"({outcome.status}); marked")
 
     def last_announcement(self, store: SampleStore) -> dict | None:
         self.recover(store)
-        done = [a.trained for a in store.apartments() if a.trained and "version" in a.trained]
+        done = [a.trained for a in store.apartments() if _published(a.trained)]
         for apt in store.apartments():  # rebuild the held-out sets of what was learned before a restart
             info = apt.trained
-            if info and "version" in info:
+            if _learned(info):
                 stores = self.stores(apt)
                 if stores is not None and len(stores["test"]):
                     self.tests[apt.scene] = stores["test"]
@@ -116,7 +156,7 @@ class Lifelong:
         sizes = [sum(q.episode == e for q in pairs) for e in episodes]
         p = self.params
         if len(episodes) >= 3:
-            rng = np.random.default_rng(p.seed + apt.seq)
+            rng = np.random.default_rng(p.train.seed + apt.seq)
             split = split_episodes(sizes, rng, fractions=(1.0 - p.val_fraction - p.test_fraction, p.val_fraction,
                                                           p.test_fraction))
             part = {name: {episodes[i] for i in getattr(split, name)} for name in ("train", "val", "test")}
@@ -132,15 +172,16 @@ class Lifelong:
             return {}
         return {name: float(r.loss) for name, r in self.learner.evaluate(self.tests).items()}
 
-    def learn(self, apt: Apartment) -> dict | None:
-        """Learn one closed apartment; the announcement ``{version, scene, strategy, path, metrics}``."""
+    def learn(self, apt: Apartment) -> Outcome:
+        """Learn one closed apartment; publish the model only if the update changed it."""
         from ..continual.engine import Experience
 
         stores = self.stores(apt)
         if stores is None:
-            apt.mark_trained({"skipped": True, "reason": f"fewer than {MIN_PAIRS} pairs with ground truth"})
+            info = {"skipped": True, "reason": f"fewer than {MIN_PAIRS} pairs with ground truth"}
+            apt.mark_trained(info)
             self.log(f"apartment {apt.scene}: too few pairs to learn from, skipped")
-            return None
+            return Outcome("skipped", info)
         if len(stores["test"]):
             self.tests[apt.scene] = stores["test"]
         before = self._losses()
@@ -151,9 +192,6 @@ class Lifelong:
             self.own_after[apt.scene] = after[apt.scene]
         forgetting = {s: after[s] - self.own_after[s] for s in after if s != apt.scene and s in self.own_after}
         self.learner.save_state(self.learner_dir)
-        version = self.learner.version
-        path = self.learner.export_checkpoint(self.root / "checkpoints" / f"model_v{version:03d}.pt",
-                                              {"scene": apt.scene})
         metrics = {
             "pairs": {**{k: len(stores[k]) for k in ("train", "val", "test")}, "total": stores["total"]},
             "epochs": result.epochs, "best_epoch": result.best_epoch, "best_val": result.best_val,
@@ -161,7 +199,25 @@ class Lifelong:
             "val_mae": result.val_mae, "val_rmse": result.val_rmse,
             "test_loss_before": before, "test_loss_after": after, "forgetting": forgetting,
         }
-        info = {"version": version, "scene": apt.scene, "strategy": self.params.strategy,
+        return self._finish(apt, result, metrics)
+
+    def _finish(self, apt: Apartment, result, metrics: dict) -> Outcome:
+        """After the learner state is saved: export and mark the update, or mark it kept.
+
+        ``best_epoch`` 0 means no epoch replaced the starting weights (``keep_initial``): the
+        model in force is unchanged, so there is nothing to write or announce.
+        """
+        if result.best_epoch == 0:
+            info = {"kept": True, "scene": apt.scene, "strategy": self.strategy, "experience": self.learner.version,
+                    "in_force": self.version, "metrics": metrics}
+            apt.mark_trained(info)
+            self.log(f"apartment {apt.scene}: no epoch beat model version {self.version} on validation; "
+                     f"kept it, nothing published")
+            return Outcome("kept", info)
+        version = self.learner.version
+        path = self.learner.export_checkpoint(self.root / "checkpoints" / f"model_v{version:03d}.pt",
+                                              {"scene": apt.scene})
+        info = {"version": version, "scene": apt.scene, "strategy": self.strategy,
                 "path": str(Path(path).resolve()), "metrics": metrics}
         apt.mark_trained(info)
-        return info
+        return Outcome("published", info)

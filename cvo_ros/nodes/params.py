@@ -3,7 +3,10 @@
 Every field becomes a ROS parameter of the same name (nested dataclasses become dotted names,
 ``topics.rgb``), so ``config/vo.yaml`` / ``config/learner.yaml`` and ``-p k:=v`` set them; a
 node started without arguments runs on these defaults. ROS parameters cannot be None, so
-"use the default" is spelled ``""`` for paths and ``0`` for counts.
+"use the default" is spelled ``""`` for paths and ``0`` for counts (an optional field's None is
+declared as its type's zero and read back as None), and a mapping field is one string
+parameter holding a YAML mapping (``-p 'strategy.options:="{replay_batch: 8}"'``). Values are read
+back through ``config.from_dict``: the same type and name checks as a configuration file.
 """
 
 from __future__ import annotations
@@ -12,7 +15,11 @@ import dataclasses
 import typing
 from dataclasses import dataclass, field
 
+import yaml
+
 from ..bagio import Topics
+from ..config import StrategyConfig, TrainConfig, from_dict
+from ..errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -30,63 +37,114 @@ class VoParams:
     topics: Topics = field(default_factory=Topics)
 
 
+def _learner_training() -> TrainConfig:
+    # An apartment is learned while the robot drives on: fewer epochs than offline, and an update
+    # must beat the model in force on validation to be published.
+    return TrainConfig(epochs=5, patience=2, batch_size=16, eval_batch_size=16, threads=1, keep_initial=True)
+
+
 @dataclass(frozen=True)
 class LearnerParams:
+    """Read once at start-up (declared read-only). ``train`` and ``strategy`` are the sections of
+    the offline experiment configuration (``train.lr``, ``strategy.name``, ``strategy.ewc_lambda``,
+    ...); a restart must give the ones its state directory was trained with."""
+
     checkpoint: str = ""              # starting model; "" = the shipped pretrained checkpoint
     state_dir: str = "learner_state"  # samples, learner state and exported checkpoints
-    strategy: str = "naive"           # naive | ewc | lwf | replay | derpp
-    epochs: int = 5
-    patience: int = 2
-    keep_initial: bool = True         # publish an update only if it beats the current model on validation
-    batch_size: int = 16
-    lr: float = 2e-4
-    memory: float = 0.0               # replay memory: a count (>= 1) or a fraction of an apartment
-    threads: int = 1                  # torch threads of the training worker
     width: int = 0                    # model resolution; 0 = the checkpoint's
     height: int = 0
     val_fraction: float = 0.06        # share of an apartment's pairs (whole episodes) for validation
     test_fraction: float = 0.12       # ... held out to measure forgetting, never trained on
-    seed: int = 0
     compressed: bool = False
     pair_all: bool = False
     max_invalid_depth: float = 0.5
     diagnostics_period: float = 1.0
+    train: TrainConfig = field(default_factory=_learner_training)
+    strategy: StrategyConfig = field(default_factory=StrategyConfig)
     topics: Topics = field(default_factory=Topics)
 
 
-def _flatten(cls, prefix=""):
+def _optional(hint):
+    """The type inside ``X | None`` (None when ``hint`` is not optional)."""
+    args = typing.get_args(hint)
+    if type(None) in args and len(args) == 2:
+        return next(a for a in args if a is not type(None))
+    return None
+
+
+def _to_ros(hint, value):
+    if value is None and _optional(hint) is not None:
+        return _optional(hint)()            # the type's zero: 0, 0.0 or ""
+    if hint is dict or typing.get_origin(hint) is dict:
+        return yaml.safe_dump(value, default_flow_style=True).strip()
+    return float(value) if hint is float else value
+
+
+def _from_ros(hint, value, name: str):
+    inner = _optional(hint)
+    if inner is not None and value == inner():
+        return None
+    if (hint is dict or typing.get_origin(hint) is dict) and isinstance(value, str):
+        try:
+            return yaml.safe_load(value) or {}
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{name}: expected a YAML mapping, got {value!r}") from err
+    return value
+
+
+def _flatten(cls, value, prefix=""):
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
-        hint = hints[f.name]
-        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        hint, v = hints[f.name], getattr(value, f.name)
         if dataclasses.is_dataclass(hint):
-            yield from ((f"{prefix}{f.name}.{k}", v) for k, v in _flatten(hint))
+            yield from _flatten(hint, v, f"{prefix}{f.name}.")
         else:
-            yield f"{prefix}{f.name}", default
+            yield f"{prefix}{f.name}", _to_ros(hint, v)
 
 
 def defaults(cls) -> dict:
     """The flat ``{dotted name: default}`` of a parameter dataclass (what the YAML files mirror)."""
-    return dict(_flatten(cls))
+    return dict(_flatten(cls, cls()))
+
+
+def _nest(cls, values: dict, prefix=""):
+    hints = typing.get_type_hints(cls)
+    tree = {}
+    for f in dataclasses.fields(cls):
+        hint, name = hints[f.name], prefix + f.name
+        if dataclasses.is_dataclass(hint):
+            tree[f.name] = _nest(hint, values, name + ".")
+        else:
+            tree[f.name] = _from_ros(hint, values[name], name)
+    return tree
 
 
 def build(cls, values: dict):
-    """The dataclass ``cls`` from flat dotted ``values`` (missing names keep their defaults)."""
-    hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        hint = hints[f.name]
-        if dataclasses.is_dataclass(hint):
-            sub = {k[len(f.name) + 1:]: v for k, v in values.items() if k.startswith(f.name + ".")}
-            kwargs[f.name] = build(hint, sub)
-        elif f.name in values:
-            kwargs[f.name] = values[f.name]
-    return cls(**kwargs)
+    """The dataclass ``cls`` from flat dotted ``values`` (missing names keep their defaults),
+    checked as a configuration file is (``ConfigError`` names the parameter)."""
+    unknown = sorted(set(values) - set(defaults(cls)))
+    if unknown:
+        raise ConfigError(f"unknown parameters {unknown}")
+    return from_dict(cls, _nest(cls, {**defaults(cls), **values}))
 
 
-def declare(node, cls):
-    """Declare every field of ``cls`` on ``node`` (default = the dataclass default) and read them back."""
+def declare(node, cls, *, read_only: bool = False, refuse_unknown: bool = False):
+    """Declare every field of ``cls`` on ``node`` (default = the dataclass default) and read them back.
+
+    ``read_only``: for a node that reads its parameters once, so that ``ros2 param set`` is
+    refused instead of reporting a change that does nothing. ``refuse_unknown``: a ``-p`` or
+    parameter-file value that names no parameter is an error, not silently ignored (a renamed
+    parameter, ``strategy`` -> ``strategy.name``, must not leave the old one without effect).
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+
     values = {}
     for name, default in defaults(cls).items():
-        values[name] = node.declare_parameter(name, default).value
+        values[name] = node.declare_parameter(name, default, ParameterDescriptor(read_only=read_only)).value
+    if refuse_unknown:
+        # rclpy has no public list of the overrides it was given; QoS overrides are declared later.
+        unknown = sorted(n for n in node._parameter_overrides
+                         if not node.has_parameter(n) and not n.startswith("qos_overrides."))
+        if unknown:
+            raise ConfigError(f"unknown parameters {unknown} (known: {', '.join(values)})")
     return build(cls, values)

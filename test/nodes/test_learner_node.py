@@ -9,6 +9,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 import torch
 from std_msgs.msg import String
 
@@ -16,7 +17,9 @@ from graph_tools import REPO, Listener, node_command, play, spawn, stop, tiny_ch
 
 torch.set_num_threads(1)
 
-LEARN = {"epochs": 2, "batch_size": 8, "patience": 2, "diagnostics_period": 0.3}
+# keep_initial off: every update changes the weights and is published (each estimate names its model).
+LEARN = {"train.epochs": 2, "train.batch_size": 8, "train.patience": 2, "train.keep_initial": False,
+         "diagnostics_period": 0.3}
 
 
 def offline(bag, checkpoint):
@@ -32,9 +35,8 @@ def test_scene_change_updates_the_model_and_the_vo_node_switches_without_losing_
             for i, name in enumerate(["apt_a", "apt_b", "apt_c"])]
     ckpt = tiny_checkpoint(tmp_path / "model.pt")
     listener = Listener()
-    # keep_initial off: every update must change the weights, so that each estimate names its model.
     learner = spawn(node_command("cvo_ros.nodes.learner_node", {"checkpoint": ckpt, "state_dir": tmp_path / "state",
-                                                               **LEARN, "keep_initial": False}),
+                                                               **LEARN}),
                     ros_env, tmp_path / "learner.log")
     vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3}), ros_env,
                tmp_path / "vo.log")
@@ -137,3 +139,45 @@ def test_kill9_and_restart_lose_no_sample(tmp_path, ros_env):
     info = apt.trained
     assert info["version"] == 1 and info["metrics"]["pairs"]["total"] == len(pairs)
     assert len(pairs) == len(list(iter_pairs(all_frames[:kept])))
+
+
+def _start_in_process(params: dict):
+    """A ``LearnerNode`` built in this process with ``params`` as ``-p`` overrides (the caller shuts down)."""
+    import rclpy
+
+    from cvo_ros.nodes.learner_node import LearnerNode
+
+    rclpy.init(args=node_command("unused", params)[3:])
+    return LearnerNode()
+
+
+def test_parameters_are_the_offline_sections_read_only_and_checked(tmp_path, ros_env):
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from cvo_ros.config import StrategyConfig
+    from cvo_ros.errors import ConfigError
+
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    base = {"checkpoint": ckpt, "state_dir": tmp_path / "state"}
+    try:
+        node = _start_in_process({**base, "strategy.name": "ewc", "strategy.ewc_lambda": 0.75, "train.lr": 1e-3,
+                                  "strategy.options": '"{fisher_batches: 2}"'})  # quoted: a string
+        assert node.params.strategy == StrategyConfig(name="ewc", ewc_lambda=0.75, options={"fisher_batches": 2})
+        assert node.lifelong.strategy == "ewc" and node.lifelong.learner.train_config.lr == 1e-3
+        # Read once: a later set is refused rather than reported as done and ignored.
+        result = node.set_parameters([Parameter("strategy.name", value="naive")])[0]
+        assert not result.successful and "read-only" in result.reason
+        assert node.get_parameter("strategy.name").value == "ewc"
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+    # The old flat names (and any typo) are errors, not silently ignored; so are misspelt names.
+    for params, message in (({"strategy": "ewc"}, r"unknown parameters \['strategy'\]"),
+                            ({"train.epochs": 3, "epochs": 3}, r"unknown parameters \['epochs'\]"),
+                            ({"strategy.name": "ewcc"}, r"strategy\.name: expected one of naive, ewc")):
+        try:
+            with pytest.raises(ConfigError, match=message):
+                _start_in_process({**base, **params})
+        finally:
+            rclpy.try_shutdown()

@@ -1,18 +1,28 @@
-"""The learner's learning side without ROS: splits by episode, announcements, crash recovery."""
+"""The learner's learning side without ROS: splits by episode, announcements, crash recovery,
+restarts against the saved settings, and updates kept when they do not beat the model in force."""
 
 from __future__ import annotations
 
 import dataclasses
 
+import pytest
 import torch
 
 from cvo_ros.bagio import read_frames
+from cvo_ros.config import StrategyConfig, TrainConfig
+from cvo_ros.errors import ConfigError
 from cvo_ros.nodes.lifelong import Lifelong
 from cvo_ros.nodes.params import LearnerParams
 from cvo_ros.nodes.samples import SampleStore
 from graph_tools import tiny_checkpoint, write_bag
 
 torch.set_num_threads(1)
+
+
+def learner_params(tmp_path, *, strategy=StrategyConfig(), **train) -> LearnerParams:
+    train = {"epochs": 1, "batch_size": 4, "threads": 1, "keep_initial": False, **train}
+    return LearnerParams(checkpoint=str(tiny_checkpoint(tmp_path / "m.pt")), state_dir=str(tmp_path / "state"),
+                         train=TrainConfig(**train), strategy=strategy)
 
 
 def stored_apartment(tmp_path, store, scene, seed):
@@ -24,8 +34,7 @@ def stored_apartment(tmp_path, store, scene, seed):
 
 
 def test_learn_splits_by_episode_and_a_crash_before_marking_is_recovered(tmp_path):
-    params = LearnerParams(checkpoint=str(tiny_checkpoint(tmp_path / "m.pt")), state_dir=str(tmp_path / "state"),
-                           epochs=1, batch_size=4, threads=1)
+    params = learner_params(tmp_path)
     store = SampleStore(params.state_dir)
     a = stored_apartment(tmp_path, store, "apt_a", 1)
     life = Lifelong(params)
@@ -34,12 +43,13 @@ def test_learn_splits_by_episode_and_a_crash_before_marking_is_recovered(tmp_pat
     assert all(episodes.values()) and not (episodes["train"] & episodes["test"]) and not (episodes["val"] & episodes["test"])
     assert stores["total"] == 3 + 3 + 2 + 2 + 2 == len(stores["train"]) + len(stores["val"]) + len(stores["test"])
 
-    info = life.learn(a)
-    assert info["version"] == 1 and a.trained["version"] == 1
+    outcome = life.learn(a)
+    info = outcome.info
+    assert outcome.status == "published" and info["version"] == 1 and a.trained["version"] == 1
     assert set(info["metrics"]["test_loss_after"]) == {"apt_a"} and info["metrics"]["forgetting"] == {}
 
     b = stored_apartment(tmp_path, store, "apt_b", 2)
-    info = life.learn(b)
+    info = life.learn(b).info
     assert info["version"] == 2 and set(info["metrics"]["forgetting"]) == {"apt_a"}
     # Simulate a kill after the learner state was saved but before the apartment was marked.
     (b.path / "trained.json").unlink()
@@ -53,11 +63,58 @@ def test_learn_splits_by_episode_and_a_crash_before_marking_is_recovered(tmp_pat
 
 
 def test_too_few_pairs_is_skipped(tmp_path):
-    params = LearnerParams(checkpoint=str(tiny_checkpoint(tmp_path / "m.pt")), state_dir=str(tmp_path / "state"))
+    params = learner_params(tmp_path)
     store = SampleStore(params.state_dir)
     bag = write_bag(tmp_path / "tiny", scene="tiny", episodes=(2, 1), seed=3)
     store.begin("tiny")
     for frame in read_frames(bag, require_pose=True):
         store.append(frame)
     apt = store.close()
-    assert Lifelong(params).learn(apt) is None and apt.trained["skipped"]
+    outcome = Lifelong(params).learn(apt)
+    assert outcome.status == "skipped" and apt.trained["skipped"]
+
+
+def test_a_restart_must_give_the_saved_settings_and_announces_what_trained(tmp_path):
+    params = learner_params(tmp_path, strategy=StrategyConfig(name="lwf", lwf_alpha=0.5))
+    store = SampleStore(params.state_dir)
+    Lifelong(params).learn(stored_apartment(tmp_path, store, "apt_a", 1))
+
+    ewc = dataclasses.replace(params, strategy=StrategyConfig(name="ewc"))
+    with pytest.raises(ConfigError, match=r"strategy\.name was 'lwf', the parameter says 'ewc'"):
+        Lifelong(ewc)
+    alpha = dataclasses.replace(params, strategy=StrategyConfig(name="lwf", lwf_alpha=2.0))
+    with pytest.raises(ConfigError, match=r"strategy\.lwf_alpha was 0\.5, the parameter says 2\.0"):
+        Lifelong(alpha)
+    faster = dataclasses.replace(params, train=dataclasses.replace(params.train, lr=1e-3, epochs=3))
+    with pytest.raises(ConfigError, match=r"train\.lr was 0\.0002, the parameter says 0\.001; train\.epochs was 1"):
+        Lifelong(faster)
+
+    # How it runs may change: the threads follow the parameters; what it learns stays as saved.
+    moved = dataclasses.replace(params, train=dataclasses.replace(params.train, threads=2, eval_batch_size=8))
+    again = Lifelong(moved)
+    assert again.learner.train_config == dataclasses.replace(params.train, threads=2, eval_batch_size=8)
+    info = again.learn(stored_apartment(tmp_path, store, "apt_b", 2)).info
+    assert info["version"] == 2 and info["strategy"] == again.strategy == "lwf"
+
+
+def test_an_update_that_does_not_beat_the_model_in_force_is_kept_not_published(tmp_path):
+    # lr 0: the weights cannot move, so no epoch beats the starting model on validation.
+    params = learner_params(tmp_path, lr=0.0, keep_initial=True)
+    store = SampleStore(params.state_dir)
+    life = Lifelong(params)
+    a = stored_apartment(tmp_path, store, "apt_a", 1)
+    outcome = life.learn(a)
+    assert outcome.status == "kept" and a.trained["kept"] and a.trained["in_force"] == 0
+    assert outcome.info["metrics"]["best_epoch"] == 0 and "path" not in outcome.info
+    assert not (tmp_path / "state" / "checkpoints").exists()   # nothing written for the VO node to reload
+    assert life.version == 0 and life.learner.version == 1     # learned as an experience, the model stays
+    assert set(life.tests) == {"apt_a"}                        # its test set still measures forgetting
+
+    # A kill between saving the state and marking the apartment is recovered as kept, too.
+    b = stored_apartment(tmp_path, store, "apt_b", 2)
+    assert life.learn(b).status == "kept"
+    (b.path / "trained.json").unlink()
+    again = Lifelong(params)
+    assert again.last_announcement(SampleStore(params.state_dir)) is None and again.version == 0
+    assert b.trained["kept"] and b.trained["metrics"]["recovered"]
+    assert not (tmp_path / "state" / "checkpoints").exists()
