@@ -12,12 +12,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# Reasons a message is rejected (the keys of Health.bad): the list of bad inputs.
+# Reasons a message is rejected (the keys of Health.bad).
 UNKNOWN_ENCODING = "unknown_encoding"
 SIZE_MISMATCH = "size_mismatch"
 DEPTH_NAN = "depth_nan"
 DEPTH_NEGATIVE = "depth_negative"
-STAMP_ORDER = "stamp_out_of_order"
+STAMP_ORDER = "stamp_out_of_order"     # behind the stream's clock (a jump back not, or not yet, confirmed)
+STAMP_OUTLIER = "stamp_outlier"        # far ahead of it (a jump forward not, or not yet, confirmed)
 UNKNOWN_ACTION = "unknown_action"
 BAD_MESSAGE = "bad_message"            # anything else the decoders refuse
 SCENE_DURING_TRAINING = "scene_change_during_training"

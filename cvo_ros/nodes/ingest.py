@@ -1,8 +1,8 @@
 """Live input of a node: messages in arrival order -> checked, converted -> synchronised Frames.
 
-``Ingest`` is the one place where the nodes meet raw sensor messages. It refuses the bad inputs
-the issue lists (unknown encoding, size mismatch, NaN or negative depth, a stamp out of order,
-an unknown action), counts each under its reason in ``Health.bad``, logs a line and skips the
+``Ingest`` is the one place where the nodes meet raw sensor messages. It refuses bad inputs
+(unknown encoding, size mismatch, NaN or negative depth, a stamp off the stream's clock, an
+unknown action, anything the decoders cannot read), counts each under its reason in ``Health.bad``, logs a line and skips the
 message; what passes goes through the shared ``cvo_ros.bagio`` decoders and ``FrameSync``, so a
 live stream pairs exactly as a bag read offline does. No rclpy here: the messages are duck-typed
 (rclpy and rosbags messages alike), which lets tests drive it without a ROS graph.
@@ -16,6 +16,7 @@ from typing import Callable
 import numpy as np
 
 from ..bagio import FrameSync, Pairer, convert
+from ..bagio.frames import StampError
 from ..errors import MessageError
 from ..types import Frame, Pair
 from . import health as h
@@ -43,7 +44,15 @@ class Ingest:
     ``require_pose`` holds frames back until their ground-truth pose arrived (the learner);
     ``pair_all`` is FrameSync's option for action-free streams. A scene change starts a fresh
     FrameSync: each apartment is its own stream (its stamps may restart, its episodes count
-    from 0), exactly as each bag is when read offline.
+    from 0), exactly as each bag is when read offline. Within a stream FrameSync keeps the
+    clock: a stamp off it is refused (``stamp_out_of_order`` behind, ``stamp_outlier`` far
+    ahead) until enough messages in a row confirm a jump, which restarts the stream as a new
+    episode (counted as ``stream_restarts`` and logged).
+
+    Each camera (colour, depth) is one stream whether it comes raw or compressed: the first
+    transport accepted for it in a stream is used, the other is ignored (counted as
+    ``{camera}_{transport}_ignored``, not as bad), so that a camera driver publishing both
+    through image_transport is not read twice. ``transport`` says which arrived.
     """
 
     def __init__(self, *, health: h.Health, require_pose: bool = False, pair_all: bool = False,
@@ -55,6 +64,7 @@ class Ingest:
         self.log = log
         self.scene: str | None = None
         self.size: tuple[int, int] | None = None      # (height, width) of the stream
+        self.transport: dict[str, str] = {}          # camera ("rgb", "depth") -> "raw" | "compressed"
         self.pairer = Pairer()
         self._dropped_before = 0
         self.sync = None
@@ -69,55 +79,63 @@ class Ingest:
         if self.sync is not None:
             self._dropped_before += self.sync.stats.dropped
         self.sync = FrameSync(require_pose=self.require_pose, pair_all=self.pair_all)
-        self._last: dict[str, int] = {}
-        self._latest = 0                              # newest frame-part stamp (rgb, depth, pose)
+        self.size = None       # a new stream may come from another camera
+        self.transport = {}
 
     def pairs(self, frames: list[Frame]) -> list[Pair]:
         """The pairs the shared ``Pairer`` forms from newly completed frames, in order.
 
-        A new stream (scene change) may restart its stamps: the Pairer then starts afresh
-        (it never pairs across scenes anyway).
+        A stream's first frame (index 0: a scene change started a fresh FrameSync, whose stamps
+        and episodes may restart) pairs with nothing before it.
         """
         out = []
         for frame in frames:
-            try:
-                pair = self.pairer.push(frame)
-            except MessageError:
+            if frame.index == 0:
                 self.pairer.reset()
-                pair = self.pairer.push(frame)
+            pair = self.pairer.push(frame)
             if pair is not None:
                 out.append(pair)
         return out
 
     # -- helpers -----------------------------------------------------------------------------
     def _guard(self, kind: str, topic: str, stamp: int | None, fn) -> list[Frame]:
+        restarts, clock = self.sync.stats.restarts, self.sync.clock
         try:
-            return fn()
+            frames = fn()
         except Rejected as err:
             reason, detail = err.reason, str(err)
+        except StampError as err:
+            reason, detail = (h.STAMP_ORDER if err.direction == "back" else h.STAMP_OUTLIER), str(err)
         except MessageError as err:
             reason, detail = h.BAD_MESSAGE, str(err)
+        else:
+            if self.sync.stats.restarts != restarts:
+                self.health.count("stream_restarts")
+                self.log(f"the stream's clock jumped from {clock} to {stamp} (confirmed by {self.sync.confirm} "
+                         f"messages in a row on {topic} and others): restarted as a new episode")
+            return frames
         self.health.reject(reason)
         self.log(f"skipped a {kind} message on {topic} at stamp {stamp}: {detail}")
         return []
 
-    def _stamp(self, kind: str, msg) -> int:
-        stamp = convert.stamp_to_ns(msg.header.stamp)
-        last = self._last.get(kind)
-        if last is not None and stamp <= last:
-            raise Rejected(h.STAMP_ORDER, f"stamp {stamp} not after the previous {kind} stamp {last}")
-        return stamp
-
-    def _accept_stamp(self, kind: str, stamp: int) -> None:
-        self._last[kind] = stamp
-        if kind != "action":  # actions are stamped between frames; a collision belongs to a frame
-            self._latest = max(self._latest, stamp)
+    def _use_transport(self, camera: str, compressed: bool) -> bool:
+        """Whether this camera's message on this transport is the stream's (see the class doc)."""
+        transport = "compressed" if compressed else "raw"
+        chosen = self.transport.get(camera)
+        if chosen is None or chosen == transport:
+            return True
+        self.health.count(f"{camera}_{transport}_ignored")
+        return False
 
     def _check_size(self, height: int, width: int) -> None:
-        if self.size is None:
-            self.size = (height, width)
-        elif self.size != (height, width):
+        if self.size is not None and self.size != (height, width):
             raise Rejected(h.SIZE_MISMATCH, f"{width}x{height} image in a {self.size[1]}x{self.size[0]} stream")
+
+    def _accepted_image(self, camera: str, compressed: bool, shape) -> None:
+        self.size = self.size or tuple(shape[:2])
+        if camera not in self.transport:
+            self.transport[camera] = "compressed" if compressed else "raw"
+            self.health.set(f"{camera}_transport", self.transport[camera])
 
     @staticmethod
     def _check_raw(msg, encodings: dict[str, int]) -> None:
@@ -139,11 +157,14 @@ class Ingest:
 
     # -- messages ----------------------------------------------------------------------------
     def on_rgb(self, msg, *, topic: str = "rgb/image", compressed: bool = False) -> list[Frame]:
+        if not self._use_transport("rgb", compressed):
+            return []
+
         def run():
-            stamp = self._stamp("rgb", msg)
+            stamp = convert.stamp_to_ns(msg.header.stamp)
             if compressed:
                 fmt = str(msg.format).lower()
-                if not any(k in fmt for k in ("jpeg", "jpg", "png")):
+                if not any(k in fmt for k in ("jpeg", "jpg", "png")) or "compresseddepth" in fmt:
                     raise Rejected(h.UNKNOWN_ENCODING, f"compressed format {msg.format!r}")
                 rgb = convert.compressed_to_numpy(msg)
             else:
@@ -152,13 +173,17 @@ class Ingest:
             if rgb.ndim != 3 or rgb.shape[2] != 3:
                 raise Rejected(h.UNKNOWN_ENCODING, f"colour image of shape {rgb.shape}")
             self._check_size(*rgb.shape[:2])
-            self._accept_stamp("rgb", stamp)
-            return self.sync.add_rgb(stamp, rgb)
+            frames = self.sync.add_rgb(stamp, rgb)
+            self._accepted_image("rgb", compressed, rgb.shape)
+            return frames
         return self._guard("colour", topic, _peek(msg), run)
 
     def on_depth(self, msg, *, topic: str = "depth/image", compressed: bool = False) -> list[Frame]:
+        if not self._use_transport("depth", compressed):
+            return []
+
         def run():
-            stamp = self._stamp("depth", msg)
+            stamp = convert.stamp_to_ns(msg.header.stamp)
             if compressed:
                 if "compresseddepth" not in str(msg.format).lower():
                     raise Rejected(h.UNKNOWN_ENCODING, f"compressed depth format {msg.format!r}")
@@ -170,8 +195,9 @@ class Ingest:
                 self._check_depth(raw)       # negatives before NaN-mapping can hide them
             depth = self._check_depth(convert.depth_to_metres(raw))
             self._check_size(*depth.shape[:2])
-            self._accept_stamp("depth", stamp)
-            return self.sync.add_depth(stamp, depth)
+            frames = self.sync.add_depth(stamp, depth)
+            self._accepted_image("depth", compressed, depth.shape)
+            return frames
         return self._guard("depth", topic, _peek(msg), run)
 
     def on_camera_info(self, msg, *, topic: str = "rgb/camera_info") -> list[Frame]:
@@ -183,31 +209,28 @@ class Ingest:
 
     def on_action(self, msg, *, topic: str = "action") -> list[Frame]:
         def run():
-            stamp = self._stamp("action", msg)
+            stamp = convert.stamp_to_ns(msg.header.stamp)
             lin, lat, ang = msg.twist.linear.x, msg.twist.linear.y, msg.twist.angular.z
             if not all(math.isfinite(v) for v in (lin, lat, ang)):
                 raise Rejected(h.UNKNOWN_ACTION, f"non-finite command ({lin}, {lat}, {ang})")
             if lin < -_EPS or abs(lat) > _EPS:
                 raise Rejected(h.UNKNOWN_ACTION, f"command linear ({lin}, {lat}) is no action class")
-            action = convert.twist_to_action(msg)
-            self._accept_stamp("action", stamp)
-            return self.sync.add_action(stamp, action)
+            return self.sync.add_action(stamp, convert.twist_to_action(msg))
         return self._guard("action", topic, _peek(msg), run)
 
     def on_pose(self, msg, *, topic: str = "ground_truth/pose") -> list[Frame]:
         def run():
-            stamp = self._stamp("pose", msg)
+            stamp = convert.stamp_to_ns(msg.header.stamp)
             pose = np.asarray(convert.pose_to_xyyaw(msg), dtype=np.float64)
             if not np.all(np.isfinite(pose)):
                 raise Rejected(h.BAD_MESSAGE, f"non-finite pose {pose}")
-            self._accept_stamp("pose", stamp)
             return self.sync.add_pose(stamp, pose)
         return self._guard("pose", topic, _peek(msg), run)
 
     def on_collision(self, msg, *, topic: str = "sim/collision") -> list[Frame]:
         # std_msgs/Bool has no header: it belongs to the newest frame stamp seen (the simulator
         # publishes it at its frame's stamp, after the pose).
-        return self._guard("collision", topic, self._latest, lambda: self.sync.add_collision(self._latest, bool(msg.data)))
+        return self._guard("collision", topic, self.sync.clock, lambda: self.sync.add_collision(None, bool(msg.data)))
 
     def on_scene(self, msg, *, topic: str = "cvo/scene_change") -> list[Frame]:
         """A new apartment: a fresh stream. An empty id only ends the current one.
@@ -219,7 +242,6 @@ class Ingest:
     def start_scene(self, scene: str, *, topic: str = "cvo/scene_change") -> list[Frame]:
         flushed = self.sync.flush()
         self.scene = scene or None
-        self.size = None  # a new stream may come from another camera
         self._reset()
         if scene:
             self._guard("scene", topic, 0, lambda: self.sync.add_scene(0, scene))

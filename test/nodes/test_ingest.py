@@ -11,18 +11,26 @@ from cvo_ros.nodes.ingest import Ingest
 from graph_tools import H, W, write_bag
 
 
-def feed(ingest, bag, topics=Topics()):
-    handlers = {
+def handlers(ingest, topics=Topics()):
+    return {
         topics.scene: ingest.on_scene, topics.action: ingest.on_action, topics.camera_info: ingest.on_camera_info,
         topics.pose: ingest.on_pose, topics.collision: ingest.on_collision, topics.depth: ingest.on_depth,
         topics.rgb: ingest.on_rgb,
         topics.rgb_compressed: lambda m: ingest.on_rgb(m, compressed=True),
         topics.depth_compressed: lambda m: ingest.on_depth(m, compressed=True),
     }
-    frames = []
+
+
+def messages(bag):
     with BagReader(bag) as reader:
-        for topic, _t, msg in reader.messages():
-            frames += handlers[topic](msg)
+        return [(topic, msg) for topic, _t, msg in reader.messages()]
+
+
+def feed(ingest, bag, topics=Topics()):
+    handle = handlers(ingest, topics)
+    frames = []
+    for topic, msg in messages(bag):
+        frames += handle[topic](msg)
     frames += ingest.start_scene("")  # end of stream: the last frame is flushed
     return frames
 
@@ -92,3 +100,59 @@ def test_incomplete_frames_are_counted_across_streams():
     assert ingest.frames_dropped == 1
     ingest.start_scene("")
     assert ingest.frames_dropped == 1  # b's frame was complete: flushed, not dropped
+
+
+FAR = (2**31 - 1) * 1_000_000_000  # the last second a builtin_interfaces/Time holds
+
+
+def test_a_far_future_stamp_is_an_outlier_and_a_reset_clock_restarts_the_stream(tmp_path):
+    """One colour image stamped near 2^31 s changes nothing; a simulator reset (the same stream
+    again from its first stamp, no scene change) is a new episode and pairs on at once."""
+    bag = write_bag(tmp_path / "bag", scene="apt_a", episodes=(5, 4), seed=3)
+    offline = [p.stamp for p in iter_pairs(read_frames(bag))]
+    health = Health("t")
+    ingest = Ingest(health=health)
+    handle = handlers(ingest)
+    stream = messages(bag)
+    stray = convert.image_msg(np.zeros((H, W, 3), np.uint8), encoding="rgb8", stamp_ns=FAR, frame_id="c")
+    at = [i for i, (topic, _m) in enumerate(stream) if topic == "rgb/image"][2]
+    once = stream[:at + 1] + [("rgb/image", stray)] + stream[at + 1:]
+    again = [(topic, msg) for topic, msg in stream if topic != "cvo/scene_change"]
+    pairs = []
+    for topic, msg in once + again:
+        pairs += ingest.pairs(handle[topic](msg))
+    pairs += ingest.pairs(ingest.start_scene(""))
+    assert [p.stamp for p in pairs] == offline * 2
+    assert len({p.curr.episode for p in pairs}) == 4  # two episodes per pass
+    # The stray image, and the two messages of the second pass that confirmed its clock.
+    assert dict(health.bad) == {"stamp_outlier": 1, "stamp_out_of_order": 2}
+    assert health.counts["stream_restarts"] == 1
+
+
+def test_each_camera_is_read_from_the_first_transport_that_arrives(tmp_path):
+    """A driver publishing raw and compressed images of each frame (image_transport) is read once."""
+    raw = write_bag(tmp_path / "raw", scene="apt_a", episodes=(5,), seed=4)
+    packed = write_bag(tmp_path / "packed", scene="apt_a", episodes=(5,), seed=4, compressed=True)
+    images = {"rgb/image", "depth/image", "rgb/image/compressed", "depth/image/compressedDepth"}
+    both, extra = [], iter([(t, m) for t, m in messages(packed) if t in images])
+    for topic, msg in messages(raw):
+        if topic == "depth/image":  # compressed depth first, raw colour first
+            both.append(next(extra))
+        both.append((topic, msg))
+        if topic == "rgb/image":
+            both.append(next(extra))
+    health = Health("t")
+    ingest = Ingest(health=health)
+    handle = handlers(ingest)
+    frames = []
+    for topic, msg in both:
+        frames += handle[topic](msg)
+    frames += ingest.start_scene("")
+    offline = list(read_frames(raw))
+    assert [f.stamp for f in frames] == [f.stamp for f in offline]
+    for a, b in zip(frames, offline):
+        np.testing.assert_array_equal(a.rgb, b.rgb)  # the raw colour, not the jpeg
+        np.testing.assert_allclose(a.depth, b.depth, atol=1e-3)  # the millimetre PNG
+    assert sum(health.bad.values()) == 0
+    assert health.values["rgb_transport"] == "raw" and health.values["depth_transport"] == "compressed"
+    assert health.counts["rgb_compressed_ignored"] == 5 and health.counts["depth_raw_ignored"] == 5
