@@ -2,7 +2,8 @@
 
 A pose or a displacement is an array ``(..., 3)`` of ``(x, y, yaw)``; every function works on
 one pose or on stacks of them. ``relative(a, b)`` is the displacement the network predicts:
-pose ``b`` expressed in the frame of pose ``a``.
+pose ``b`` expressed in the frame of pose ``a``. ``planar_covariance`` lifts the planar
+variances to the 6 x 6 (x, y, z, roll, pitch, yaw) covariance ROS messages carry.
 """
 
 from __future__ import annotations
@@ -84,3 +85,17 @@ def yaw_to_quaternion(yaw) -> np.ndarray:
 def quaternion_to_yaw(x, y, z, w):
     """The yaw of a quaternion (the rotation about z of its z-y-x Euler decomposition)."""
     return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+# A planar estimate says nothing about z, roll and pitch: those axes get a variance so large
+# that a fusing filter (robot_localization, a pose graph) ignores them, rather than a tiny one
+# that would claim they are known exactly.
+UNKNOWN_VARIANCE = 1e6
+
+
+def planar_covariance(variance) -> np.ndarray:
+    """The ``float64 (6, 6)`` covariance of (x, y, z, roll, pitch, yaw) from the planar variances
+    ``(3,)`` of (x, y, yaw); z, roll and pitch get ``UNKNOWN_VARIANCE``. Row-major ``.ravel()``
+    is a message's ``covariance`` field."""
+    var = np.asarray(variance, dtype=np.float64).reshape(3)
+    return np.diag([var[0], var[1], UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, var[2]])

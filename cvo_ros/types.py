@@ -1,8 +1,10 @@
 """Records shared by every module: cameras, actions, frames and training pairs.
 
-Conventions (design.md): REP-103 body frame (x forward, y left, z up, yaw CCW); stamps are
-integer nanoseconds; images are numpy arrays, RGB ``uint8 (H, W, 3)`` and depth
-``float32 (H, W)`` metres with NaN for invalid pixels.
+Conventions: REP-103 body frame (x forward, y left, z up, yaw CCW); stamps are integer
+nanoseconds; images are numpy arrays, RGB ``uint8 (H, W, 3)`` and depth ``float32 (H, W)``
+metres with NaN for invalid pixels. Depth is stored and sent compactly as REP-118 16UC1
+``uint16`` millimetres with 0 for invalid pixels: ``metres_to_millimetres`` and
+``millimetres_to_metres`` are the one conversion between the two.
 """
 
 from __future__ import annotations
@@ -24,11 +26,6 @@ class Action(enum.IntEnum):
     FORWARD = 1
     LEFT = 2
     RIGHT = 3
-
-    @property
-    def plane_value(self) -> float:
-        """The constant input plane of the action-channel model (forward 0, left -1, right +1)."""
-        return {Action.STOP: 0.0, Action.FORWARD: 0.0, Action.LEFT: -1.0, Action.RIGHT: 1.0}[self]
 
     def command(self) -> tuple[float, float]:
         """The commanded step as (linear.x metres, angular.z radians) of a TwistStamped."""
@@ -76,6 +73,22 @@ class Intrinsics:
     @property
     def matrix(self) -> np.ndarray:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+
+def metres_to_millimetres(depth_m) -> np.ndarray:
+    """float metres -> ``uint16`` millimetres: rounded half to even, saturating at 65535 (65.5 m);
+    NaN, infinite and non-positive depths, and those under half a millimetre, become 0 (invalid)."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    mm = np.rint(np.nan_to_num(d, nan=0.0, posinf=0.0, neginf=0.0) * np.float32(1000.0))
+    return np.clip(mm, 0, 65535).astype(np.uint16)
+
+
+def millimetres_to_metres(depth_mm) -> np.ndarray:
+    """``uint16`` millimetres -> ``float32`` metres, 0 (invalid) -> NaN."""
+    mm = np.asarray(depth_mm)
+    metres = mm.astype(np.float32) / np.float32(1000.0)
+    metres[mm == 0] = np.nan
+    return metres
 
 
 @dataclass(frozen=True, eq=False)

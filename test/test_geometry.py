@@ -52,3 +52,9 @@ def test_quaternion_yaw_round_trip():
 def test_bad_shape_is_rejected():
     with pytest.raises(ValueError, match="shape"):
         g.relative(np.zeros(2), np.zeros(2))
+
+
+def test_planar_covariance_leaves_the_unobserved_axes_unknown():
+    cov = g.planar_covariance([0.01, 0.04, 0.09])
+    assert cov.shape == (6, 6) and np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
+    assert np.diag(cov).tolist() == [0.01, 0.04, g.UNKNOWN_VARIANCE, g.UNKNOWN_VARIANCE, g.UNKNOWN_VARIANCE, 0.09]

@@ -18,8 +18,8 @@ import struct
 import numpy as np
 
 from ..errors import MessageError
-from ..geometry import quaternion_to_yaw, yaw_to_quaternion
-from ..types import Action, Intrinsics
+from ..geometry import planar_covariance, quaternion_to_yaw, yaw_to_quaternion
+from ..types import Action, Intrinsics, metres_to_millimetres, millimetres_to_metres
 
 # Bytes per pixel and element dtype of the raw encodings read and written here.
 IMAGE_ENCODINGS = {
@@ -60,9 +60,12 @@ def stamp_to_ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def ns_to_stamp(stamp_ns: int):
-    """Integer nanoseconds as a rosbags ``builtin_interfaces/Time``."""
+def ns_to_stamp(stamp_ns: int, time_type=None):
+    """Integer nanoseconds as a ``builtin_interfaces/Time``: of rosbags, or of ``time_type``
+    (rclpy's ``builtin_interfaces.msg.Time``, for a node's messages)."""
     sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    if time_type is not None:
+        return time_type(sec=sec, nanosec=nanosec)
     return _msg("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
 
 
@@ -173,21 +176,10 @@ def depth_to_metres(array) -> np.ndarray:
     if array.dtype == np.float32:
         return array
     if array.dtype == np.uint16:
-        metres = array.astype(np.float32) * np.float32(1e-3)
-        metres[array == 0] = np.nan
-        return metres
+        return millimetres_to_metres(array)
     if np.issubdtype(array.dtype, np.floating):
         return array.astype(np.float32)
     raise MessageError(f"depth must be float32 metres or uint16 millimetres, got {array.dtype}")
-
-
-def metres_to_millimetres(depth_m) -> np.ndarray:
-    """Metres (NaN / non-positive invalid) as REP-118 16UC1 millimetres (0 invalid)."""
-    depth_m = np.asarray(depth_m, dtype=np.float32)
-    valid = np.isfinite(depth_m) & (depth_m > 0)
-    mm = np.zeros(depth_m.shape, dtype=np.uint16)
-    mm[valid] = np.clip(np.rint(depth_m[valid] * 1000.0), 1, 65535).astype(np.uint16)
-    return mm
 
 
 # --- compressed images ------------------------------------------------------------------
@@ -355,15 +347,13 @@ def _pose(pose_xyyaw, z: float = 0.0):
 def _covariance(covariance) -> np.ndarray:
     """A 6 x 6 covariance (row-major 36) from None, 36 / (6, 6) values or a planar (3,) diagonal.
 
-    A (3,) input is the variances of (x, y, yaw); the unobserved z, roll and pitch get a large
-    variance, as planar odometry usually reports.
+    A (3,) input is the variances of (x, y, yaw): ``geometry.planar_covariance``.
     """
     if covariance is None:
         return np.zeros(36)
     cov = np.asarray(covariance, dtype=np.float64)
     if cov.shape == (3,):
-        full = np.diag([cov[0], cov[1], 1e6, 1e6, 1e6, cov[2]])
-        return full.reshape(-1)
+        return planar_covariance(cov).reshape(-1)
     if cov.size != 36:
         raise MessageError(f"covariance needs 36 values, (6, 6) or a (3,) planar diagonal, got shape {cov.shape}")
     return cov.reshape(-1).copy()

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..types import metres_to_millimetres
+
 DEPTH_MIN_M = 0.1
 DEPTH_MAX_M = 10.0
 RGB_SCALE = 1.0 / 255.0
@@ -45,13 +47,6 @@ def depth_table() -> np.ndarray:
     return _DEPTH_TABLE
 
 
-def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
-    """float metres (NaN / <= 0 invalid) -> uint16 millimetres (0 invalid, saturating)."""
-    d = np.asarray(depth_m, dtype=np.float32)
-    mm = np.rint(np.nan_to_num(d, nan=0.0, posinf=0.0, neginf=0.0) * 1000.0)
-    return np.clip(mm, 0, 65535).astype(np.uint16)
-
-
 def resize_rgb(rgb: np.ndarray, width: int, height: int) -> np.ndarray:
     import cv2
 
@@ -80,7 +75,7 @@ def prepare_frame(rgb: np.ndarray, depth_m: np.ndarray, *, width: int, height: i
     if depth_m.dtype == np.uint16:  # already millimetres (16UC1)
         mm = depth_m
     else:
-        mm = depth_to_mm(depth_m)
+        mm = metres_to_millimetres(depth_m)
     return resize_rgb(rgb, width, height), resize_depth_mm(mm, width, height)
 
 

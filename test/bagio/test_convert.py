@@ -196,3 +196,17 @@ def test_malformed_compressed_and_camera_info():
                                                                  stamp_ns=1, frame_id="c")), DEPTH)
     with pytest.raises(MessageError, match=r"\(H, W, 3\)"):
         cv.image_msg(RGB[..., 0], encoding="rgb8", stamp_ns=1, frame_id="c")
+
+
+def test_one_stamp_conversion_for_rosbags_and_rclpy():
+    from builtin_interfaces.msg import Time
+
+    from cvo_ros.geometry import planar_covariance
+
+    for stamp in (cv.ns_to_stamp(7_000_000_001), cv.ns_to_stamp(7_000_000_001, Time)):
+        assert (stamp.sec, stamp.nanosec) == (7, 1) and cv.stamp_to_ns(stamp) == 7_000_000_001
+    assert isinstance(cv.ns_to_stamp(5, Time), Time)
+    # The planar covariance fills an rclpy message's covariance field as it is.
+    pc = PoseWithCovarianceStamped()
+    pc.pose.covariance = planar_covariance([0.1, 0.2, 0.3]).ravel()
+    np.testing.assert_array_equal(cv.covariance_to_numpy(pc), planar_covariance([0.1, 0.2, 0.3]))

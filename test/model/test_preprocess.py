@@ -5,13 +5,25 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cvo_ros.model.preprocess import depth_to_mm, pack, prepare_frame
+from cvo_ros.model.preprocess import pack, prepare_frame
+from cvo_ros.types import metres_to_millimetres
 
 
 def test_depth_to_mm_marks_invalid_as_zero():
-    mm = depth_to_mm(np.array([[np.nan, 0.0, 1.25, 100.0, -1.0]], np.float32))
+    mm = metres_to_millimetres(np.array([[np.nan, 0.0, 1.25, 100.0, -1.0]], np.float32))
     assert mm.dtype == np.uint16
     assert mm.tolist() == [[0, 0, 1250, 65535, 0]]
+
+
+def test_depth_units_have_one_rounding_rule():
+    """The nearest millimetre (np.rint), under half a millimetre or +inf invalid; back: 0 -> NaN."""
+    from cvo_ros.types import millimetres_to_metres
+
+    mm = metres_to_millimetres(np.array([0.0025, 0.0035, 0.0004, np.inf], np.float32))
+    assert mm.tolist() == [2, 4, 0, 0]
+    back = millimetres_to_metres(np.array([0, 1250, 65535], np.uint16))
+    assert np.isnan(back[0]) and back.dtype == np.float32 and back[1:].tolist() == [1.25, np.float32(65.535)]
+    np.testing.assert_array_equal(metres_to_millimetres(back)[1:], [1250, 65535])
 
 
 def test_prepare_resizes_both_images():
