@@ -36,6 +36,9 @@ from .topics import Topics
 _EXPECTABLE = frozenset({"pose", "collision", "camera_info", "action"})
 # The parts that stamp a frame (a collision without a stamp of its own belongs to the newest).
 _FRAME_PARTS = frozenset({"rgb", "depth", "pose", "collision"})
+# Messages that say nothing about the clock: intrinsics are latched (a late joiner gets one stamped
+# long ago), a scene change is "from now on" (live, std_msgs/String has no stamp).
+_UNCLOCKED = frozenset({"camera_info", "scene"})
 
 MAX_JUMP_NS = 10_000_000_000   # a larger step of the clock, either way, is a jump (episode gaps are ~1 s)
 CONFIRM = 3                    # messages in a row that must agree on a jumped clock
@@ -96,7 +99,8 @@ class FrameSync:
     stamps are kept (the oldest are dropped beyond that).
 
     The clock: a stamp before its topic's previous one (topics arrive in order), or more than
-    ``max_jump_ns`` before or after the newest stamp so far, raises :class:`StampError`; when
+    ``max_jump_ns`` before or after the newest stamp so far, raises :class:`StampError`
+    (intrinsics and scene changes, latched or unstamped, neither count nor are checked); when
     ``confirm`` such messages come in a row, each within ``max_jump_ns`` of the one before,
     the clock has jumped: the old stream's complete frames are emitted, its incomplete ones
     dropped, and the stream restarts at the last of them with a new episode (intrinsics and
@@ -227,7 +231,7 @@ class FrameSync:
         Returns the old stream's last frames when the stream restarts, else nothing.
         """
         clock, last = self._horizon, self._last.get(kind)
-        if clock is None:
+        if clock is None or kind in _UNCLOCKED:
             return []
         if last is not None and stamp < last:
             direction, why = "back", f"{kind} stamp {stamp} goes back before the previous one, {last}"
@@ -264,6 +268,8 @@ class FrameSync:
 
     def _accept(self, kind: str, stamp: int) -> None:
         self._last[kind] = stamp
+        if kind in _UNCLOCKED:
+            return
         self._horizon = stamp if self._horizon is None else max(self._horizon, stamp)
         if kind in _FRAME_PARTS:
             self._newest_part = stamp if self._newest_part is None else max(self._newest_part, stamp)

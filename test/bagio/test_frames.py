@@ -486,3 +486,14 @@ def test_a_confirmed_jump_forward_restarts_and_a_single_one_does_not():
     stray = [("rgb", FAR - i * 20 * 10**9, np.zeros((H, W, 3), np.uint8)) for i in range(5)]
     frames, refused = _feed_counting(sync, events[:10] + stray + events[10:])
     assert refused["forward"] == 5 and sync.stats.restarts == 0 and len(frames) == len(expected)
+
+
+def test_latched_intrinsics_and_scene_changes_say_nothing_about_the_clock():
+    """A late joiner gets intrinsics latched long ago, and a live scene change has no stamp."""
+    events, expected = episode_plan([4], start=3600 * 10**9)
+    events = [("scene", 0, "a"), ("camera_info", 0, INTR)] + [e for e in events if e[0] != "camera_info"]
+    sync = FrameSync()
+    frames, refused = _feed_counting(sync, events)
+    assert refused == {"back": 0, "forward": 0} and sync.stats.restarts == 0
+    assert [f.stamp for f in frames] == [e["stamp"] for e in expected]
+    assert all(f.intrinsics == INTR and f.scene == "a" for f in frames)
