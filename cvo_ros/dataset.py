@@ -47,6 +47,10 @@ class Dataset:
         """The apartments a continual run learns from, in order: all but the held-out ones."""
         return tuple(i for i in self.ids if i not in self.held_out)
 
+    def first(self, limit: int | None) -> tuple[str, ...]:
+        """The first ``limit`` apartments of ``sequence`` (all of them for 0 or None)."""
+        return self.sequence[:limit] if limit else self.sequence
+
     def bag_path(self, apartment_id: str) -> Path:
         return self.root / self.apartment(apartment_id).bag
 

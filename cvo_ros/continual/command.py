@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-STRATEGY_NAMES = ("naive", "ewc", "lwf", "replay", "derpp", "joint")
+from ..config import STRATEGY_NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -15,7 +15,7 @@
 4. ``results.json`` (design.md's contract plus extra fields), PNG plots and a markdown table
    in ``out_dir``.
 
-Every model starts from the weights ``torch.manual_seed(train.seed)`` gives, so runs of one
+Every model starts from the weights ``build_model(..., seed=train.seed)`` gives, so runs of one
 configuration differ only by their strategy.
 """
 
@@ -119,7 +119,7 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
     if None not in made and made != (d.seed, d.width, d.height):
         log.warning("%s was made with seed %s at %sx%s, not the configured seed %s at %sx%s: delete it to regenerate",
                     root, *made, d.seed, d.width, d.height)
-    ids = dataset.sequence[: d.limit] if d.limit else dataset.sequence
+    ids = dataset.first(d.limit)
     if not ids:
         raise ConfigError(f"{root}: no apartments to learn from")
     w, h = config.model.width, config.model.height
@@ -146,14 +146,11 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
 # -- models -------------------------------------------------------------------------------
 def fresh_model(config: ExperimentConfig):
     """The initial model of every run of ``config`` (seeded) and its checkpoint metadata."""
-    import torch
-
     from ..model import build_model
     from ..model.checkpoint import model_meta
 
-    torch.manual_seed(config.train.seed)
     m = config.model
-    model = build_model(m.width, m.height, action=m.action, backbone=m.backbone)
+    model = build_model(m.width, m.height, action=m.action, backbone=m.backbone, seed=config.train.seed)
     return model, model_meta(model)
 
 
@@ -205,13 +202,15 @@ def baselines(data: SequenceData) -> dict:
     steps, the floor a learned VO must beat)."""
     from ..model import PairStore
     from ..model.evaluate import action_prior
+    from ..model.metrics import baselines as predictions
     from ..model.metrics import summarise
 
     prior = action_prior(PairStore.concat([data.stores[a]["train"] for a in data.ids]))
     out = {"zero": [], "action_prior": []}
     for store in data.split("test").values():
-        for name, pred in (("zero", np.zeros((len(store), 3))), ("action_prior", prior[store.action.astype(int)])):
-            out[name].append(summarise(pred, store.target, store.action, store.collision).loss)
+        pred = predictions(store.action, prior)
+        for name, key in (("zero", "zero"), ("action_prior", "prior")):
+            out[name].append(summarise(pred[key], store.target, store.action, store.collision).loss)
     return {**{f"{k}_mean": float(np.mean(v)) for k, v in out.items()}, **out}
 
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import DataConfig, ExperimentConfig, save_config, to_dict
-from ..dataset import Dataset, load_dataset
+from ..config import ExperimentConfig, save_config, to_dict
+from ..dataset import load_dataset
 from ..errors import DatasetError
 from ..model.data import PairStore, load_apartments
 from ..model.evaluate import action_prior, combine, evaluate_store, format_table, prior_to_meta, report_json
@@ -25,11 +25,6 @@ from ..model.metrics import COMPONENTS, predict
 from .trainer import FitResult, Trainer
 
 log = logging.getLogger(__name__)
-
-
-def sequence_of(dataset: Dataset, data: DataConfig) -> tuple[str, ...]:
-    seq = dataset.sequence
-    return seq[: data.limit] if data.limit else seq
 
 
 @dataclass(frozen=True)
@@ -48,8 +43,6 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     plane (``network.drop_action_plane``). The encoder and head then start from what the
     action model learnt about motion, and only have to learn to tell the action from the frames.
     """
-    import torch
-
     from ..model.checkpoint import save_checkpoint
     from ..model.network import build_model
 
@@ -57,7 +50,7 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     out.mkdir(parents=True, exist_ok=True)
     save_config(config, out / "config.yaml")
     dataset = load_dataset(config.data.path)
-    ids = sequence_of(dataset, config.data)
+    ids = dataset.first(config.data.limit)
     if not ids:
         raise DatasetError(f"{dataset.root}: no apartments to train on")
     m = config.model
@@ -69,10 +62,8 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     log.info("loaded %d apartments in %.1f s: %d train, %d val pairs (%.0f MB)", len(ids),
              time.perf_counter() - t0, len(train), len(val), (train.nbytes + val.nbytes) / 1e6)
 
-    if config.train.threads:
-        torch.set_num_threads(int(config.train.threads))
-    torch.manual_seed(config.train.seed)
-    model = build_model(m.width, m.height, m.action, m.backbone)
+    # The Trainer sets train.threads; the weights start where every run of this seed starts.
+    model = build_model(m.width, m.height, m.action, m.backbone, seed=config.train.seed)
     started_from = None
     if init is not None:
         from ..model.checkpoint import load_checkpoint

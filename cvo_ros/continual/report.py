@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import statistics
 
+from ..config import STRATEGY_NAMES
+
 SCALE = 1e3
 
 
@@ -30,7 +32,7 @@ def _md(header, rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-ORDER = ("naive", "ewc", "lwf", "replay", "derpp", "joint")
+ORDER = STRATEGY_NAMES  # the configuration lists them in the paper's row order
 
 
 def _rank(r) -> tuple:

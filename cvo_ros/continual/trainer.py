@@ -28,6 +28,7 @@ import torch
 
 from ..config import TrainConfig
 from ..model.metrics import evaluate
+from ..model.seeding import torch_seeded
 
 log = logging.getLogger(__name__)
 
@@ -57,11 +58,6 @@ class FitResult:
     history: tuple[EpochLog, ...]
     seconds: float
     samples_seen: int            # training samples through forward + backward (after extra_batch)
-
-
-def _seed(seed: int) -> None:
-    torch.manual_seed(seed)
-    np.random.seed(seed % 2**32)
 
 
 class Trainer:
@@ -146,10 +142,16 @@ class Trainer:
         epoch 0, so a fit that never beats them on validation changes nothing (``best_epoch`` 0):
         what a live learner wants before it replaces a working model.
         """
-        cfg = self.config
-        _seed(cfg.seed + self._fits)
-        rng = np.random.default_rng(cfg.seed + self._fits)
+        # Fit n of this trainer draws from seed + n: its own numpy Generator for batch order and
+        # augmentation, torch's generator seeded in a forked state for dropout (which takes no
+        # generator); the caller's random state is left as it was.
+        seed = self.config.seed + self._fits
         self._fits += 1
+        with torch_seeded(seed, self.device):
+            return self._fit(train, val, np.random.default_rng(seed))
+
+    def _fit(self, train, val, rng: np.random.Generator) -> FitResult:
+        cfg = self.config
         started = time.perf_counter()
         history, best_val, best_epoch, best_state, stale, seen = [], float("inf"), 0, None, 0, 0
         if len(train) == 0:

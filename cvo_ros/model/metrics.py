@@ -3,8 +3,8 @@
 ``summarise`` turns predictions (N, 3) and their targets into the paper's loss (eq. 1: per
 sample the squared error summed over (dx, dy, dyaw), mean over samples) and component errors
 (eq. 2: mean absolute error per component), overall and broken down by action and by
-collision; the network and the baselines are scored by this one function. ``predict`` runs a
-model over every pair of a store; ``evaluate`` is both together.
+collision; the network and the ``baselines`` are scored by this one function. ``predict`` runs
+a model over every pair of a store; ``evaluate`` is both together.
 """
 
 from __future__ import annotations
@@ -60,6 +60,14 @@ def summarise(predictions: np.ndarray, target: np.ndarray, action: np.ndarray,
         loss, mae, rmse = float("nan"), np.full(3, np.nan), np.full(3, np.nan)
     return EvalResult(loss=loss, mae=mae, by_action=by_action, by_collision=by_collision,
                       predictions=predictions.astype(np.float32), rmse=rmse, count=n)
+
+
+def baselines(action, prior: np.ndarray) -> dict[str, np.ndarray]:
+    """What a robot predicts without learning, for pairs with the actions ``action`` (N,):
+    ``zero`` motion, and the action ``prior`` ((4, 3), each action's mean displacement: dead
+    reckoning with calibrated steps, the floor a learned VO must beat)."""
+    action = np.asarray(action).astype(np.int64)
+    return {"zero": np.zeros((len(action), 3)), "prior": np.asarray(prior)[action]}
 
 
 def predict(model, store, *, batch_size: int = 64, device="cpu", progress: bool = False) -> np.ndarray:

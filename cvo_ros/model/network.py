@@ -188,9 +188,18 @@ class VONet(nn.Module):
         return self.head(f)
 
 
-def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18") -> VONet:
-    """The VO network for ``width`` x ``height`` inputs; see ``VONet.forward`` for shapes."""
-    return VONet(width, height, action=action, backbone=backbone)
+def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18", *,
+                seed: int | None = None) -> VONet:
+    """The VO network for ``width`` x ``height`` inputs; see ``VONet.forward`` for shapes.
+
+    ``seed``: the initial weights are those torch's generator seeded with it gives (the
+    caller's generator state is left as it was); None draws from the current state."""
+    if seed is None:
+        return VONet(width, height, action=action, backbone=backbone)
+    from .seeding import torch_seeded
+
+    with torch_seeded(seed):
+        return VONet(width, height, action=action, backbone=backbone)
 
 
 def drop_action_plane(state: dict) -> dict:

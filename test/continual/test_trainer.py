@@ -88,6 +88,20 @@ class Recorder:
         self.calls.append(("after", out.requires_grad))
 
 
+def test_fit_and_seeded_build_leave_the_global_random_state_alone(stores):
+    train, val = stores
+    torch.manual_seed(123)
+    np.random.seed(123)
+    before_torch, before_np = torch.get_rng_state(), np.random.get_state()[1].copy()
+    a = build_model(W, H, seed=5)
+    Trainer(a, config=TrainConfig(epochs=1, batch_size=32), progress=False).fit(train, val)
+    assert torch.equal(torch.get_rng_state(), before_torch)
+    np.testing.assert_array_equal(np.random.get_state()[1], before_np)
+    torch.manual_seed(999)  # whatever ran before: a seeded build is the same model
+    b = build_model(W, H, seed=5)
+    assert all(torch.equal(p, q) for p, q in zip(build_model(W, H, seed=5).parameters(), b.parameters()))
+
+
 def test_strategy_hooks_run_in_order(stores):
     train, val = stores
     strategy = Recorder()

@@ -55,22 +55,11 @@ class DerPP(Replay):
 
     def after_experience(self, exp, trainer) -> None:
         self._ensure_capacity(exp)
-        model = trainer.model
-        batch_size = trainer.config.eval_batch_size
-        device = trainer.config.device
+        from ...model.metrics import predict
 
         def outputs(store) -> np.ndarray:
-            was = model.training
-            model.eval()
-            try:
-                rows = []
-                with torch.no_grad():
-                    for start in range(0, len(store), batch_size):
-                        b = store.batch(np.arange(start, min(start + batch_size, len(store))), device=device)
-                        rows.append(model(b.x, b.action).float().cpu().numpy())
-            finally:
-                model.train(was)
-            return np.concatenate(rows) if rows else np.zeros((0, 3), np.float32)
+            return predict(trainer.model, store, batch_size=trainer.config.eval_batch_size,
+                           device=trainer.config.device)
 
         self.memory.add(exp.id, exp.train, outputs_fn=outputs)
         self.sampler = None

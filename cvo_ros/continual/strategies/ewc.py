@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from ...model.seeding import torch_seeded
 from .base import Strategy, pose_loss
 
 
@@ -83,14 +84,16 @@ def fisher_information(model, store, *, batch_size: int, device: str = "cpu", ma
         starts = starts[: int(max_batches)]
     was_training = model.training
     model.train()
+    # Dropout's masks come from torch's generator seeded here: repeatable, the caller's state untouched.
     try:
-        for start in starts:
-            batch = store.batch(order[start:start + batch_size], device=device)
-            loss = pose_loss(model(batch.x, batch.action), batch.target)
-            grads = torch.autograd.grad(loss, list(params.values()), allow_unused=True)
-            for (name, _), g in zip(params.items(), grads):
-                if g is not None:
-                    fisher[name] += g.detach() ** 2
+        with torch_seeded(seed, device):
+            for start in starts:
+                batch = store.batch(order[start:start + batch_size], device=device)
+                loss = pose_loss(model(batch.x, batch.action), batch.target)
+                grads = torch.autograd.grad(loss, list(params.values()), allow_unused=True)
+                for (name, _), g in zip(params.items(), grads):
+                    if g is not None:
+                        fisher[name] += g.detach() ** 2
     finally:
         model.train(was_training)
     n = max(len(starts), 1)
