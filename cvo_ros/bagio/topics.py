@@ -1,4 +1,4 @@
-"""Default topic names of the cvo_ros ROS interface (design.md); every one is remappable."""
+"""Default topic names of the cvo_ros ROS interface; every one is remappable."""
 
 from __future__ import annotations
 

@@ -18,8 +18,8 @@ LATCHED = (Topics().camera_info, Topics().model_updated)
 def offered_qos(*, latched: bool):
     """The QoS a recorder notes for a topic: what ``ros2 bag play`` then offers subscribers.
 
-    Reliable, keep last 10 (latched topics: transient local, keep last 1), as design.md's
-    interface table has it; a transient-local subscriber hears nothing from a volatile player.
+    Reliable, keep last 10 (latched topics: transient local, keep last 1), as the nodes offer
+    and ask for them; a transient-local subscriber hears nothing from a volatile player.
     """
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 

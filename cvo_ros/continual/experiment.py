@@ -12,8 +12,9 @@
 3. scratch: a model from the same initialisation trained on each apartment alone (for FWT),
    cached in ``cache_dir`` under a hash of the data, model and training sections, so every
    strategy of one configuration reuses it;
-4. ``results.json`` (design.md's contract plus extra fields), PNG plots and a markdown table
-   in ``out_dir``.
+4. ``results.json`` (config, strategy, experiences, loss_matrix K x K, component_mae, scratch_loss,
+   metrics: BWT / FR / FWT per k, average and final, train_seconds, samples_seen; plus extra
+   fields), PNG plots and a markdown table in ``out_dir``.
 
 Every model starts from the weights ``build_model(..., seed=train.seed)`` gives, so runs of one
 configuration differ only by their strategy.
@@ -295,13 +296,9 @@ def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progres
     and the scratch losses shared by the runs of one configuration. ``data`` replaces the
     configured data set with stores already in memory (tests, notebooks).
     """
-    import torch
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cache_dir = Path(cache_dir) if cache_dir is not None else out_dir.resolve().parent / ".cache"
-    if config.train.threads:
-        torch.set_num_threads(int(config.train.threads))
     save_config(config, out_dir / "config.yaml")
     started = time.perf_counter()
     if data is None:

@@ -129,7 +129,7 @@ class ReplayMemory:
 class MemorySampler:
     """Draws memory rows for each training batch so that, over one pass of the current data,
     every memory pair is seen about once: the memory is shuffled into the current data as
-    if the two were concatenated (the seed code's replay), at ``len(memory) / len(current)``
+    if the two were concatenated (the replay of the paper's code), at ``len(memory) / len(current)``
     memory rows per current row. ``per_batch`` fixes a count instead."""
 
     def __init__(self, memory_size: int, current_size: int, *, rng: np.random.Generator, per_batch: int | None = None):

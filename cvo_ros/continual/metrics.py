@@ -1,4 +1,4 @@
-"""Continual-learning metrics over a loss matrix (facts.md, the seed paper's definitions).
+"""Continual-learning metrics over a loss matrix (the definitions of Cudrano et al., CoLLAs 2024).
 
 ``L[k][j]`` is the test loss on experience ``j`` after training on experience ``k``; rows and
 columns are numbered from 0 here, 1..K in the paper. A ``K x K`` matrix holds every test set

@@ -27,7 +27,8 @@ EMBEDDING_DIM = 32
 IMAGE_CHANNELS = 8        # [rgb_{k-1}, depth_{k-1}, rgb_k, depth_k]
 RESNET50_WIDTH = 64       # the paper's ResNet-50 runs at full width (see compression_channels)
 
-# The constant input plane per action id (design.md: forward 0, left -1, right +1).
+# The constant input plane per action id: stop and forward 0, left -1, right +1 (the mapping of
+# the paper's code, so that an action-channel model reads the action as that code fed it).
 ACTION_PLANE = (0.0, 0.0, -1.0, 1.0)
 
 

@@ -1,6 +1,6 @@
 """The agent's motion: LoCoBot actuation noise and collisions without sliding.
 
-Noise model (facts.md; Habitat's PyRobot noisy actions, LoCoBot, proportional controller):
+Noise model (Habitat's PyRobot noisy actions for the LoCoBot with its proportional controller):
 truncated Gaussians at +-3 sigma, sigma = sqrt(variance), scaled by a multiplier (0.5).
 A step is translated in the start frame first, then rotated, as Habitat does:
 

@@ -1,4 +1,4 @@
-"""Rendering: metric z-depth, and the geometry check of issue 3 (reprojection between frames)."""
+"""Rendering: metric z-depth, and the reprojection of one frame into the next through the true motion."""
 
 from __future__ import annotations
 

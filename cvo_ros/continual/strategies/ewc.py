@@ -2,7 +2,7 @@
 
 After each experience the diagonal Fisher information is estimated as the squared gradients
 of the training (pose) loss on mini-batches of that experience's training split, averaged
-over the batches (facts.md), and stored with a copy of the weights (the anchor). Training on
+over the batches (as the paper's code does), and stored with a copy of the weights (the anchor). Training on
 later experiences adds, for every stored pair, ``lambda * sum_i F_i (theta_i - anchor_i)^2``
 (Avalanche's separate-penalty form, lambda 0.25 in the paper).
 

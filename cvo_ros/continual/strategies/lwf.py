@@ -1,7 +1,7 @@
 """Learning without forgetting for regression (Li and Hoiem 2016, adapted).
 
-The seed code distilled a softmax over a one-unit output, which is identically zero, so its
-LwF was naive finetuning (facts.md). Here the previous model's outputs are distilled
+The paper's code distilled a softmax over a one-unit output, which is identically zero, so its
+LwF was naive finetuning. Here the previous model's outputs are distilled
 directly: the loss adds ``alpha * pose_loss(out, teacher(x))`` on the current batch, where
 the teacher is a frozen copy (eval mode) of the model as it was after the previous
 experience; alpha 0.5 in the paper.
