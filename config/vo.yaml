@@ -3,7 +3,8 @@
 vo_node:
   ros__parameters:
     checkpoint: ""            # "" = the shipped pretrained checkpoint (cvo_ros/data/pretrained.pt)
-    compressed: false         # true: subscribe to rgb/image/compressed and depth/image/compressedDepth
+    model_dir: ""             # model updates load only from here; "" = learner_state/checkpoints (the learner's default)
+    images: both              # camera transports: both (each camera read from the first to arrive) | raw | compressed
     pair_all: false           # true: pair every consecutive frame (streams without action commands)
     threads: 1                # torch threads of the inference thread
     covariance_scale: 1.0     # scales the checkpoint's validation variances in the published covariance

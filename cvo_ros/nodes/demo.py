@@ -3,10 +3,13 @@
 Four processes on a private, localhost-only DDS domain: the learner node, the VO node (from the
 shipped pretrained checkpoint), the player (the bags in dataset.yaml's order, paced) and this
 one, which records the VO estimates against ground truth and the learner's announcements. When
-the player is done it closes the last apartment (an empty scene change), waits for the last
-model update and for the VO node to switch to it, stops the nodes, and reports per apartment:
+the player is done it closes the last apartment (an empty scene change), waits until the learner
+has learned every apartment and the VO node runs its last update, stops the nodes, and reports
+per apartment:
 the live VO error (the model in force while the robot drove there), the held-out test loss
 before and after its lifelong update, and the forgetting on the earlier apartments (BWT, FR).
+A run that does not get there (an apartment not learned, an update the VO node refused, a
+malformed announcement) still writes its report, then fails with the reason.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CvoError, DatasetError
+from .announce import CHECKPOINT_DIR
 
 REPO_CONFIG = Path(__file__).resolve().parents[2] / "config"
 
@@ -56,6 +60,8 @@ class Live:
     vo_version: int = 0
     diagnostics: dict = field(default_factory=dict)
     order: list = field(default_factory=list)        # scenes in playing order
+    bad_updates: list = field(default_factory=list)  # announcements that do not parse, why
+    errors_seen: list = field(default_factory=list)  # recorder callbacks that raised, why
 
 
 class Recorder:
@@ -89,8 +95,11 @@ class Recorder:
         while self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.1)
-            except Exception:  # noqa: BLE001 - the context went down while spinning
-                return
+            except Exception as err:  # noqa: BLE001 - one bad callback must not end the recording
+                if not self.context.ok():
+                    return  # the context went down while spinning
+                with self.lock:
+                    self.live.errors_seen.append(repr(err))
 
     @staticmethod
     def _ns(stamp) -> int:
@@ -130,8 +139,16 @@ class Recorder:
                                                                      self.live.vo_version))
 
     def _update(self, msg):
-        with self.lock:
+        try:
             info = json.loads(msg.data)
+            if not (isinstance(info["version"], int) and isinstance(info["scene"], str)
+                    and isinstance(info["metrics"], dict)):
+                raise TypeError("version, scene or metrics of the wrong type")
+        except (ValueError, KeyError, TypeError) as err:
+            with self.lock:
+                self.live.bad_updates.append(f"{err!r} in {msg.data[:120]!r}")
+            return
+        with self.lock:
             if all(u["version"] != info["version"] for u in self.live.updates):
                 self.live.updates.append(info)
                 self.live.update_times.append(time.monotonic())
@@ -158,16 +175,6 @@ class Recorder:
 
 
 # -- orchestration ---------------------------------------------------------------------------
-def _compressed(bag: Path) -> bool:
-    """Whether a bag carries compressed images only (the nodes then subscribe to those)."""
-    from ..bagio import BagReader, Topics
-
-    t = Topics()
-    with BagReader(bag) as reader:
-        raw = reader.find(t.rgb) is not None
-        return not raw and reader.find(t.rgb_compressed) is not None
-
-
 def _config(name: str) -> Path:
     from importlib.resources import files
 
@@ -225,7 +232,6 @@ def run_demo(args, *, say=lambda line: None) -> int:
         from ..model import pretrained_path
 
         checkpoint = str(pretrained_path())
-    compressed = _compressed(dataset.bag_path(scenes[0]))
     out = Path(args.out)
     state = out / "learner_state"
     shutil.rmtree(state, ignore_errors=True)  # a demo starts from the pretrained model, every time
@@ -242,11 +248,12 @@ def run_demo(args, *, say=lambda line: None) -> int:
 
     learner_args = ["cvo_ros.nodes.learner_node", "--ros-args", "--params-file", str(_config("learner.yaml")),
                     "-p", f"state_dir:={state.resolve()}", "-p", f"checkpoint:={checkpoint}",
-                    "-p", f"epochs:={args.epochs}", "-p", f"compressed:={str(compressed).lower()}"]
+                    "-p", f"train.epochs:={args.epochs}"]
     if args.strategy:
-        learner_args += ["-p", f"strategy:={args.strategy}"]
+        learner_args += ["-p", f"strategy.name:={args.strategy}"]
+    # The VO node takes updates from the learner's checkpoint folder only.
     vo_args = ["cvo_ros.nodes.vo_node", "--ros-args", "--params-file", str(_config("vo.yaml")),
-               "-p", f"checkpoint:={checkpoint}", "-p", f"compressed:={str(compressed).lower()}"]
+               "-p", f"checkpoint:={checkpoint}", "-p", f"model_dir:={(state / CHECKPOINT_DIR).resolve()}"]
     live = Live()
     procs: dict[str, subprocess.Popen] = {}
     recorder = Recorder(live)
@@ -275,11 +282,8 @@ def run_demo(args, *, say=lambda line: None) -> int:
             raise CvoError("the learner stored no frame: do the bags carry the topics the nodes subscribe to? "
                            f"see {out / 'logs'}")
         recorder.end_of_stream()
-        expected = len(scenes)
-        finished = _wait(lambda: len(live.updates) >= expected and live.vo_version >= expected,
-                         max(5.0, deadline - time.monotonic()), procs, "the last model update")
-        if not finished:
-            say(f"cvo demo: warning: only {len(live.updates)} of {expected} updates before the timeout")
+        finished = _wait(lambda: _learned_all(live, len(scenes)), max(5.0, deadline - time.monotonic()), procs,
+                         "the last model update")
         # One more round of /diagnostics so that the report's counters include the last update.
         _wait(lambda: live.diagnostics.get("learner_node", {}).get("model_updates") == str(len(live.updates)),
               3.0, procs, "the final diagnostics")
@@ -293,7 +297,42 @@ def run_demo(args, *, say=lambda line: None) -> int:
     for line in report_lines(report):
         say(line)
     say(f"cvo demo: report, plots and logs in {out}/ ({report['seconds']:.0f} s in all)")
-    return 0 if len(live.updates) >= len(scenes) else 1
+    if not finished:
+        raise CvoError(f"the demo did not complete: {incomplete_reason(live, diagnostics, len(scenes))}; "
+                       f"see {out / 'logs'}")
+    return 0
+
+
+def _finished_apartments(learner: dict) -> int:
+    """Apartments the learner is done with: published, kept (no better model), skipped or failed."""
+    keys = ("model_updates", "experiences_kept", "experiences_skipped", "experiences_failed")
+    return sum(int(learner.get(k, "0")) for k in keys)
+
+
+def _learned_all(live: Live, apartments: int) -> bool:
+    """Whether every apartment was learned and the VO node runs the newest announced model."""
+    learner = live.diagnostics.get("learner_node", {})
+    done = _finished_apartments(learner) >= apartments and learner.get("queued_experiences") == "0"
+    newest = max((u["version"] for u in live.updates), default=0)
+    return done and live.vo_version >= newest
+
+
+def incomplete_reason(live: Live, diagnostics: dict, apartments: int) -> str:
+    """Why a demo run did not complete, from what the recorder saw: every cause it can name."""
+    learner, vo = diagnostics.get("learner_node", {}), diagnostics.get("vo_node", {})
+    newest = max((u["version"] for u in live.updates), default=0)
+    why = [f"the learner finished {_finished_apartments(learner)} of {apartments} apartments "
+           f"({learner.get('experiences_failed', '0')} failed)"]
+    if live.vo_version < newest:
+        why.append(f"the VO node runs model version {live.vo_version}, not the newest announced {newest}")
+    refused = {k[len("bad."):]: v for k, v in vo.items() if k.startswith("bad.model_")}
+    if refused:
+        why.append(f"the VO node refused updates: {refused}")
+    if live.bad_updates:
+        why.append(f"{len(live.bad_updates)} malformed cvo/model_updated messages (first: {live.bad_updates[0]})")
+    if live.errors_seen:
+        why.append(f"the recorder failed on {len(live.errors_seen)} messages (first: {live.errors_seen[0]})")
+    return "; ".join(why)
 
 
 # -- the report ----------------------------------------------------------------------------

@@ -3,6 +3,7 @@
 ``ModelSlot`` holds the active ``(estimator, meta, version)`` as one immutable record: a
 pair reads it once and is computed wholly with that model, while a replacement loads in a
 thread of its own and is swapped in with one reference assignment, between two pairs.
+``prior_displacement`` is what the node publishes for a pair the model failed on.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ from ..errors import CheckpointError, CvoError
 
 # Fallback standard deviations (dx m, dy m, dyaw rad) when a checkpoint records no validation error.
 DEFAULT_SIGMA = (0.05, 0.05, 0.05)
+# Of the action prior standing in for a failed estimate: about the size of a step, so that
+# whoever fuses the odometry trusts it little.
+PRIOR_SIGMA = (0.25, 0.25, 0.5)
 COMPONENTS = ("dx", "dy", "dyaw")
 
 
@@ -62,12 +66,32 @@ def load_active(path: str | Path, *, version: int, threads: int | None, covarian
     return ActiveModel(estimator, dict(meta), int(version), str(path), variance)
 
 
+def prior_displacement(meta: dict, action) -> np.ndarray:
+    """The displacement ``(3,)`` an action is expected to make: the checkpoint's action prior
+    (mean training target per action) when it records one, else the commanded step."""
+    from ..types import Action
+
+    action = Action(action)
+    prior = meta.get("action_prior")
+    if isinstance(prior, dict):
+        try:
+            value = np.asarray(prior[action.name.lower()], dtype=np.float64).reshape(3)
+            if np.all(np.isfinite(value)):
+                return value
+        except (KeyError, TypeError, ValueError):
+            pass
+    linear, angular = action.command()
+    return np.array([linear, 0.0, angular])
+
+
 class ModelSlot:
     """The active model, and the newest announced one, loaded by one background thread.
 
-    ``request`` only records what was announced; the loader thread loads the newest request,
-    swaps it in, and goes on while a newer one came meanwhile (so a burst of announcements
-    costs one load per version still newer than the active one, never a blocked caller).
+    ``request`` only records what was announced; the loader thread checks the file's SHA-256
+    when one was announced (``announce.verify``), loads the newest request, swaps it in, and
+    goes on while a newer one came meanwhile (so a burst of announcements costs one load per
+    version still newer than the active one, never a blocked caller). ``close`` refuses
+    further requests and waits for the load in flight, so that nothing outlives its owner.
     """
 
     def __init__(self, active: ActiveModel, *, threads: int | None = None, covariance_scale: float = 1.0,
@@ -76,34 +100,40 @@ class ModelSlot:
         self.threads = threads
         self.covariance_scale = covariance_scale
         self.done = done
-        self._wanted: tuple[int, str] | None = None
+        self._wanted: tuple[int, str, str | None] | None = None
         self._loading: threading.Thread | None = None
+        self._closed = False
         self._lock = threading.Lock()
 
-    def request(self, path: str, *, version: int) -> bool:
-        """Ask for ``version`` at ``path``; False when it is not newer than the active or requested one."""
+    def request(self, path: str, *, version: int, sha256: str | None = None) -> bool:
+        """Ask for ``version`` at ``path`` (whose content must have ``sha256``, when given);
+        False when it is not newer than the active or requested one, or the slot is closed."""
         with self._lock:
             newest = max(self.active.version, self._wanted[0] if self._wanted else -1)
-            if version <= newest:
+            if self._closed or version <= newest:
                 return False
-            self._wanted = (version, path)
+            self._wanted = (version, str(path), sha256)
             if self._loading is None or not self._loading.is_alive():
-                self._loading = threading.Thread(target=self._run, name="model-loader", daemon=True)
+                self._loading = threading.Thread(target=self._run, name="model-loader")
                 self._loading.start()
             return True
 
     def _run(self) -> None:
+        from .announce import verify
+
         while True:
             with self._lock:
-                if self._wanted is None or self._wanted[0] <= self.active.version:
+                if self._closed or self._wanted is None or self._wanted[0] <= self.active.version:
                     self._wanted = None
                     return
-                version, path = self._wanted
+                wanted = version, path, sha256 = self._wanted
             try:
+                if sha256 is not None:
+                    verify(path, sha256)
                 new = load_active(path, version=version, threads=self.threads, covariance_scale=self.covariance_scale)
             except Exception as err:  # noqa: BLE001 - reported through done(); the old model stays
                 with self._lock:
-                    if self._wanted == (version, path):
+                    if self._wanted == wanted:
                         self._wanted = None
                 self.done(None, err, path)
                 continue
@@ -115,6 +145,13 @@ class ModelSlot:
         thread = self._loading
         if thread is not None:
             thread.join(timeout)
+
+    def close(self) -> None:
+        """Refuse new requests, drop the waiting one, and wait for the load in flight to end."""
+        with self._lock:
+            self._closed = True
+            self._wanted = None
+        self.join()
 
 
 def covariance6(variance3: np.ndarray, *, planar: float = 1e-9) -> list[float]:

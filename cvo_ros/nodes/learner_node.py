@@ -6,7 +6,7 @@ background worker turns it into an experience (its episodes split into train / v
 learns it with the shared ``ContinualLearner`` and the configured strategy, saves the learner
 state and, if the update changed the model (with ``train.keep_initial``, only when it beat the
 model in force on validation), exports a checkpoint atomically and announces it on
-``cvo/model_updated`` (latched) as JSON ``{version, scene, strategy, path, metrics}``; an
+``cvo/model_updated`` (latched) as JSON ``{version, scene, strategy, path, sha256, metrics}``; an
 update that did not is recorded as kept and announces nothing. Buffering goes on while it
 trains; scene changes that arrive meanwhile are queued, counted and reported. A restart (even
 after kill -9) resumes from the state directory: stored frames, learner state, apartments
@@ -26,15 +26,17 @@ import json
 import queue
 import threading
 import time
+import traceback
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Bool, String
 
 from . import health as h
+from .images import subscribe_images
 from .ingest import Ingest
 from .lifelong import Lifelong
 from .params import LearnerParams, declare
@@ -73,11 +75,9 @@ class LearnerNode(Node):
         self.create_subscription(PoseStamped, t.pose, lambda m: self._frames(self.ingest.on_pose(m, topic=t.pose)), STREAM)
         self.create_subscription(Bool, t.collision, lambda m: self._frames(self.ingest.on_collision(m, topic=t.collision)),
                                  STREAM)
-        kind, rgb, depth = (CompressedImage, t.rgb_compressed, t.depth_compressed) if p.compressed else (Image, t.rgb, t.depth)
-        self.create_subscription(kind, depth, lambda m: self._frames(
-            self.ingest.on_depth(m, topic=depth, compressed=p.compressed)), STREAM)
-        self.create_subscription(kind, rgb, lambda m: self._frames(
-            self.ingest.on_rgb(m, topic=rgb, compressed=p.compressed)), STREAM)
+        # Raw and compressed (each camera read from the first to arrive); compressed:=true: compressed only.
+        subscribe_images(self, self.ingest, t, images="compressed" if p.compressed else "both", on_frames=self._frames,
+                         qos=STREAM)
         self.create_timer(p.diagnostics_period, self.publish_diagnostics)
 
         self._jobs: queue.Queue = queue.Queue()
@@ -147,7 +147,8 @@ class LearnerNode(Node):
                 self._learn(apt)
             except Exception as err:  # noqa: BLE001 - a failed experience is reported; buffering goes on
                 self.health.count("experiences_failed")
-                self.get_logger().error(f"learning apartment {apt.scene} failed: {err!r}")
+                self.get_logger().error(f"learning apartment {apt.scene} failed: {err!r}\n"
+                                        + "".join(traceback.format_exception(err)))
             finally:
                 self._busy.clear()
                 with self._pending_lock:

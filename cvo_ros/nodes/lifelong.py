@@ -27,6 +27,7 @@ from ..bagio import iter_pairs
 from ..config import to_dict
 from ..dataset import split_episodes
 from ..errors import ConfigError
+from .announce import CHECKPOINT_DIR, file_sha256
 from .samples import Apartment, SampleStore
 
 MIN_PAIRS = 4
@@ -215,9 +216,9 @@ class Lifelong:
                      f"kept it, nothing published")
             return Outcome("kept", info)
         version = self.learner.version
-        path = self.learner.export_checkpoint(self.root / "checkpoints" / f"model_v{version:03d}.pt",
+        path = self.learner.export_checkpoint(self.root / CHECKPOINT_DIR / f"model_v{version:03d}.pt",
                                               {"scene": apt.scene})
         info = {"version": version, "scene": apt.scene, "strategy": self.strategy,
-                "path": str(Path(path).resolve()), "metrics": metrics}
+                "path": str(Path(path).resolve()), "sha256": file_sha256(path), "metrics": metrics}
         apt.mark_trained(info)
         return Outcome("published", info)

@@ -25,7 +25,8 @@ from ..errors import ConfigError
 @dataclass(frozen=True)
 class VoParams:
     checkpoint: str = ""              # "" = the shipped pretrained checkpoint
-    compressed: bool = False          # subscribe to rgb/image/compressed + depth/image/compressedDepth
+    model_dir: str = ""               # updates load only from here; "" = the learner's default checkpoint folder
+    images: str = "both"              # camera transports: both (the first to arrive is used) | raw | compressed
     pair_all: bool = False            # pair every consecutive frame (action-free streams)
     threads: int = 1                  # torch threads for inference
     covariance_scale: float = 1.0     # multiplies the checkpoint's validation variances

@@ -1,11 +1,28 @@
 """vo_node: learned visual odometry on a live RGB-D stream, with hot model updates.
 
-Subscribes to the colour and depth images (raw or compressed), the intrinsics, the actions and
-the scene changes; pairs frames with the shared ``FrameSync`` / ``Pairer``; estimates each pair
+Subscribes to the colour and depth images (raw and compressed: each camera is read from the
+first transport that arrives, ``images`` restricts it), the intrinsics, the actions and the
+scene changes; pairs frames with the shared ``FrameSync`` / ``Pairer``; estimates each pair
 with the shared ``Estimator`` in an inference thread; publishes ``cvo/displacement``
 (PoseWithCovarianceStamped, frame k in frame k-1) and ``odom`` (integrated), and
-``/diagnostics``. On ``cvo/model_updated`` it loads the announced checkpoint in a background
-thread and swaps it in between two pairs.
+``/diagnostics``.
+
+Model updates: on ``cvo/model_updated`` it loads the announced checkpoint in a background
+thread and swaps it in between two pairs, but only a checkpoint inside ``model_dir`` (default:
+the learner's checkpoint folder, ``learner_state/checkpoints`` relative to the working
+directory, as the learner's own default) whose SHA-256 is the announced ``sha256``. Anything
+else is refused and counted in ``/diagnostics`` under its reason (``bad.model_unreadable``,
+``bad.model_outside_model_dir``, ``bad.model_sha256_mismatch``, ``bad.model_unloadable``).
+
+Lost pairs, counted apart: ``pairs_dropped`` when the inference queue was full (the oldest
+waiting pair goes: nothing is published for it, and ``odom`` misses that step), and
+``pairs_failed`` when the model raised or gave a non-finite estimate: then the action prior
+(the model's mean step for that action, else the commanded step) is published in its place
+with a covariance about the size of a step (``estimates_prior``), so that ``odom`` has no
+silent gap and whoever fuses it sees how little to trust that step.
+
+Shutdown (SIGINT, SIGTERM) stops the inference thread after the pair in hand and waits for a
+model load in flight, before the ROS context goes: the process exits 0.
 
     vo_node --ros-args --params-file config/vo.yaml -p checkpoint:=model.pt
 """
@@ -13,9 +30,9 @@ thread and swaps it in between two pairs.
 from __future__ import annotations
 
 import collections
-import json
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import rclpy
@@ -23,15 +40,18 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import String
 
 from .. import geometry
+from ..errors import CvoError
 from ..types import Pair
+from . import announce
 from . import health as h
-from .estimates import ModelSlot, covariance6, load_active
+from .estimates import PRIOR_SIGMA, ModelSlot, covariance6, load_active, prior_displacement
+from .images import subscribe_images
 from .ingest import Ingest
-from .params import VoParams, declare
+from .params import LearnerParams, VoParams, declare
 from .qos import DIAGNOSTICS, LATCHED, STREAM
 from .runner import run_node
 
@@ -50,15 +70,23 @@ def default_checkpoint() -> str:
     return str(pretrained_path())
 
 
+def default_model_dir() -> Path:
+    """Where the learner, started with its defaults, exports its checkpoints."""
+    return Path(LearnerParams().state_dir) / announce.CHECKPOINT_DIR
+
+
 class VoNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
         self.params = p = declare(self, VoParams)
         self.health = h.Health(NODE_NAME)
-        for key in ("frames", "pairs", "estimates", "pairs_dropped", "scene_changes", "model_updates"):
+        for key in ("frames", "pairs", "estimates", "estimates_prior", "pairs_dropped", "pairs_failed",
+                    "scene_changes", "stream_restarts", "model_updates"):
             self.health.count(key, 0)  # present in /diagnostics from the start
         self.ingest = Ingest(health=self.health, pair_all=p.pair_all, max_invalid_depth=p.max_invalid_depth,
                              log=self.get_logger().warning)
+        self.model_dir = Path(p.model_dir or default_model_dir()).resolve()
+        self.health.set("model_dir", str(self.model_dir))
         path = p.checkpoint or default_checkpoint()
         self.slot = ModelSlot(load_active(path, version=0, threads=p.threads or None,
                                           covariance_scale=p.covariance_scale),
@@ -75,12 +103,7 @@ class VoNode(Node):
         self.create_subscription(String, t.scene, self.on_scene, STREAM)
         self.create_subscription(TwistStamped, t.action, self.on_action, STREAM)
         self.create_subscription(CameraInfo, t.camera_info, self.on_camera_info, LATCHED)
-        if p.compressed:
-            self.create_subscription(CompressedImage, t.depth_compressed, self.on_depth, STREAM)
-            self.create_subscription(CompressedImage, t.rgb_compressed, self.on_rgb, STREAM)
-        else:
-            self.create_subscription(Image, t.depth, self.on_depth, STREAM)
-            self.create_subscription(Image, t.rgb, self.on_rgb, STREAM)
+        subscribe_images(self, self.ingest, t, images=p.images, on_frames=self._frames, qos=STREAM)
         self.create_subscription(String, t.model_updated, self.on_model_updated, LATCHED)
         self.create_timer(p.diagnostics_period, self.publish_diagnostics)
 
@@ -89,9 +112,10 @@ class VoNode(Node):
         self._queue: collections.deque = collections.deque()
         self._wake = threading.Condition()
         self._stop = False
-        self._worker = threading.Thread(target=self._run_inference, name="vo-inference", daemon=True)
+        self._worker = threading.Thread(target=self._run_inference, name="vo-inference")
         self._worker.start()
-        self.get_logger().info(f"estimating with {path} (model version 0); topics {t.rgb}, {t.depth}, {t.action}")
+        self.get_logger().info(f"estimating with {path} (model version 0); topics {t.rgb}, {t.depth} ({p.images}), "
+                               f"{t.action}; model updates from {self.model_dir} only")
 
     # -- input (executor thread) --------------------------------------------------------------
     def _frames(self, frames) -> None:
@@ -107,12 +131,6 @@ class VoNode(Node):
         if frames:
             self.health.count("frames", len(frames))
 
-    def on_rgb(self, msg):
-        self._frames(self.ingest.on_rgb(msg, topic=self.params.topics.rgb, compressed=self.params.compressed))
-
-    def on_depth(self, msg):
-        self._frames(self.ingest.on_depth(msg, topic=self.params.topics.depth, compressed=self.params.compressed))
-
     def on_camera_info(self, msg):
         self._frames(self.ingest.on_camera_info(msg, topic=self.params.topics.camera_info))
 
@@ -126,19 +144,21 @@ class VoNode(Node):
 
     def on_model_updated(self, msg):
         try:
-            info = json.loads(msg.data)
-            version, path = int(info["version"]), str(info["path"])
-        except (ValueError, KeyError, TypeError) as err:
-            self.health.reject(h.BAD_MESSAGE)
-            self.get_logger().warning(f"ignored a model update that does not parse: {err!r}: {msg.data[:200]!r}")
+            update = announce.parse(msg.data, model_dir=self.model_dir)
+        except announce.Refused as err:
+            self._refuse(err.reason, str(err))
             return
-        if self.slot.request(path, version=version):
+        if self.slot.request(str(update.path), version=update.version, sha256=update.sha256):
             self.health.count("model_updates_requested")
+
+    def _refuse(self, reason: str, detail: str) -> None:
+        self.health.reject(f"model_{reason}")
+        self.get_logger().warning(f"refused a model update, keeping version {self.slot.active.version}: {detail}")
 
     def _model_loaded(self, active, err, path):
         if err is not None:
-            self.health.count("model_update_failures")
-            self.get_logger().error(f"model update {path} failed, keeping version {self.slot.active.version}: {err}")
+            reason = announce.DIGEST if isinstance(err, announce.DigestMismatch) else announce.UNLOADABLE
+            self._refuse(reason, f"{path}: {err}")
         else:
             self.health.count("model_updates")
             self._set_model_values()
@@ -154,7 +174,7 @@ class VoNode(Node):
         while True:
             with self._wake:
                 while not self._queue and not self._stop:
-                    self._wake.wait(0.5)
+                    self._wake.wait()
                 if self._stop:
                     return
                 pair, received = self._queue.popleft()
@@ -164,16 +184,22 @@ class VoNode(Node):
         active = self.slot.active  # read once: this pair is computed wholly by this model
         try:
             d = np.asarray(active.estimator.estimate(pair.prev, pair.curr, pair.action), dtype=np.float64).reshape(3)
+            if not np.all(np.isfinite(d)):
+                raise CvoError(f"non-finite estimate {d}")
+            variance = active.variance
         except Exception as err:  # noqa: BLE001 - one bad pair must not stop the odometry
-            self.health.count("pairs_dropped")
-            self.get_logger().error(f"inference failed on the pair at stamp {pair.stamp}: {err!r}")
-            return
-        self.publish_estimate(pair, d, active)
-        self.health.count("estimates")
-        self.health.count(f"estimates_v{active.version}")
+            self.health.count("pairs_failed")
+            self.get_logger().error(f"inference failed on the pair at stamp {pair.stamp}, publishing the action "
+                                    f"prior instead: {err!r}")
+            d, variance = prior_displacement(active.meta, pair.action), np.square(PRIOR_SIGMA)
+            self.health.count("estimates_prior")
+        else:
+            self.health.count("estimates")
+            self.health.count(f"estimates_v{active.version}")
+        self.publish_estimate(pair, d, variance)
         self.health.latency(time.perf_counter() - received)
 
-    def publish_estimate(self, pair: Pair, d: np.ndarray, active) -> None:
+    def publish_estimate(self, pair: Pair, d: np.ndarray, variance: np.ndarray) -> None:
         p = self.params
         stamp = _stamp_msg(pair.curr.stamp)
         msg = PoseWithCovarianceStamped()
@@ -183,11 +209,11 @@ class VoNode(Node):
         q = geometry.yaw_to_quaternion(d[2])
         o = msg.pose.pose.orientation
         o.x, o.y, o.z, o.w = (float(v) for v in q)
-        msg.pose.covariance = covariance6(active.variance)
+        msg.pose.covariance = covariance6(variance)
         self.pub_disp.publish(msg)
 
         self.odom_pose = geometry.compose(self.odom_pose, d)
-        self.odom_var = self.odom_var + active.variance  # random-walk growth; yaw coupling ignored
+        self.odom_var = self.odom_var + variance  # random-walk growth; yaw coupling ignored
         odom = Odometry()
         odom.header.stamp = stamp
         odom.header.frame_id = p.odom_frame
@@ -201,7 +227,7 @@ class VoNode(Node):
         if dt > 0:
             odom.twist.twist.linear.x, odom.twist.twist.linear.y = float(d[0] / dt), float(d[1] / dt)
             odom.twist.twist.angular.z = float(d[2] / dt)
-            odom.twist.covariance = covariance6(active.variance / dt**2)
+            odom.twist.covariance = covariance6(variance / dt**2)
         self.pub_odom.publish(odom)
 
     # -- diagnostics -----------------------------------------------------------------------------
@@ -212,10 +238,13 @@ class VoNode(Node):
         self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))
 
     def destroy_node(self):
+        # Both threads end before the node's publishers and the ROS context go: the pair in
+        # hand is still published, the waiting ones are dropped, a load in flight completes.
+        self.slot.close()
         with self._wake:
             self._stop = True
             self._wake.notify_all()
-        self._worker.join(timeout=5.0)
+        self._worker.join()
         return super().destroy_node()
 
 

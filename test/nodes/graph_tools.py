@@ -133,10 +133,31 @@ class Listener:
                                       LATCHED)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, DIAGNOSTICS)
         self.scene_pub = self.node.create_publisher(String, "cvo/scene_change", STREAM)
+        self._pubs: dict = {}
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+
+    def write(self, topic: str, msg, _log_time: int = 0) -> None:
+        """Publish a rosbags message (any builder of cvo_ros.bagio.convert) or raw CDR bytes.
+
+        The signature of ``BagWriter.write``, so that ``write_frame`` streams live into the graph.
+        """
+        from cvo_ros.bagio import convert
+        from cvo_ros.nodes.player import message_class
+        from cvo_ros.nodes.qos import profile_for
+
+        typename, data = (msg if isinstance(msg, tuple) else (msg.__msgtype__, None))
+        if data is None:
+            data = convert.typestore().serialize_cdr(msg, typename)
+        if topic not in self._pubs:
+            self._pubs[topic] = self.node.create_publisher(message_class(typename), topic,
+                                                           profile_for(topic, typename))
+        self._pubs[topic].publish(bytes(data))
+
+    def subscribers(self, topic: str) -> int:
+        return self._pubs[topic].get_subscription_count() if topic in self._pubs else 0
 
     def _spin(self):
         while self.context.ok():

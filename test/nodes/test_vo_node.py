@@ -21,14 +21,14 @@ def offline_estimates(bag, checkpoint):
 
 @pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
 def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compressed):
+    """With its default parameters the node reads whichever transport the bag carries."""
     bag = write_bag(tmp_path / "bag", scene="apt_a", episodes=(7, 1, 5), compressed=compressed)
     ckpt = tiny_checkpoint(tmp_path / "model.pt")
     expected = offline_estimates(bag, ckpt)
     assert len(expected) == 6 + 4  # the 1-frame episode contributes no pair
 
     listener = Listener()
-    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "compressed": compressed,
-                                                      "diagnostics_period": 0.3}), ros_env, tmp_path / "vo.log")
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3}), ros_env, tmp_path / "vo.log")
     try:
         listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
         play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"])
@@ -45,7 +45,9 @@ def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compre
         np.testing.assert_allclose(np.diag(cov)[[0, 1, 5]], [0.02**2, 0.03**2, 0.04**2], rtol=1e-6)
         diag = listener.diagnostics["vo_node"]
         assert diag["model_version"] == "0" and diag["bad.total"] == "0"
-        assert diag.get("pairs_dropped", "0") == "0"
+        assert diag["pairs_dropped"] == "0" and diag["pairs_failed"] == "0"
+        transport = "compressed" if compressed else "raw"
+        assert diag["rgb_transport"] == transport and diag["depth_transport"] == transport
         # odom integrates the estimates of one stream.
         listener.wait(lambda: len(listener.odom) >= len(expected), 5, "odometry", [vo])
         assert vo.poll() is None
