@@ -57,7 +57,7 @@ def main() -> None:
                 with torch.inference_mode():
                     model(x, a)
                 t1 = time.perf_counter()
-                estimator.estimate(p.prev, p.curr, p.action)
+                estimator.predict(p.prev, p.curr, p.action)
                 t2 = time.perf_counter()
                 tb += t1 - t0
                 tp += t2 - t1

@@ -91,6 +91,9 @@ ACTION_MODES = typing.get_args(typing.get_type_hints(ModelConfig)["action"])
 BACKBONES = typing.get_args(typing.get_type_hints(ModelConfig)["backbone"])
 LR_SCHEDULES = typing.get_args(typing.get_type_hints(TrainConfig)["lr_schedule"])
 STRATEGY_NAMES = typing.get_args(typing.get_type_hints(StrategyConfig)["name"])
+# How a pair becomes a displacement: the network alone, network -> alignment -> verification,
+# or the alignment from the action's expected motion (cvo_ros.model.inference).
+ESTIMATE_MODES = ("learned", "hybrid", "geometric")
 
 _DECIMAL = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 

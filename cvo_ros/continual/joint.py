@@ -87,7 +87,7 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     for apt in ids:
         test = stores[apt]["test"]
         pred = predict(model, test, batch_size=config.train.eval_batch_size)
-        reports.append(evaluate_store(pred, test, prior, apartment=apt, split="test"))
+        reports.append(evaluate_store({"learned": pred}, test, prior, apartment=apt, split="test"))
     overall = combine(reports, [stores[a]["test"] for a in ids])
     table = format_table(reports, overall)
     log.info("test splits:\n%s", table)

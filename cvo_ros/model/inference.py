@@ -1,66 +1,188 @@
-"""The one inference path from a frame pair (and the commanded action) to a displacement.
+"""The one estimate pipeline from a frame pair (and the commanded action) to a displacement.
 
-Used by ``cvo eval`` (through the same ``preprocess`` functions the stores use) and by the VO
-node: frames are brought to the stored form (``prepare_frame``: resize, uint8 / uint16 mm),
-packed (``pack``), and run in eval mode under ``torch.inference_mode``. The last prepared frame
-is cached, so that a stream of pairs (k-1, k), (k, k+1) resizes each frame once.
+``Estimator.estimate`` runs one of three modes and returns an ``Estimate`` (displacement,
+covariance, whether the frames verified it):
+
+- ``learned``: the network alone (the paper's model), with its calibrated per-action variance.
+- ``hybrid``: network -> alignment -> verification. The network's estimate starts a planar
+  RGB-D alignment (``cvo_ros.align``) and is its Gaussian prior; the alignment is published
+  when it converged, enough of the image agrees and it lies within the network's error for
+  that action. Otherwise a second alignment starts from the action's expected motion and is
+  checked against it; failing both, the network's estimate is published, unverified, with
+  the network's variance. Where the network's error for the action was never measured
+  (no action: hand-held and other action-free streams) it is not run at all.
+- ``geometric``: the alignment from the action's expected motion (or from zero motion when
+  there was no action), no network; unverified pairs get that expected motion and its spread.
+
+Used by ``cvo eval`` and by the VO node alike. Network inputs are prepared by
+``preprocess`` (stored form at the model resolution, cached for the last two frames);
+alignment inputs are the stored depth (uint16 mm) at the frame's own resolution, whose
+pyramids are cached the same way, so each frame of a stream is prepared once.
 """
 
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..align import Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, build_pyramid, verify
+from ..config import ESTIMATE_MODES as MODES
 from ..errors import CheckpointError
-from ..types import Action, Frame
+from ..types import Action, Frame, Intrinsics, metres_to_millimetres
+from .calibration import Calibration
 from .preprocess import pack, prepare_frame
 
 
+
+@dataclass(frozen=True)
+class Estimate:
+    """One pair's displacement ``delta`` (3,) and ``covariance`` (3, 3) (inf where unknown).
+
+    ``verified``: an alignment the frames confirmed; ``source``: ``alignment``, ``network``
+    or ``prior`` (the action's expected motion, zero motion for no action). ``network`` is the
+    network's own estimate when it ran; ``alignment`` / ``verdict`` the last alignment tried.
+    """
+
+    delta: np.ndarray
+    covariance: np.ndarray
+    verified: bool
+    source: str
+    network: np.ndarray | None = None
+    alignment: Alignment | None = None
+    verdict: Verdict | None = None
+
+    @property
+    def variance(self) -> np.ndarray:
+        return np.diag(self.covariance).copy()
+
+
+def _diag(sigma) -> np.ndarray:
+    return np.diag(np.asarray(sigma, np.float64) ** 2)
+
+
+class _LastTwo:
+    """A cache of the last two frames' prepared forms, keyed by the frame object."""
+
+    def __init__(self):
+        self._items: list[tuple[object, object]] = []
+
+    def get(self, key, make):
+        for obj, value in self._items:
+            if obj is key:
+                return value
+        value = make()
+        self._items = [self._items[-1], (key, value)] if self._items else [(key, value)]
+        return value
+
+
 class Estimator:
-    """Displacements ``(dx, dy, dyaw)`` of frame k in frame k-1 from a model and its meta."""
+    """Displacements of frame k in frame k-1: ``estimate`` (the mode's pipeline) and ``predict``
+    (the network alone). ``model`` may be None in ``geometric`` mode."""
 
-    def __init__(self, model, meta: dict, *, threads: int | None = None, device: str = "cpu"):
-        import torch
-
-        if threads:
-            torch.set_num_threads(int(threads))
-        self.model = model.to(device).eval()
-        self.meta = dict(meta)
+    def __init__(self, model=None, meta: dict | None = None, *, mode: str = "learned",
+                 calibration: Calibration | None = None, align_options: AlignOptions = AlignOptions(),
+                 verify_options: VerifyOptions = VerifyOptions(), device: str = "cpu"):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if model is None and mode != "geometric":
+            raise CheckpointError(f"mode {mode!r} needs a model")
+        self.mode = mode
+        self.meta = dict(meta or {})
+        self.calibration = calibration or Calibration.from_meta(self.meta)
+        self.align_options = align_options
+        self.verify_options = verify_options
         self.device = device
-        self.width, self.height = int(meta["width"]), int(meta["height"])
-        if (getattr(model, "width", self.width), getattr(model, "height", self.height)) != (self.width, self.height):
-            raise CheckpointError(f"model is {model.width}x{model.height} but meta says {self.width}x{self.height}")
-        self._cache: list[tuple[object, tuple[np.ndarray, np.ndarray]]] = []
+        self.model = None if model is None else model.to(device).eval()
+        if model is not None:
+            self.width, self.height = int(self.meta["width"]), int(self.meta["height"])
+            size = (getattr(model, "width", self.width), getattr(model, "height", self.height))
+            if size != (self.width, self.height):
+                raise CheckpointError(f"model is {size[0]}x{size[1]} but meta says {self.width}x{self.height}")
+        self._prepared = _LastTwo()
+        self._pyramids = _LastTwo()
         self._input = None
         self._lock = threading.Lock()
 
     @classmethod
-    def from_checkpoint(cls, path, *, threads: int | None = None, device: str = "cpu", **expect) -> Estimator:
-        """``expect`` (width=, height=, action=) is checked against the checkpoint."""
+    def from_checkpoint(cls, path, *, mode: str = "learned", device: str = "cpu", **expect) -> Estimator:
+        """``expect`` (width=, height=, action=) is checked against the checkpoint; the
+        estimator's options (align_options=, verify_options=, calibration=) pass through."""
         from .checkpoint import load_checkpoint
 
+        options = {k: expect.pop(k) for k in ("align_options", "verify_options", "calibration") if k in expect}
         model, meta = load_checkpoint(path, **expect)
-        return cls(model, meta, threads=threads, device=device)
+        return cls(model, meta, mode=mode, device=device, **options)
 
     @property
     def uses_action(self) -> bool:
         return self.meta.get("action", "none") != "none"
 
+    # -- the pipeline ------------------------------------------------------------------------
+    def estimate(self, prev: Frame, curr: Frame, action: Action | int | None = None) -> Estimate:
+        """One pair through this estimator's mode."""
+        net = None
+        if self.mode != "geometric" and self._network_applies(action):
+            net = self.predict(prev, curr, action)
+        if self.mode == "learned":
+            if net is None:
+                raise ValueError(f"this model (action={self.meta.get('action')!r}) needs the commanded action")
+            return self.network_estimate(net, action)
+        return self.refine(net, action, self.pyramid(prev), self.pyramid(curr))
+
+    def _network_applies(self, action) -> bool:
+        if self.mode == "learned":
+            return action is not None or not self.uses_action
+        return self.calibration.informative(action) and (action is not None or not self.uses_action)
+
+    def network_estimate(self, net: np.ndarray, action) -> Estimate:
+        return Estimate(np.asarray(net, np.float64), _diag(self.calibration.network(action)), False, "network", net)
+
+    def refine(self, net: np.ndarray | None, action, prev: Pyramid, curr: Pyramid) -> Estimate:
+        """Align, verify, and choose what to publish (``hybrid`` / ``geometric``)."""
+        hypotheses = []
+        if net is not None:
+            hypotheses.append(np.asarray(net, np.float64))
+        mean, spread = self.calibration.motion(action)
+        hypotheses.append(mean)
+        alignment = verdict = None
+        for i, start in enumerate(hypotheses):
+            sigma = self.calibration.network(action) if (net is not None and i == 0) else spread
+            alignment = align_pyramids(prev, curr, start, prior=Prior.from_sigma(start, sigma),
+                                       options=self.align_options)
+            verdict = verify(alignment, start, sigma, options=self.verify_options)
+            if verdict.accepted:
+                scale = np.diag(self.calibration.alignment_scale)
+                return Estimate(alignment.delta, scale @ alignment.covariance @ scale, True, "alignment", net,
+                                alignment, verdict)
+        if net is not None:
+            e = self.network_estimate(net, action)
+            return Estimate(e.delta, e.covariance, False, "network", net, alignment, verdict)
+        return Estimate(mean.copy(), _diag(spread), False, "prior", None, alignment, verdict)
+
+    # -- alignment inputs --------------------------------------------------------------------
+    def pyramid(self, frame: Frame) -> Pyramid:
+        """``frame``'s alignment pyramid (cached for the last two frames)."""
+        return self._pyramids.get(frame, lambda: self.pyramid_stored(_depth_mm(frame.depth), _intrinsics(frame)))
+
+    def pyramid_stored(self, depth_mm: np.ndarray, intrinsics: Intrinsics) -> Pyramid:
+        """A stored depth image (uint16 mm, at ``intrinsics``' resolution) -> its pyramid."""
+        o = self.align_options
+        return build_pyramid(depth_mm, intrinsics, strides=o.strides, depth_min=o.depth_min, depth_max=o.depth_max,
+                             edge_jump=o.edge_jump, normal_radius=o.normal_radius)
+
+    # -- the network -------------------------------------------------------------------------
     def prepare(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """``frame`` in stored form at the model resolution (cached for the last two frames)."""
-        for obj, prepared in self._cache:
-            if obj is frame:
-                return prepared
-        prepared = prepare_frame(frame.rgb, frame.depth, width=self.width, height=self.height)
-        self._cache = [self._cache[-1], (frame, prepared)] if self._cache else [(frame, prepared)]
-        return prepared
+        return self._prepared.get(frame, lambda: prepare_frame(frame.rgb, frame.depth, width=self.width,
+                                                               height=self.height))
 
-    def estimate(self, prev: Frame, curr: Frame, action: Action | int | None = None) -> np.ndarray:
-        """One pair -> float64 (3,) ``(dx, dy, dyaw)``."""
-        return self.estimate_batch([prev], [curr], [action])[0]
+    def predict(self, prev: Frame, curr: Frame, action: Action | int | None = None) -> np.ndarray:
+        """The network's estimate for one pair -> float64 (3,) ``(dx, dy, dyaw)``."""
+        return self.predict_batch([prev], [curr], [action])[0]
 
-    def estimate_batch(self, prevs, currs, actions=None) -> np.ndarray:
+    def predict_batch(self, prevs, currs, actions=None) -> np.ndarray:
         """Lists of frames (and actions) -> float64 (B, 3)."""
         prevs, currs = list(prevs), list(currs)
         if len(prevs) != len(currs):
@@ -69,9 +191,9 @@ class Estimator:
             return np.zeros((0, 3))
         a = [self.prepare(f) for f in prevs]
         b = [self.prepare(f) for f in currs]
-        return self.estimate_stored(np.stack([r for r, _ in a]), np.stack([d for _, d in a]),
-                                    np.stack([r for r, _ in b]), np.stack([d for _, d in b]),
-                                    self._actions(actions, len(prevs)))
+        return self.predict_stored(np.stack([r for r, _ in a]), np.stack([d for _, d in a]),
+                                   np.stack([r for r, _ in b]), np.stack([d for _, d in b]),
+                                   self._actions(actions, len(prevs)))
 
     def _actions(self, actions, n: int) -> np.ndarray:
         if actions is None:
@@ -81,10 +203,12 @@ class Estimator:
             raise ValueError(f"this model (action={self.meta['action']!r}) needs the commanded action")
         return ids
 
-    def estimate_stored(self, rgb_prev, depth_prev, rgb_curr, depth_curr, action) -> np.ndarray:
+    def predict_stored(self, rgb_prev, depth_prev, rgb_curr, depth_curr, action) -> np.ndarray:
         """Frames already in stored form: uint8 (B, h, w, 3), uint16 mm (B, h, w), action (B,)."""
         import torch
 
+        if self.model is None:
+            raise CheckpointError("this estimator has no network (geometric mode)")
         # The input tensor is reused between calls of one size: the model never keeps it, and a
         # fresh 2 MB allocation per frame measured about 1 ms at 341x192 with two threads.
         with self._lock:  # one caller at a time owns the reused input (pack makes a new one on a size change)
@@ -97,8 +221,8 @@ class Estimator:
                 out = self.model(x, act)
             return out.float().cpu().numpy().astype(np.float64)
 
-    def estimate_store(self, store, *, batch_size: int = 64, progress: bool = False) -> np.ndarray:
-        """Every pair of a ``PairStore`` (at the model resolution) -> float64 (N, 3)."""
+    def predict_store(self, store, *, batch_size: int = 64, progress: bool = False) -> np.ndarray:
+        """The network on every pair of a ``PairStore`` (at the model resolution) -> float64 (N, 3)."""
         if (store.width, store.height) != (self.width, self.height) and len(store):
             raise CheckpointError(f"store is {store.width}x{store.height}, the model takes {self.width}x{self.height}")
         out = np.zeros((len(store), 3))
@@ -106,19 +230,60 @@ class Estimator:
         if progress:
             from tqdm import tqdm
 
-            starts = tqdm(starts, desc="estimate", unit="batch", leave=False)
+            starts = tqdm(starts, desc="network", unit="batch", leave=False)
         for start in starts:
             sl = slice(start, start + batch_size)
             p, c = store.prev[sl], store.curr[sl]
-            out[sl] = self.estimate_stored(store.rgb[p], store.depth[p], store.rgb[c], store.depth[c],
-                                           store.action[sl].astype(np.int64))
+            out[sl] = self.predict_stored(store.rgb[p], store.depth[p], store.rgb[c], store.depth[c],
+                                          store.action[sl].astype(np.int64))
         return out
 
-    def covariance(self) -> np.ndarray:
-        """Diagonal variances (3,) from the checkpoint's validation RMSE (NaN when unknown)."""
-        rmse = self.meta.get("val_rmse")
-        if isinstance(rmse, dict):
-            rmse = [rmse.get(k, np.nan) for k in ("dx", "dy", "dyaw")]
-        if rmse is None:
-            return np.full(3, np.nan)
-        return np.asarray(rmse, np.float64) ** 2
+    def estimate_store(self, store, *, network: np.ndarray | None = None, align_store=None,
+                       progress: bool = False) -> list[Estimate]:
+        """Every pair of a store through this mode; ``align_store`` holds the same pairs at the
+        alignment's resolution (default: ``store`` itself); ``network``: predictions already made."""
+        align_store = store if align_store is None else align_store
+        if len(align_store) != len(store):
+            raise ValueError(f"alignment store has {len(align_store)} pairs for {len(store)}")
+        if self.mode != "geometric" and network is None:
+            network = self.predict_store(store, progress=progress)
+        intr = align_store.intrinsics
+        if self.mode != "learned" and intr is None:
+            raise ValueError("the alignment needs the store's intrinsics (camera_info)")
+        cache: dict[int, Pyramid] = {}
+
+        def pyramid(i: int) -> Pyramid:
+            if i not in cache:
+                if len(cache) > 2:
+                    cache.clear()
+                cache[i] = self.pyramid_stored(align_store.depth[i], intr)
+            return cache[i]
+
+        rows = range(len(store))
+        if progress:
+            from tqdm import tqdm
+
+            rows = tqdm(rows, desc=self.mode, unit="pair", leave=False)
+        out = []
+        for i in rows:
+            action = int(store.action[i])
+            net = None if network is None or self.mode == "geometric" else network[i]
+            if self.mode == "learned":
+                out.append(self.network_estimate(net, action))
+                continue
+            if net is not None and not self.calibration.informative(action):
+                net = None
+            out.append(self.refine(net, action, pyramid(int(align_store.prev[i])), pyramid(int(align_store.curr[i]))))
+        return out
+
+
+def _depth_mm(depth: np.ndarray) -> np.ndarray:
+    return depth if depth.dtype == np.uint16 else metres_to_millimetres(depth)
+
+
+def _intrinsics(frame: Frame) -> Intrinsics:
+    intr = frame.intrinsics
+    if intr is None:
+        raise ValueError("the alignment needs the camera's intrinsics (camera_info) with the frames")
+    h, w = frame.depth.shape
+    return intr if (intr.width, intr.height) == (w, h) else intr.resized(w, h)

@@ -109,3 +109,24 @@ def plan_episodes(apartment: Apartment, rng: np.random.Generator, *, frames: int
         episodes.append(episode)
         total += episode.frames
     return episodes
+
+
+def subdivided(episode: Episode, *, step_m: float = 0.025, step_rad: float = 0.0175) -> Episode:
+    """The same walk seen at a higher frame rate: each step split into equal sub-steps of at
+    most ``step_m`` and ``step_rad`` (about 2.5 cm and 1 degree, a hand-held camera's motion
+    between frames), interpolated in the previous pose's frame. The sub-steps carry the step's
+    action and collision flag; a stream without actions is what they are made for."""
+    from ..geometry import compose, relative
+
+    poses, actions, collisions, intended = [episode.poses[0]], [], [], []
+    for k in range(episode.frames - 1):
+        a, b = episode.poses[k], episode.poses[k + 1]
+        d = relative(a, b)
+        n = max(int(np.ceil(max(np.hypot(d[0], d[1]) / step_m, abs(d[2]) / step_rad))), 1)
+        for j in range(1, n + 1):
+            poses.append(compose(a, d * (j / n)))
+            actions.append(episode.actions[k])
+            collisions.append(episode.collisions[k])
+            intended.append(d / n)
+    return Episode(np.array(poses), np.array(actions, np.int8), np.array(collisions, bool), episode.goal,
+                   np.array(intended, np.float64).reshape(-1, 3))

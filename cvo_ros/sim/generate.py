@@ -119,6 +119,39 @@ def simulate_apartment(job: ApartmentJob, *, progress=None) -> ApartmentResult:
     return ApartmentResult(info, rec.timings)
 
 
+def handheld_bag(path, *, seed: int, index: int = 0, frames: int = 60, width: int = 341, height: int = 192,
+                 noise: bool = True, compressed: bool = False) -> Path:
+    """A stream like a hand-held camera's, for action-free odometry: the oracle's walk in
+    apartment ``index`` of data set ``seed``, subdivided into sub-steps of about 2.5 cm and
+    1 degree, ``frames`` frames in all, written without actions (ground truth kept)."""
+    from . import noise as sn
+    from .episodes import plan_episodes, subdivided
+    from .render import Renderer, camera_intrinsics
+    from .scenes import to_mjcf
+
+    apt = build_apartment(seed, index)
+    _, motion_rng, sensor_rng = apartment_streams(seed, index)
+    episodes, total = [], 0
+    for ep in plan_episodes(apt, motion_rng, frames=max(frames // 8, 8)):
+        fine = subdivided(ep)
+        if total + fine.frames > frames:
+            fine = fine.truncated(frames - total)
+        if fine.frames >= 2:
+            episodes.append(fine)
+            total += fine.frames
+        if total >= frames - 1:
+            break
+    bank = sn.NoiseBank(sensor_rng)
+    path = Path(path)
+    if path.exists():
+        shutil.rmtree(path)
+    with Renderer(to_mjcf(apt, width=width, height=height), width=width, height=height) as renderer:
+        record_bag(path, scene_id=apt.id, episodes=episodes, render=renderer.render,
+                   intrinsics=camera_intrinsics(width, height), rgb_noise=bank.rgb if noise else None,
+                   depth_noise=bank.depth if noise else None, compressed=compressed, actions=False)
+    return path
+
+
 _PROGRESS = None  # a worker process's queue of finished-frame counts (set by _init_worker)
 _PROGRESS_EVERY = 10
 

@@ -75,8 +75,12 @@ def frame_stamps(episodes: Iterable[Episode], *, start_ns: int = START_NS) -> li
 
 def record_bag(path, *, scene_id: str, episodes: list[Episode], render: Callable, intrinsics: Intrinsics,
                rgb_noise: Callable | None = None, depth_noise: Callable | None = None, compressed: bool = False,
-               jpeg_quality: int = JPEG_QUALITY, on_frame: Callable[[], None] | None = None) -> Recording:
+               jpeg_quality: int = JPEG_QUALITY, on_frame: Callable[[], None] | None = None,
+               actions: bool = True) -> Recording:
     """Render every pose of ``episodes`` and write the bag at ``path``.
+
+    ``actions`` False leaves out the ``action`` messages: an action-free stream, as a hand-held
+    camera gives (readers pair it with ``pair_all``).
 
     ``render(pose) -> (rgb uint8 (H, W, 3), depth float32 (H, W))``; ``rgb_noise`` and
     ``depth_noise`` map clean images to noisy ones (None: clean, depth only clipped).
@@ -105,7 +109,7 @@ def record_bag(path, *, scene_id: str, episodes: list[Episode], render: Callable
                 t2 = time.perf_counter()
                 collided = bool(ep.collisions[k - 1]) if k > 0 else False
                 msgs = []
-                if k > 0:
+                if k > 0 and actions:
                     action = Action(int(ep.actions[k - 1]))
                     stats = rec.actions[action.name.lower()]
                     stats.steps += 1

@@ -81,9 +81,9 @@ def test_estimator_matches_evaluation_on_the_store(tmp_path, action):
     model, _ = load_checkpoint(path)
     store = PairStore.from_pairs(pairs, width=40, height=20)
     expected = predict(model, store, batch_size=5)
-    one = np.stack([estimator.estimate(p.prev, p.curr, p.action) for p in pairs])
+    one = np.stack([estimator.predict(p.prev, p.curr, p.action) for p in pairs])
     np.testing.assert_allclose(one, expected, atol=1e-5)
-    many = estimator.estimate_batch([p.prev for p in pairs], [p.curr for p in pairs], [p.action for p in pairs])
+    many = estimator.predict_batch([p.prev for p in pairs], [p.curr for p in pairs], [p.action for p in pairs])
     np.testing.assert_allclose(many, expected, atol=1e-5)
 
 
@@ -91,6 +91,8 @@ def test_estimator_needs_the_action_when_the_model_does(tmp_path):
     pairs = synthetic_pairs(2, width=40, height=20)
     estimator = Estimator(build_model(40, 20, "embedding"), {"width": 40, "height": 20, "action": "embedding"})
     with pytest.raises(ValueError, match="needs the commanded action"):
-        estimator.estimate(pairs[0].prev, pairs[0].curr, None)
-    assert estimator.estimate(pairs[0].prev, pairs[0].curr, pairs[0].action).shape == (3,)
-    assert np.isnan(estimator.covariance()).all()
+        estimator.predict(pairs[0].prev, pairs[0].curr, None)
+    assert estimator.predict(pairs[0].prev, pairs[0].curr, pairs[0].action).shape == (3,)
+    # No validation error recorded: the network's variance is unknown, not made up.
+    estimate = estimator.estimate(pairs[0].prev, pairs[0].curr, pairs[0].action)
+    assert estimate.source == "network" and not estimate.verified and np.isinf(np.diag(estimate.covariance)).all()

@@ -86,7 +86,7 @@ def test_train_then_eval(dataset, tmp_path):
     doc = json.loads(report.read_text())
     # Same checkpoint, same samples: cvo eval reproduces what cvo train measured on the test splits.
     for apt in ("apt_000", "apt_001"):
-        assert doc["apartments"][apt]["model"]["loss"] == pytest.approx(summary["apartments"][apt]["model"]["loss"],
+        assert doc["apartments"][apt]["learned"]["loss"] == pytest.approx(summary["apartments"][apt]["learned"]["loss"],
                                                                         rel=1e-4)
     # The prior baseline is each action's mean training displacement.
     stores = [load_apartment(dataset, a, width=W, height=H) for a in ("apt_000", "apt_001")]
@@ -101,10 +101,10 @@ def test_train_then_eval(dataset, tmp_path):
     estimator = Estimator.from_checkpoint(out / "model.pt")
     split = dataset.apartment("apt_000").split
     pairs = [p for p in iter_pairs(read_frames(dataset.bag_path("apt_000"))) if p.episode in split.test]
-    live = np.stack([estimator.estimate(p.prev, p.curr, p.action) for p in pairs])
-    np.testing.assert_allclose(live, estimator.estimate_store(test), atol=1e-5)
+    live = np.stack([estimator.predict(p.prev, p.curr, p.action) for p in pairs])
+    np.testing.assert_allclose(live, estimator.predict_store(test), atol=1e-5)
     loss = float(((live - np.stack([p.target for p in pairs])) ** 2).sum(1).mean())
-    assert loss == pytest.approx(doc["apartments"]["apt_000"]["model"]["loss"], rel=1e-4)
+    assert loss == pytest.approx(doc["apartments"]["apt_000"]["learned"]["loss"], rel=1e-4)
 
     # Training on from a checkpoint starts from its weights (and says so); a mismatch is refused.
     assert main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "more"), "--epochs", "1",

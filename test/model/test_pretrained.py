@@ -24,5 +24,5 @@ def test_pretrained_checkpoint_fits_the_demo():
     assert all(p.dtype == torch.float32 for p in estimator.model.parameters())
     # Frames at the camera resolution are resized by the estimator itself.
     pair = synthetic_pairs(1, width=341, height=192)[0]
-    d = estimator.estimate(pair.prev, pair.curr, pair.action)
+    d = estimator.predict(pair.prev, pair.curr, pair.action)
     assert d.shape == (3,) and np.isfinite(d).all()

@@ -1,0 +1,17 @@
+"""Planar RGB-D alignment and its verification (numpy only).
+
+Public API::
+
+    from cvo_ros.align import align, AlignOptions, Prior, build_pyramid, align_pyramids
+
+    result = align(prev_depth, curr_depth, intrinsics, init=(0.25, 0.0, 0.0),
+                   prior=Prior.from_sigma(mean, sigma))
+    result.delta, result.covariance, result.inlier_fraction, result.converged
+"""
+
+from .planar import Alignment, AlignOptions, Prior, align, align_pyramids
+from .pyramid import Level, Pyramid, build_pyramid
+from .verify import Verdict, VerifyOptions, mahalanobis2, verify
+
+__all__ = ["AlignOptions", "Alignment", "Level", "Prior", "Pyramid", "Verdict", "VerifyOptions", "align", "align_pyramids",
+           "build_pyramid", "mahalanobis2", "verify"]

@@ -1,0 +1,312 @@
+"""Dense planar RGB-D alignment: frame k's depth registered to frame k-1's, 3 degrees of freedom.
+
+The model. ``x = (dx, dy, dyaw)`` is frame k's base_link in frame k-1's (REP-103). A point
+``q`` of frame k (level frame, see ``pyramid``) moves to ``q' = R(dyaw) q + (dx, dy, 0)`` in
+frame k-1. Projective association (as in KinectFusion) pairs it with the point ``p`` and
+normal ``n`` of frame k-1 at the pixel ``q'`` projects to, and the point-to-plane residual is
+
+    r = n . (q' - p),      dr/dx = (n_x, n_y, n_x (-q'_y + dy) + n_y (q'_x - dx)).
+
+Each residual is weighted by the depth-noise model, ``1 / s^2`` with
+``s^2 = s(z_k)^2 + s(z_{k-1})^2`` and ``s(z) = a + b z^2`` (structured-light depth errors
+grow with the square of the distance), and by a Huber kernel; associations whose depths
+differ by more than ``depth_diff_max`` are rejected. Gauss-Newton runs coarse to fine over
+the pyramid. An optional Gaussian prior ``N(mean, information^-1)`` (the network's estimate,
+or the action's expected motion) enters the normal equations:
+
+    (H / (kappa sigma^2) + Lambda) delta = -(g / (kappa sigma^2) + Lambda (x - mean)),
+
+where ``sigma^2`` is the residuals' normalised variance and ``kappa`` the calibrated factor
+by which ~10^4 correlated residuals overstate their information. The covariance is the
+inverse of that matrix at the solution. Before Gauss-Newton, a 1-D search over yaw at the
+coarsest level picks the start: from a yaw 0.1 rad off, plain Gauss-Newton slides along
+walls into wrong minima and reports them as confident.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..types import Intrinsics
+from .pyramid import Level, Pyramid, build_pyramid
+
+
+@dataclass(frozen=True)
+class AlignOptions:
+    """The alignment's knobs; per-level tuples run coarse to fine, one entry per stride."""
+
+    strides: tuple[int, ...] = (8, 4, 2)                  # pyramid, in pixels of the input image
+    iteration_number_per_pyramid_level: tuple[int, ...] = (8, 6, 8)
+    depth_diff_max: tuple[float, ...] = (0.3, 0.15, 0.08)  # metres, association rejected beyond
+    max_points: int = 1500                                # source points per level (regular thinning)
+    depth_min: float = 0.1
+    depth_max: float = 10.0
+    edge_jump: float = 0.2                                # relative depth spread that marks an edge
+    normal_radius: int = 1                                # half-baseline (level pixels) of the normals' differences
+    depth_noise: tuple[float, float] = (0.001, 0.0013)    # s(z) = a + b z^2, metres
+    huber_delta: float = 0.02                             # metres
+    yaw_search: float = 0.3                               # half-width (rad) of the coarse yaw search
+    yaw_search_step: float = 0.015
+    covariance_scale: float = 10.0                        # kappa: calibrated on validation pairs
+    tolerance: float = 1e-4                               # step (m, rad) that ends a level
+    max_step: float = 0.1                                 # largest Gauss-Newton step (m, rad)
+    min_points: int = 150                                 # associated points needed at the finest level
+    inlier_sigma: float = 3.0                             # |r| <= inlier_sigma * s counts as agreeing
+    degenerate_sigma: float = 0.05                        # data-only std (m / rad) beyond which a direction is unobserved
+
+    def __post_init__(self):
+        n = len(self.strides)
+        if n == 0 or any(int(s) < 1 for s in self.strides):
+            raise ValueError(f"strides must be positive integers, got {self.strides}")
+        if list(self.strides) != sorted(self.strides, reverse=True):
+            raise ValueError(f"strides run coarse to fine (decreasing), got {self.strides}")
+        for name in ("iteration_number_per_pyramid_level", "depth_diff_max"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"{name} needs one entry per stride ({n}), got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class Prior:
+    """A Gaussian belief about the displacement: ``mean`` (3,), ``information`` (3, 3)."""
+
+    mean: np.ndarray
+    information: np.ndarray
+
+    @classmethod
+    def from_sigma(cls, mean, sigma) -> Prior:
+        """Independent components; an infinite or NaN sigma leaves that component free."""
+        sigma = np.asarray(sigma, np.float64).reshape(3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            info = np.where(np.isfinite(sigma) & (sigma > 0), 1.0 / sigma**2, 0.0)
+        return cls(np.asarray(mean, np.float64).reshape(3), np.diag(info))
+
+    @property
+    def sigma(self) -> np.ndarray:
+        d = np.diag(self.information)
+        with np.errstate(divide="ignore"):
+            return np.where(d > 0, 1.0 / np.sqrt(d), np.inf)
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The result of one alignment.
+
+    ``delta`` (3,) frame k in frame k-1; ``covariance`` (3, 3) of the posterior (data and
+    prior); ``data_covariance`` (3, 3) of the data alone (inf along unobserved directions);
+    ``inlier_fraction`` of frame k's valid points that agree with frame k-1 at the solution;
+    ``points`` associations used at the finest level; ``iterations`` Gauss-Newton steps in
+    all; ``converged``: the last level's steps fell below the tolerance and enough points
+    agreed; ``degenerate``: the data leave some direction unobserved; ``reason`` says why an
+    alignment did not converge ("" when it did).
+    """
+
+    delta: np.ndarray
+    covariance: np.ndarray
+    data_covariance: np.ndarray
+    inlier_fraction: float
+    points: int
+    iterations: int
+    converged: bool
+    degenerate: bool
+    residual_sigma: float
+    reason: str = ""
+    start: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def sigma(self) -> np.ndarray:
+        return np.sqrt(np.maximum(np.diag(self.covariance), 0.0))
+
+
+@dataclass(frozen=True)
+class _System:
+    """The linearised problem at one estimate, on one level."""
+
+    hessian: np.ndarray      # sum w J J^T (3, 3), w = huber / s^2
+    gradient: np.ndarray     # sum w J r (3,)
+    chi2: float              # sum huber * (r / s)^2
+    count: int               # associations used
+    inliers: int             # of them, |r| <= inlier_sigma * s
+    sources: int             # source points tried
+
+    def scale(self) -> float:
+        """The residuals' normalised variance (at least 1/4: one pair cannot prove the model too pessimistic)."""
+        return max(self.chi2 / max(self.count - 3, 1), 0.25)
+
+
+def _transform(points: np.ndarray, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    c, s = np.cos(x[2]), np.sin(x[2])
+    qx, qy = points[..., 0], points[..., 1]
+    return c * qx - s * qy + x[0], s * qx + c * qy + x[1], points[..., 2]
+
+
+def _associate(target: Level, px, py, pz, depth_diff_max: float, depth_min: float):
+    """Pixel index into ``target`` and a mask of usable associations for moved points."""
+    h, w = target.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / px
+        j = np.rint(target.fx * (-py) * inv + target.cx)
+        i = np.rint(target.fy * (-pz) * inv + target.cy)
+    ok = (px > depth_min) & (j >= 0) & (j < w) & (i >= 0) & (i < h)
+    idx = np.where(ok, i * w + j, 0).astype(np.int64)
+    tz = target.depth.reshape(-1)[idx]
+    with np.errstate(invalid="ignore"):
+        ok &= np.abs(px - tz) <= depth_diff_max        # NaN target depth fails here too
+    return idx, ok, tz
+
+
+def _noise(z, depth_noise) -> np.ndarray:
+    a, b = depth_noise
+    return a + b * z * z
+
+
+def _linearise(target: Level, points: np.ndarray, x, depth_diff_max: float, o: AlignOptions) -> _System:
+    px, py, pz = _transform(points, x)
+    idx, ok, tz = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
+    n = target.normals.reshape(-1, 3)[idx]
+    ok &= np.isfinite(n[:, 0])
+    if not ok.any():
+        return _System(np.zeros((3, 3)), np.zeros(3), 0.0, 0, 0, len(points))
+    n, tz, idx = n[ok], tz[ok], idx[ok]
+    px, py, pz = px[ok], py[ok], pz[ok]
+    p = target.points.reshape(-1, 3)[idx]
+    r = n[:, 0] * (px - p[:, 0]) + n[:, 1] * (py - p[:, 1]) + n[:, 2] * (pz - p[:, 2])
+    s2 = _noise(points[ok, 0], o.depth_noise) ** 2 + _noise(tz, o.depth_noise) ** 2
+    ar = np.abs(r)
+    huber = np.where(ar <= o.huber_delta, 1.0, o.huber_delta / np.maximum(ar, 1e-12))
+    w = huber / s2
+    jac = np.stack([n[:, 0], n[:, 1], n[:, 0] * (x[1] - py) + n[:, 1] * (px - x[0])], axis=1).astype(np.float64)
+    jw = jac * w[:, None]
+    inliers = int(np.count_nonzero(r * r <= (o.inlier_sigma ** 2) * s2))
+    return _System(jw.T @ jac, jw.T @ r, float(np.sum(huber * r * r / s2)), int(len(r)), inliers, len(points))
+
+
+def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, depth_diff_max: float,
+                    o: AlignOptions) -> np.ndarray:
+    """Mean truncated cost (K,) of candidate displacements (K, 3): ``min((r / s)^2, 9)`` per
+    point, and the full 9 for a point left without an association, so that sliding foreground
+    off its background costs what it should, instead of merely dropping those points."""
+    if len(points) == 0:
+        return np.zeros(len(candidates))
+    c, s = np.cos(candidates[:, 2])[:, None], np.sin(candidates[:, 2])[:, None]
+    qx, qy = points[None, :, 0], points[None, :, 1]
+    px, py = c * qx - s * qy + candidates[:, :1], s * qx + c * qy + candidates[:, 1:2]
+    pz = np.broadcast_to(points[None, :, 2], px.shape)
+    idx, ok, tz = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
+    n = target.normals.reshape(-1, 3)[idx]
+    p = target.points.reshape(-1, 3)[idx]
+    with np.errstate(invalid="ignore"):
+        r = n[..., 0] * (px - p[..., 0]) + n[..., 1] * (py - p[..., 1]) + n[..., 2] * (pz - p[..., 2])
+        s2 = _noise(points[None, :, 0], o.depth_noise) ** 2 + _noise(tz, o.depth_noise) ** 2
+        return np.where(ok & np.isfinite(r), np.minimum(r * r / s2, 9.0), 9.0).mean(1)
+
+
+def _search_yaw(target: Level, points: np.ndarray, x: np.ndarray, half_width: float, o: AlignOptions) -> np.ndarray:
+    """The start whose yaw (within ``half_width`` of ``x``'s) gives the lowest truncated cost."""
+    if half_width <= 0 or len(points) == 0:
+        return x
+    k = max(int(np.ceil(half_width / o.yaw_search_step)), 1)
+    candidates = np.repeat(x[None], 2 * k + 1, axis=0)
+    candidates[:, 2] += np.linspace(-half_width, half_width, 2 * k + 1)
+    return candidates[int(np.argmin(_truncated_cost(target, points, candidates, o.depth_diff_max[0], o)))]
+
+
+def _clamp(step: np.ndarray, max_step: float) -> np.ndarray:
+    """A Gauss-Newton step shrunk (direction kept) to at most ``max_step`` per component: a
+    nearly singular system must not throw the estimate metres away in one step."""
+    biggest = float(np.max(np.abs(step)))
+    return step if biggest <= max_step else step * (max_step / biggest)
+
+
+def _posterior(system: _System, prior: Prior | None, o: AlignOptions) -> tuple[np.ndarray, np.ndarray]:
+    """(information of data and prior, data information alone), both (3, 3)."""
+    data = system.hessian / (o.covariance_scale * system.scale())
+    info = data + (prior.information if prior is not None else 0.0)
+    return info, data
+
+
+def _inverse(info: np.ndarray) -> np.ndarray:
+    """Covariance from information; unobserved directions get an infinite variance."""
+    vals, vecs = np.linalg.eigh(0.5 * (info + info.T))
+    floor = 1e-12 * max(float(vals.max(initial=0.0)), 1e-12)
+    with np.errstate(divide="ignore"):
+        inv = np.where(vals > floor, 1.0 / np.maximum(vals, floor), np.inf)
+    if np.all(np.isfinite(inv)):
+        return (vecs * inv) @ vecs.T
+    cov = (vecs * np.where(np.isfinite(inv), inv, 0.0)) @ vecs.T
+    cov[np.abs(vecs[:, ~np.isfinite(inv)]).sum(1) > 1e-6, :] = np.inf  # rows touching the null space
+    return np.maximum(cov, cov.T)
+
+
+def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = None,
+                   options: AlignOptions = AlignOptions()) -> Alignment:
+    """Align ``curr`` to ``prev`` (both built with ``options``) from ``init`` (3,)."""
+    o = options
+    x = np.asarray(init, np.float64).reshape(3).copy()
+    start = x.copy()
+    if prior is not None:
+        half = min(o.yaw_search, 3.0 * float(prior.sigma[2]))
+    else:
+        half = o.yaw_search
+    coarse_points = curr.level(o.strides[0]).valid_points(o.max_points)
+    x = _search_yaw(prev.level(o.strides[0]), coarse_points, x, half, o)
+    iterations, step = 0, np.full(3, np.inf)
+    system = None
+    for stride, iters, diff in zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max):
+        target = prev.level(stride)
+        points = coarse_points if stride == o.strides[0] else curr.level(stride).valid_points(o.max_points)
+        last = None
+        for _ in range(int(iters)):
+            system = _linearise(target, points, x, diff, o)
+            if system.count < 3:
+                break
+            info, _ = _posterior(system, prior, o)
+            grad = system.gradient / (o.covariance_scale * system.scale())
+            if prior is not None:
+                grad = grad + prior.information @ (x - prior.mean)
+            last, step = step, _clamp(-np.linalg.lstsq(info, grad, rcond=None)[0], o.max_step)
+            x = x + step
+            iterations += 1
+            if np.max(np.abs(step)) < o.tolerance:
+                break
+        if last is not None and np.all(np.isfinite(last)) and float(step @ last) < 0:
+            # Projective association can flip between two pixel assignments, and Gauss-Newton
+            # then hops between their two optima: the midpoint is the estimate both support.
+            x, step = x - step / 2, step / 2
+    # The figures at the solution, on the finest level.
+    final = _linearise(prev.level(o.strides[-1]), points, x, o.depth_diff_max[-1], o)
+    info, data = _posterior(final, prior, o)
+    cov, data_cov = _inverse(info), _inverse(data)
+    with np.errstate(invalid="ignore"):
+        weakest = float(np.sqrt(np.max(np.linalg.eigvalsh(data_cov)))) if np.all(np.isfinite(data_cov)) else np.inf
+    degenerate = not weakest <= o.degenerate_sigma
+    reason = ""
+    # Converged when the last step is negligible, or smaller than the estimate's own uncertainty:
+    # more iterations could not move it by anything the data can tell apart.
+    with np.errstate(invalid="ignore"):
+        moved = np.abs(step) / np.maximum(10 * o.tolerance, 0.5 * np.sqrt(np.maximum(np.diag(cov), 0.0)))
+    if final.count < o.min_points:
+        reason = f"too few associations ({final.count} < {o.min_points})"
+    elif not np.all(moved < 1.0):
+        reason = f"not converged (last step {np.max(np.abs(step)):.2e})"
+    elif degenerate and prior is None:
+        reason = f"degenerate geometry (weakest direction sigma {weakest:.3g})"
+    fraction = final.inliers / max(final.sources, 1)
+    return Alignment(delta=x, covariance=cov, data_covariance=data_cov, inlier_fraction=float(fraction),
+                     points=final.count, iterations=iterations, converged=not reason, degenerate=degenerate,
+                     residual_sigma=float(np.sqrt(final.chi2 / max(final.count - 3, 1))), reason=reason,
+                     start=start)
+
+
+def align(prev_depth: np.ndarray, curr_depth: np.ndarray, intrinsics: Intrinsics, init, *,
+          prior: Prior | None = None, options: AlignOptions = AlignOptions()) -> Alignment:
+    """Align frame k's depth (``curr_depth``) to frame k-1's (``prev_depth``) from ``init``.
+
+    Depths are float metres (NaN invalid) or uint16 millimetres (0 invalid) at the resolution
+    of ``intrinsics``; depth outside ``[depth_min, depth_max]`` is ignored.
+    """
+    kw = dict(strides=options.strides, depth_min=options.depth_min, depth_max=options.depth_max,
+              edge_jump=options.edge_jump, normal_radius=options.normal_radius)
+    return align_pyramids(build_pyramid(prev_depth, intrinsics, **kw), build_pyramid(curr_depth, intrinsics, **kw),
+                          init, prior=prior, options=options)

@@ -1,0 +1,115 @@
+"""The planar alignment on hand-made scenes (numpy ray casting) and on noise-free renders."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cvo_ros.align import AlignOptions, Prior, align, build_pyramid, verify
+from scenes import K, pair, room_depth
+
+MOTIONS = [(0.25, 0.0, 0.0), (0.0, 0.0, math.radians(30)), (0.0, 0.0, -math.radians(30)), (0.23, -0.04, 0.06),
+           (0.025, 0.004, 0.017)]
+
+
+@pytest.mark.parametrize("delta", MOTIONS)
+def test_recovers_known_motions_in_a_room(delta):
+    prev, curr = pair((-1.2, -0.5, 0.3), delta)
+    init = np.asarray(delta) + (0.03, -0.03, 0.08)        # off by the network's typical error
+    result = align(prev, curr, K, init)
+    assert result.converged, result.reason
+    err = result.delta - delta
+    assert np.all(np.abs(err[:2]) < 2e-3) and abs(err[2]) < 2e-3, err
+    # A 30 degree turn keeps (70 - 30) / 70 of a 70 degree view in sight.
+    assert result.inlier_fraction > (0.45 if abs(delta[2]) > 0.4 else 0.9) and result.iterations > 0
+    assert np.all(np.isfinite(result.covariance)) and np.all(np.linalg.eigvalsh(result.covariance) > 0)
+
+
+def test_a_yaw_far_off_is_found_by_the_search():
+    delta = (0.0, 0.0, math.radians(30))
+    prev, curr = pair((-1.2, -0.5, 0.3), delta)
+    result = align(prev, curr, K, (0.0, 0.0, math.radians(30) - 0.25))
+    assert result.converged and abs(result.delta[2] - delta[2]) < 2e-3
+    narrow = align(prev, curr, K, (0.0, 0.0, math.radians(30) - 0.25), options=AlignOptions(yaw_search=0.0))
+    assert abs(narrow.delta[2] - delta[2]) > abs(result.delta[2] - delta[2])
+
+
+def test_holes_and_out_of_range_depth_are_ignored():
+    delta = (0.2, 0.02, -0.05)
+    prev, curr = pair((-1.2, -0.5, 0.3), delta)
+    rng = np.random.default_rng(0)
+    for img in (prev, curr):
+        img[rng.random(img.shape) < 0.1] = np.nan       # 10 % holes
+        img[:10] = 25.0                                  # beyond the sensor's range
+        img[-5:] = -1.0                                  # nonsense
+    mm = np.where(np.isfinite(curr) & (curr > 0), np.rint(curr * 1000), 0).clip(0, 65535).astype(np.uint16)
+    for c in (curr, mm):                                 # float metres or uint16 millimetres alike
+        result = align(prev, c, K, (0.25, 0.0, 0.0))
+        assert result.converged and np.all(np.abs(result.delta - delta) < 3e-3), result.delta
+
+
+def test_a_blank_wall_cannot_be_aligned_and_says_so():
+    wall = np.full((K.height, K.width), 2.0, np.float32)   # a frontal plane: sideways motion is unobservable
+    result = align(wall, wall, K, (0.1, 0.0, 0.0))
+    assert not result.converged and result.degenerate
+    assert "degenerate" in result.reason
+    assert not verify(result, (0.1, 0.0, 0.0), (0.05, 0.06, 0.04)).accepted
+    # With a prior the weak direction is the prior's, and the covariance says so.
+    with_prior = align(wall, wall, K, (0.1, 0.0, 0.0), prior=Prior.from_sigma((0.1, 0.0, 0.0), (0.05, 0.06, 0.04)))
+    assert with_prior.degenerate and with_prior.sigma[1] > 0.03
+
+
+def test_no_overlap_fails_loudly():
+    prev = room_depth((-1.2, -0.5, 0.3))
+    curr = room_depth((-1.2, -0.5, 0.3 + math.pi))          # looking the other way
+    result = align(prev, curr, K, (0.0, 0.0, 0.0), options=AlignOptions(yaw_search=0.0))
+    assert not result.converged or result.inlier_fraction < 0.2
+    assert not verify(result, (0.0, 0.0, 0.0), (0.05, 0.06, 0.04)).accepted
+    empty = np.full_like(prev, np.nan)
+    nothing = align(prev, empty, K, (0.0, 0.0, 0.0))
+    assert not nothing.converged and "too few" in nothing.reason
+
+
+def test_verification_rejects_corrupted_alignments():
+    delta = np.array([0.25, 0.0, 0.0])
+    prev, curr = pair((-1.2, -0.5, 0.3), delta)
+    good = align(prev, curr, K, delta + 0.01)
+    sigma = (0.05, 0.06, 0.04)
+    assert verify(good, delta, sigma).accepted
+    from dataclasses import replace
+
+    far = verify(replace(good, delta=good.delta + (0.0, 0.3, 0.0)), delta, sigma)
+    assert not far.accepted and "Mahalanobis" in far.reason
+    assert not verify(replace(good, converged=False, reason="not converged"), delta, sigma).accepted
+    assert not verify(replace(good, inlier_fraction=0.05), delta, sigma).accepted
+    assert not verify(replace(good, delta=np.array([np.nan, 0.0, 0.0])), delta, sigma).accepted
+    # An uninformative reference (infinite sigma) gates nothing.
+    assert verify(replace(good, delta=good.delta + (0.0, 0.3, 0.0)), delta, (np.inf,) * 3).accepted
+
+
+def test_pyramid_levels_points_and_normals():
+    depth = np.full((K.height, K.width), 2.0, np.float32)
+    depth[:, :8] = np.nan
+    pyr = build_pyramid(depth, K, strides=(8, 4, 2))
+    assert [lv.stride for lv in pyr.levels] == [8, 4, 2]
+    lv = pyr.level(2)
+    assert lv.shape == (K.height // 2, K.width // 2)
+    assert np.isnan(lv.depth[:, :4]).all() and np.allclose(lv.depth[:, 6:], 2.0)
+    n = lv.normals[5:-5, 10:-5].reshape(-1, 3)
+    assert np.allclose(n, (-1.0, 0.0, 0.0), atol=1e-5)       # facing the camera
+    # The level's points reproject to their own pixels.
+    i, j = 10, 30
+    p = lv.points[i, j]
+    assert lv.fx * (-p[1]) / p[0] + lv.cx == pytest.approx(j, abs=1e-4)
+    assert lv.fy * (-p[2]) / p[0] + lv.cy == pytest.approx(i, abs=1e-4)
+    with pytest.raises(ValueError, match="intrinsics"):
+        build_pyramid(depth[:, :-1], K)
+
+
+def test_options_are_checked():
+    with pytest.raises(ValueError, match="coarse to fine"):
+        AlignOptions(strides=(2, 4, 8))
+    with pytest.raises(ValueError, match="one entry per stride"):
+        AlignOptions(strides=(8, 4), iteration_number_per_pyramid_level=(1, 2, 3))

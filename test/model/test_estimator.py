@@ -1,0 +1,124 @@
+"""The Estimator's modes: what each publishes, verified or not, and with which covariance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cvo_ros.model import Estimator, build_model
+from cvo_ros.model.calibration import Calibration
+from cvo_ros.types import Action
+from scenes import K, pair
+
+NET_SIGMA = (0.05, 0.06, 0.04)
+MOTION = np.array([0.25, 0.0, 0.0])
+MOTION_SIGMA = (0.05, 0.07, 0.08)
+
+
+def calibration(scale=(0.5, 0.5, 0.5)) -> Calibration:
+    net = np.full((4, 3), np.inf)
+    net[1:] = NET_SIGMA
+    mean = np.zeros((4, 3))
+    mean[Action.FORWARD] = MOTION
+    spread = np.full((4, 3), np.inf)
+    spread[1:] = MOTION_SIGMA
+    return Calibration(net, mean, spread, np.asarray(scale, float), 100, "test")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    delta = np.array([0.23, -0.03, 0.05])
+    prev, curr = pair((-1.2, -0.5, 0.3), delta)
+    return delta, prev, curr
+
+
+def estimator(mode):
+    model = build_model(40, 20, "channel") if mode != "geometric" else None
+    return Estimator(model, {"width": 40, "height": 20, "action": "channel"}, mode=mode, calibration=calibration())
+
+
+def test_hybrid_publishes_the_verified_alignment_with_its_calibrated_covariance(scene):
+    delta, prev, curr = scene
+    est = estimator("hybrid")
+    out = est.refine(delta + (0.02, 0.03, -0.02), Action.FORWARD, est.pyramid_stored(_mm(prev), K),
+                     est.pyramid_stored(_mm(curr), K))
+    assert out.verified and out.source == "alignment"
+    assert np.all(np.abs(out.delta - delta) < 3e-3)
+    np.testing.assert_allclose(out.covariance, 0.25 * out.alignment.covariance)   # sigma scale 0.5
+
+
+def test_a_network_far_off_gets_a_second_opinion_from_the_motion_prior(scene):
+    delta, prev, curr = scene
+    est = estimator("hybrid")
+    p, c = est.pyramid_stored(_mm(prev), K), est.pyramid_stored(_mm(curr), K)
+    out = est.refine(delta + (0.0, 0.4, 0.3), Action.FORWARD, p, c)
+    assert out.verified and out.source == "alignment" and np.all(np.abs(out.delta - delta) < 3e-3)
+    # Neither start near the truth: the network's estimate, unverified, with the network's variance.
+    lost = est.refine(delta + (0.0, 0.4, 0.3), Action.LEFT, p, c)
+    assert not lost.verified and lost.source == "network"
+    np.testing.assert_allclose(lost.delta, delta + (0.0, 0.4, 0.3))
+    np.testing.assert_allclose(np.diag(lost.covariance), np.square(NET_SIGMA))
+
+
+def test_geometric_aligns_from_the_motion_prior_or_from_zero(scene):
+    delta, prev, curr = scene
+    est = estimator("geometric")
+    p, c = est.pyramid_stored(_mm(prev), K), est.pyramid_stored(_mm(curr), K)
+    forward = est.refine(None, Action.FORWARD, p, c)
+    assert forward.verified and forward.network is None and np.all(np.abs(forward.delta - delta) < 3e-3)
+    small = pair((-1.2, -0.5, 0.3), (0.02, 0.005, 0.015))
+    free = est.refine(None, None, est.pyramid_stored(_mm(small[0]), K), est.pyramid_stored(_mm(small[1]), K))
+    assert free.verified and np.all(np.abs(free.delta - (0.02, 0.005, 0.015)) < 2e-3)
+
+
+def test_learned_is_the_network_alone():
+    from cvo_ros.model.synthetic import synthetic_pairs
+
+    p = synthetic_pairs(1, width=40, height=20)[0]
+    est = estimator("learned")
+    out = est.estimate(p.prev, p.curr, p.action)
+    assert out.source == "network" and not out.verified and out.alignment is None
+    np.testing.assert_allclose(out.delta, est.predict(p.prev, p.curr, p.action))
+    np.testing.assert_allclose(np.diag(out.covariance), np.square(NET_SIGMA))
+
+
+def test_modes_are_checked():
+    with pytest.raises(ValueError, match="mode"):
+        Estimator(None, {}, mode="magic")
+    from cvo_ros.errors import CheckpointError
+
+    with pytest.raises(CheckpointError, match="needs a model"):
+        Estimator(None, {}, mode="hybrid")
+
+
+def test_calibration_round_trips_through_checkpoint_meta():
+    c = calibration()
+    back = Calibration.from_meta({"calibration": c.to_meta()})
+    np.testing.assert_array_equal(back.network_sigma, c.network_sigma)
+    np.testing.assert_array_equal(back.motion_sigma, c.motion_sigma)
+    np.testing.assert_array_equal(back.alignment_scale, c.alignment_scale)
+    old = Calibration.from_meta({"val_rmse": {"dx": 0.1, "dy": 0.2, "dyaw": 0.3}})
+    assert old.informative(Action.LEFT) and not old.informative(None)
+    assert np.isinf(old.motion_sigma).all()
+
+
+def _mm(depth):
+    from cvo_ros.types import metres_to_millimetres
+
+    return metres_to_millimetres(depth)
+
+
+def test_an_action_free_stream_comes_out_better_than_zero_motion(tmp_path):
+    """Hand-held-like motion (2.5 cm / 1 degree sub-steps, no actions): the network trained on
+    0.25 m / 30 degree steps is not asked, the alignment starts from zero motion."""
+    from cvo_ros.model import pretrained_path
+    from cvo_ros.model.evaluate import evaluate_checkpoint
+    from cvo_ros.sim.generate import handheld_bag
+
+    bag = handheld_bag(tmp_path / "handheld", seed=3, frames=60, width=170, height=96)
+    doc = evaluate_checkpoint(pretrained_path(), [bag], modes=("learned", "hybrid", "geometric"))
+    overall = doc["overall"]
+    assert overall["count"] == 59 and set(overall["learned"]["by_action"]) == {"stop"}
+    for mode in ("hybrid", "geometric"):
+        assert overall[mode]["loss"] < 0.5 * overall["zero"]["loss"], mode
+        assert overall["verification"][mode]["share"] > 0.8
