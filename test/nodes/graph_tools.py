@@ -20,6 +20,12 @@ from cvo_ros.types import Action, Intrinsics
 W, H = 64, 48
 PERIOD = 100_000_000  # 10 Hz frames
 REPO = Path(__file__).resolve().parents[2]
+# The topics a test streams into the nodes, with their types (for Listener.connect).
+STREAM_TOPICS = {"rgb/image": "sensor_msgs/msg/Image", "depth/image": "sensor_msgs/msg/Image",
+                 "rgb/image/compressed": "sensor_msgs/msg/CompressedImage",
+                 "depth/image/compressedDepth": "sensor_msgs/msg/CompressedImage",
+                 "rgb/camera_info": "sensor_msgs/msg/CameraInfo", "action": "geometry_msgs/msg/TwistStamped",
+                 "cvo/scene_change": "std_msgs/msg/String", "cvo/model_updated": "std_msgs/msg/String"}
 
 
 def write_bag(path, *, scene: str, episodes=(6, 5), seed: int = 0, t0: int = 1_000_000_000,
@@ -145,19 +151,26 @@ class Listener:
         The signature of ``BagWriter.write``, so that ``write_frame`` streams live into the graph.
         """
         from cvo_ros.bagio import convert
-        from cvo_ros.nodes.player import message_class
-        from cvo_ros.nodes.qos import profile_for
 
         typename, data = (msg if isinstance(msg, tuple) else (msg.__msgtype__, None))
         if data is None:
             data = convert.typestore().serialize_cdr(msg, typename)
-        if topic not in self._pubs:
-            self._pubs[topic] = self.node.create_publisher(message_class(typename), topic,
-                                                           profile_for(topic, typename))
-        self._pubs[topic].publish(bytes(data))
+        self._publisher(topic, typename).publish(bytes(data))
 
-    def subscribers(self, topic: str) -> int:
-        return self._pubs[topic].get_subscription_count() if topic in self._pubs else 0
+    def _publisher(self, topic: str, typename: str):
+        from cvo_ros.nodes.player import message_class
+        from cvo_ros.nodes.qos import profile_for
+
+        if topic not in self._pubs:
+            self._pubs[topic] = self.node.create_publisher(message_class(typename), topic, profile_for(topic, typename))
+        return self._pubs[topic]
+
+    def connect(self, topics: dict[str, str], procs=(), timeout: float = 30.0) -> None:
+        """Publishers for ``{topic: typename}``, once each has a subscriber (nothing sent is lost)."""
+        pubs = [self._publisher(t, typename) for t, typename in topics.items()]
+        self.wait(lambda: all(p.get_subscription_count() > 0 for p in pubs), timeout, f"subscribers of {list(topics)}",
+                  procs)
+
 
     def _spin(self):
         while self.context.ok():
