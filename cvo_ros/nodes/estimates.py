@@ -51,8 +51,11 @@ def sigma_from_meta(meta: dict) -> np.ndarray:
     return np.asarray(DEFAULT_SIGMA)
 
 
-def load_active(path: str | Path, *, version: int, threads: int | None, covariance_scale: float) -> ActiveModel:
-    """Load a checkpoint into an Estimator (all weights in place before anyone sees it)."""
+def load_active(path: str | Path, *, version: int, covariance_scale: float) -> ActiveModel:
+    """Load a checkpoint into an Estimator (all weights in place before anyone sees it).
+
+    Torch's thread count is not touched here: it is the inference thread's to set, once.
+    """
     from ..model import Estimator, load_checkpoint
 
     try:
@@ -61,7 +64,7 @@ def load_active(path: str | Path, *, version: int, threads: int | None, covarian
         raise
     except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
         raise CheckpointError(f"cannot load checkpoint {path}: {err}") from err
-    estimator = Estimator(model, meta, threads=threads)
+    estimator = Estimator(model, meta)
     variance = (sigma_from_meta(meta) ** 2) * covariance_scale
     return ActiveModel(estimator, dict(meta), int(version), str(path), variance)
 
@@ -94,10 +97,9 @@ class ModelSlot:
     further requests and waits for the load in flight, so that nothing outlives its owner.
     """
 
-    def __init__(self, active: ActiveModel, *, threads: int | None = None, covariance_scale: float = 1.0,
+    def __init__(self, active: ActiveModel, *, covariance_scale: float = 1.0,
                  done: Callable[[ActiveModel | None, Exception | None, str], None] = lambda *a: None):
         self.active = active
-        self.threads = threads
         self.covariance_scale = covariance_scale
         self.done = done
         self._wanted: tuple[int, str, str | None] | None = None
@@ -130,7 +132,7 @@ class ModelSlot:
             try:
                 if sha256 is not None:
                     verify(path, sha256)
-                new = load_active(path, version=version, threads=self.threads, covariance_scale=self.covariance_scale)
+                new = load_active(path, version=version, covariance_scale=self.covariance_scale)
             except Exception as err:  # noqa: BLE001 - reported through done(); the old model stays
                 with self._lock:
                     if self._wanted == wanted:

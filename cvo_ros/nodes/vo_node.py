@@ -88,9 +88,8 @@ class VoNode(Node):
         self.model_dir = Path(p.model_dir or default_model_dir()).resolve()
         self.health.set("model_dir", str(self.model_dir))
         path = p.checkpoint or default_checkpoint()
-        self.slot = ModelSlot(load_active(path, version=0, threads=p.threads or None,
-                                          covariance_scale=p.covariance_scale),
-                              threads=p.threads or None, covariance_scale=p.covariance_scale, done=self._model_loaded)
+        self.slot = ModelSlot(load_active(path, version=0, covariance_scale=p.covariance_scale),
+                              covariance_scale=p.covariance_scale, done=self._model_loaded)
         self._set_model_values()
 
         self.pub_disp = self.create_publisher(PoseWithCovarianceStamped, p.topics.displacement, STREAM)
@@ -171,6 +170,10 @@ class VoNode(Node):
 
     # -- inference (its own thread) -----------------------------------------------------------
     def _run_inference(self):
+        import torch
+
+        if self.params.threads:
+            torch.set_num_threads(self.params.threads)  # here only: no other thread of the node sets it
         while True:
             with self._wake:
                 while not self._queue and not self._stop:
@@ -183,7 +186,8 @@ class VoNode(Node):
     def _estimate(self, pair: Pair, received: float) -> None:
         active = self.slot.active  # read once: this pair is computed wholly by this model
         try:
-            d = np.asarray(active.estimator.estimate(pair.prev, pair.curr, pair.action), dtype=np.float64).reshape(3)
+            estimate = active.estimator.estimate(pair.prev, pair.curr, pair.action)
+            d = np.asarray(estimate.delta, dtype=np.float64).reshape(3)
             if not np.all(np.isfinite(d)):
                 raise CvoError(f"non-finite estimate {d}")
             variance = active.variance

@@ -135,8 +135,7 @@ class Listener:
         self.lock = threading.Lock()
         self.node.create_subscription(PoseWithCovarianceStamped, "cvo/displacement", self._disp, STREAM)
         self.node.create_subscription(Odometry, "odom", lambda m: self.odom.append(m), STREAM)
-        self.node.create_subscription(String, "cvo/model_updated", lambda m: self.updates.append(json.loads(m.data)),
-                                      LATCHED)
+        self.node.create_subscription(String, "cvo/model_updated", self._update, LATCHED)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._diag, DIAGNOSTICS)
         self.scene_pub = self.node.create_publisher(String, "cvo/scene_change", STREAM)
         self._pubs: dict = {}
@@ -178,6 +177,12 @@ class Listener:
                 self.executor.spin_once(timeout_sec=0.1)
             except Exception:  # noqa: BLE001 - shutting down
                 return
+
+    def _update(self, msg):
+        try:
+            self.updates.append(json.loads(msg.data))
+        except ValueError:  # the tests send malformed announcements too
+            self.updates.append({"unreadable": msg.data})
 
     def _disp(self, msg):
         from cvo_ros.geometry import quaternion_to_yaw

@@ -27,11 +27,11 @@ def test_swaps_whole_models_between_estimates_and_survives_a_bad_update(tmp_path
         if active is not None:
             done.set()
 
-    slot = ModelSlot(load_active(a, version=0, threads=1, covariance_scale=1.0), threads=1, done=on_done)
+    slot = ModelSlot(load_active(a, version=0, covariance_scale=1.0), done=on_done)
     rng = np.random.default_rng(0)
     f0, f1 = (Frame(stamp=i, rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
                     depth=rng.uniform(0.5, 5, (H, W)).astype(np.float32)) for i in range(2))
-    ref = {v: load_active(p, version=v, threads=1, covariance_scale=1.0).estimator.estimate(f0, f1, Action.LEFT)
+    ref = {v: load_active(p, version=v, covariance_scale=1.0).estimator.estimate(f0, f1, Action.LEFT).delta
            for v, p in ((0, a), (1, b))}
     assert not np.allclose(ref[0], ref[1])
 
@@ -45,7 +45,7 @@ def test_swaps_whole_models_between_estimates_and_survives_a_bad_update(tmp_path
     def estimate_forever():
         while not stop.is_set():
             active = slot.active
-            results.append((active.version, active.estimator.estimate(f0, f1, Action.LEFT)))
+            results.append((active.version, active.estimator.estimate(f0, f1, Action.LEFT).delta))
 
     worker = threading.Thread(target=estimate_forever)
     worker.start()

@@ -15,8 +15,8 @@ def offline_estimates(bag, checkpoint):
     from cvo_ros.bagio import iter_pairs, read_frames
     from cvo_ros.model import Estimator
 
-    est = Estimator.from_checkpoint(checkpoint, threads=1)
-    return {p.stamp: est.estimate(p.prev, p.curr, p.action) for p in iter_pairs(read_frames(bag))}
+    est = Estimator.from_checkpoint(checkpoint)
+    return {p.stamp: est.estimate(p.prev, p.curr, p.action).delta for p in iter_pairs(read_frames(bag))}
 
 
 @pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
