@@ -37,7 +37,15 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q test
 
-bench: $(STAMP)
+BENCH_STAMP := $(VENV)/.bench-installed
+
+# Benchmark-only dependencies (Open3D, the classical baseline) stay out of what make test needs.
+$(BENCH_STAMP): requirements-bench.txt | $(STAMP)
+	@dpkg -s libusb-1.0-0 >/dev/null 2>&1 || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0; }
+	$(PY) -m pip install -q -r requirements-bench.txt
+	@touch $@
+
+bench: $(BENCH_STAMP)
 	for b in bench/*.py; do $(PY) $$b || exit 1; done
 
 clean:

@@ -10,8 +10,8 @@ Public API::
 """
 
 from .planar import Alignment, AlignOptions, Prior, align, align_pyramids
-from .pyramid import Level, Pyramid, build_pyramid
+from .pyramid import LEVEL_FROM_OPTICAL, Level, Pyramid, build_pyramid
 from .verify import Verdict, VerifyOptions, mahalanobis2, verify
 
-__all__ = ["AlignOptions", "Alignment", "Level", "Prior", "Pyramid", "Verdict", "VerifyOptions", "align", "align_pyramids",
+__all__ = ["LEVEL_FROM_OPTICAL", "AlignOptions", "Alignment", "Level", "Prior", "Pyramid", "Verdict", "VerifyOptions", "align", "align_pyramids",
            "build_pyramid", "mahalanobis2", "verify"]

@@ -38,7 +38,7 @@ class AlignOptions:
     """The alignment's knobs; per-level tuples run coarse to fine, one entry per stride."""
 
     strides: tuple[int, ...] = (8, 4, 2)                  # pyramid, in pixels of the input image
-    iteration_number_per_pyramid_level: tuple[int, ...] = (8, 6, 8)
+    iteration_number_per_pyramid_level: tuple[int, ...] = (8, 6, 20)  # most pairs stop early
     depth_diff_max: tuple[float, ...] = (0.3, 0.15, 0.08)  # metres, association rejected beyond
     max_points: int = 1500                                # source points per level (regular thinning)
     depth_min: float = 0.1
@@ -142,18 +142,18 @@ def _transform(points: np.ndarray, x) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def _associate(target: Level, px, py, pz, depth_diff_max: float, depth_min: float):
-    """Pixel index into ``target`` and a mask of usable associations for moved points."""
+    """The target's plane rows (..., 5) for moved points, and a mask of usable associations."""
     h, w = target.shape
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / px
         j = np.rint(target.fx * (-py) * inv + target.cx)
         i = np.rint(target.fy * (-pz) * inv + target.cy)
     ok = (px > depth_min) & (j >= 0) & (j < w) & (i >= 0) & (i < h)
-    idx = np.where(ok, i * w + j, 0).astype(np.int64)
-    tz = target.depth.reshape(-1)[idx]
+    rows = target.planes[np.where(ok, i * w + j, 0).astype(np.int64)]
     with np.errstate(invalid="ignore"):
-        ok &= np.abs(px - tz) <= depth_diff_max        # NaN target depth fails here too
-    return idx, ok, tz
+        # NaN target depth or normal fails here too.
+        ok &= (np.abs(px - rows[..., 4]) <= depth_diff_max) & np.isfinite(rows[..., 0])
+    return rows, ok
 
 
 def _noise(z, depth_noise) -> np.ndarray:
@@ -161,25 +161,27 @@ def _noise(z, depth_noise) -> np.ndarray:
     return a + b * z * z
 
 
+def _residuals(rows, px, py, pz) -> np.ndarray:
+    return rows[..., 0] * px + rows[..., 1] * py + rows[..., 2] * pz + rows[..., 3]
+
+
 def _linearise(target: Level, points: np.ndarray, x, depth_diff_max: float, o: AlignOptions) -> _System:
     px, py, pz = _transform(points, x)
-    idx, ok, tz = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
-    n = target.normals.reshape(-1, 3)[idx]
-    ok &= np.isfinite(n[:, 0])
+    rows, ok = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
     if not ok.any():
         return _System(np.zeros((3, 3)), np.zeros(3), 0.0, 0, 0, len(points))
-    n, tz, idx = n[ok], tz[ok], idx[ok]
-    px, py, pz = px[ok], py[ok], pz[ok]
-    p = target.points.reshape(-1, 3)[idx]
-    r = n[:, 0] * (px - p[:, 0]) + n[:, 1] * (py - p[:, 1]) + n[:, 2] * (pz - p[:, 2])
-    s2 = _noise(points[ok, 0], o.depth_noise) ** 2 + _noise(tz, o.depth_noise) ** 2
+    rows, px, py, pz, sz = rows[ok], px[ok], py[ok], pz[ok], points[ok, 0]
+    r = _residuals(rows, px, py, pz)
+    s2 = _noise(sz, o.depth_noise) ** 2 + _noise(rows[:, 4], o.depth_noise) ** 2
     ar = np.abs(r)
-    huber = np.where(ar <= o.huber_delta, 1.0, o.huber_delta / np.maximum(ar, 1e-12))
+    huber = np.minimum(1.0, o.huber_delta / np.maximum(ar, 1e-12))
     w = huber / s2
-    jac = np.stack([n[:, 0], n[:, 1], n[:, 0] * (x[1] - py) + n[:, 1] * (px - x[0])], axis=1).astype(np.float64)
+    nx, ny = rows[:, 0], rows[:, 1]
+    jac = np.empty((len(r), 3))
+    jac[:, 0], jac[:, 1], jac[:, 2] = nx, ny, nx * (x[1] - py) + ny * (px - x[0])
     jw = jac * w[:, None]
     inliers = int(np.count_nonzero(r * r <= (o.inlier_sigma ** 2) * s2))
-    return _System(jw.T @ jac, jw.T @ r, float(np.sum(huber * r * r / s2)), int(len(r)), inliers, len(points))
+    return _System(jw.T @ jac, jw.T @ r, float(np.dot(w, r * r)), int(len(r)), inliers, len(points))
 
 
 def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, depth_diff_max: float,
@@ -193,13 +195,11 @@ def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, d
     qx, qy = points[None, :, 0], points[None, :, 1]
     px, py = c * qx - s * qy + candidates[:, :1], s * qx + c * qy + candidates[:, 1:2]
     pz = np.broadcast_to(points[None, :, 2], px.shape)
-    idx, ok, tz = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
-    n = target.normals.reshape(-1, 3)[idx]
-    p = target.points.reshape(-1, 3)[idx]
+    rows, ok = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
     with np.errstate(invalid="ignore"):
-        r = n[..., 0] * (px - p[..., 0]) + n[..., 1] * (py - p[..., 1]) + n[..., 2] * (pz - p[..., 2])
-        s2 = _noise(points[None, :, 0], o.depth_noise) ** 2 + _noise(tz, o.depth_noise) ** 2
-        return np.where(ok & np.isfinite(r), np.minimum(r * r / s2, 9.0), 9.0).mean(1)
+        r = _residuals(rows, px, py, pz)
+        s2 = _noise(points[None, :, 0], o.depth_noise) ** 2 + _noise(rows[..., 4], o.depth_noise) ** 2
+        return np.where(ok, np.minimum(r * r / s2, 9.0), 9.0).mean(1)
 
 
 def _search_yaw(target: Level, points: np.ndarray, x: np.ndarray, half_width: float, o: AlignOptions) -> np.ndarray:
@@ -210,6 +210,13 @@ def _search_yaw(target: Level, points: np.ndarray, x: np.ndarray, half_width: fl
     candidates = np.repeat(x[None], 2 * k + 1, axis=0)
     candidates[:, 2] += np.linspace(-half_width, half_width, 2 * k + 1)
     return candidates[int(np.argmin(_truncated_cost(target, points, candidates, o.depth_diff_max[0], o)))]
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:   # singular: no information along some direction
+        return np.linalg.lstsq(a, b, rcond=None)[0]
 
 
 def _clamp(step: np.ndarray, max_step: float) -> np.ndarray:
@@ -265,7 +272,7 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
             grad = system.gradient / (o.covariance_scale * system.scale())
             if prior is not None:
                 grad = grad + prior.information @ (x - prior.mean)
-            last, step = step, _clamp(-np.linalg.lstsq(info, grad, rcond=None)[0], o.max_step)
+            last, step = step, _clamp(_solve(info, -grad), o.max_step)
             x = x + step
             iterations += 1
             if np.max(np.abs(step)) < o.tolerance:

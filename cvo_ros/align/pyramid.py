@@ -30,7 +30,9 @@ class Level:
 
     ``points`` float32 (h, w, 3) in the level frame, NaN where the depth is invalid;
     ``normals`` float32 (h, w, 3), NaN where unknown; ``depth`` float32 (h, w) metres (NaN
-    invalid); ``fx, fy, cx, cy`` the level's pinhole intrinsics (pixel centres at integers).
+    invalid); ``fx, fy, cx, cy`` the level's pinhole intrinsics (pixel centres at integers);
+    ``planes`` float32 (h * w, 5): per pixel ``(n_x, n_y, n_z, -n . p, depth)``, what an
+    association reads, gathered in one step (NaN where there is no normal).
     """
 
     stride: int
@@ -41,6 +43,7 @@ class Level:
     depth: np.ndarray
     points: np.ndarray
     normals: np.ndarray
+    planes: np.ndarray
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -159,5 +162,10 @@ def build_pyramid(depth: np.ndarray, intrinsics: Intrinsics, *, strides=(8, 4, 2
         v = (np.arange(h, dtype=np.float32) - np.float32(cy)) / np.float32(fy)
         px, py, pz = z, -u[None, :] * z, -v[:, None] * z   # forward = optical z, left = -x, up = -y
         points = np.stack([px, py, pz], axis=-1)
-        levels.append(Level(s, fx, fy, cx, cy, z, points, _normals(px, py, pz, edge_jump, normal_radius)))
+        normals = _normals(px, py, pz, edge_jump, normal_radius)
+        planes = np.empty((h * w, 5), np.float32)
+        planes[:, :3] = normals.reshape(-1, 3)
+        planes[:, 3] = -np.sum(normals * points, axis=-1).reshape(-1)
+        planes[:, 4] = z.reshape(-1)
+        levels.append(Level(s, fx, fy, cx, cy, z, points, normals, planes))
     return Pyramid(tuple(reversed(levels)), width=d.shape[1], height=d.shape[0])

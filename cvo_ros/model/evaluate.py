@@ -166,7 +166,7 @@ def format_table(reports: list[ApartmentReport], overall: ApartmentReport | None
     return "\n".join(lines)
 
 
-def _sources(data, *, split: str, apartments, sizes, progress: bool):
+def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = False):
     """(apartment, split used, {size: PairStore}, training PairStore or None) for each data argument.
 
     A data set folder gives each apartment's ``split`` (all of it for an apartment whose
@@ -213,7 +213,7 @@ def _has_actions(bag) -> bool:
     return bool(info and info.count)
 
 
-def _native_size(data) -> tuple[int, int]:
+def native_size(data) -> tuple[int, int]:
     """The frames' own resolution, from the first pair of the first data argument."""
     from pathlib import Path
 
@@ -253,10 +253,10 @@ def evaluate_checkpoint(checkpoint, data, *, split: str = "test", apartments=Non
     learned = Estimator.from_checkpoint(checkpoint, align_options=options)
     estimators = {m: Estimator(learned.model, learned.meta, mode=m, align_options=options) for m in modes}
     model_size = (learned.width, learned.height)
-    native = _native_size(list(data)) if any(m != "learned" for m in modes) else model_size
+    native = native_size(list(data)) if any(m != "learned" for m in modes) else model_size
     sizes = list(dict.fromkeys([model_size, native]))
     tests, trains = [], []
-    for apt, used, stores, train in _sources(list(data), split=split, apartments=apartments, sizes=sizes,
+    for apt, used, stores, train in pair_sources(list(data), split=split, apartments=apartments, sizes=sizes,
                                              progress=progress):
         if train is not None and len(train):
             trains.append(train)
@@ -306,9 +306,9 @@ def calibrate_checkpoint(checkpoint, data, *, split: str = "all", apartments=Non
     options = align_options or AlignOptions()
     learned = Estimator.from_checkpoint(checkpoint, align_options=options)
     model_size = (learned.width, learned.height)
-    native = _native_size(list(data))
+    native = native_size(list(data))
     sizes = list(dict.fromkeys([model_size, native]))
-    parts = list(_sources(list(data), split=split, apartments=apartments, sizes=sizes, progress=progress))
+    parts = list(pair_sources(list(data), split=split, apartments=apartments, sizes=sizes, progress=progress))
     if not parts:
         from ..errors import DatasetError
 
