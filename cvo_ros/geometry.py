@@ -93,9 +93,28 @@ def quaternion_to_yaw(x, y, z, w):
 UNKNOWN_VARIANCE = 1e6
 
 
-def planar_covariance(variance) -> np.ndarray:
-    """The ``float64 (6, 6)`` covariance of (x, y, z, roll, pitch, yaw) from the planar variances
-    ``(3,)`` of (x, y, yaw); z, roll and pitch get ``UNKNOWN_VARIANCE``. Row-major ``.ravel()``
-    is a message's ``covariance`` field."""
-    var = np.asarray(variance, dtype=np.float64).reshape(3)
-    return np.diag([var[0], var[1], UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, var[2]])
+def planar_covariance(covariance) -> np.ndarray:
+    """The ``float64 (6, 6)`` covariance of (x, y, z, roll, pitch, yaw) from a planar one:
+    variances ``(3,)`` or a covariance ``(3, 3)`` of (x, y, yaw). z, roll and pitch, and any
+    planar component whose variance is not finite, get ``UNKNOWN_VARIANCE`` (and no
+    correlation). Row-major ``.ravel()`` is a message's ``covariance`` field."""
+    c = np.asarray(covariance, dtype=np.float64)
+    c = np.diag(c.reshape(3)) if c.size == 3 else c.reshape(3, 3)
+    known = np.isfinite(np.diag(c))
+    c = np.where(np.outer(known, known) & np.isfinite(c), c, 0.0)
+    c[~known, ~known] = UNKNOWN_VARIANCE
+    out = np.diag([0.0, 0.0, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, UNKNOWN_VARIANCE, 0.0])
+    idx = np.array([0, 1, 5])
+    out[np.ix_(idx, idx)] = c
+    return out
+
+
+def compose_covariance(pose, delta, pose_covariance, delta_covariance) -> np.ndarray:
+    """The covariance (3, 3) of ``compose(pose, delta)``, to first order, from independent
+    covariances of the pose and the displacement (odometry's growing uncertainty)."""
+    yaw = float(np.asarray(pose, np.float64)[2])
+    dx, dy = float(delta[0]), float(delta[1])
+    c, s = np.cos(yaw), np.sin(yaw)
+    wrt_pose = np.array([[1.0, 0.0, -s * dx - c * dy], [0.0, 1.0, c * dx - s * dy], [0.0, 0.0, 1.0]])
+    wrt_delta = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return wrt_pose @ np.asarray(pose_covariance) @ wrt_pose.T + wrt_delta @ np.asarray(delta_covariance) @ wrt_delta.T

@@ -58,3 +58,27 @@ def test_planar_covariance_leaves_the_unobserved_axes_unknown():
     cov = g.planar_covariance([0.01, 0.04, 0.09])
     assert cov.shape == (6, 6) and np.count_nonzero(cov - np.diag(np.diag(cov))) == 0
     assert np.diag(cov).tolist() == [0.01, 0.04, g.UNKNOWN_VARIANCE, g.UNKNOWN_VARIANCE, g.UNKNOWN_VARIANCE, 0.09]
+
+
+def test_planar_covariance_marks_unknown_axes_and_keeps_correlations():
+    from cvo_ros.geometry import UNKNOWN_VARIANCE, planar_covariance
+
+    cov = np.array([[4.0, 1.0, 0.5], [1.0, 9.0, 0.0], [0.5, 0.0, 1.0]]) * 1e-4
+    out = planar_covariance(cov)
+    assert out.shape == (6, 6) and np.allclose(out, out.T)
+    np.testing.assert_allclose(out[np.ix_([0, 1, 5], [0, 1, 5])], cov)
+    assert (np.diag(out)[2:5] == UNKNOWN_VARIANCE).all()
+    unknown = planar_covariance([1e-4, np.inf, 1e-4])
+    assert unknown[1, 1] == UNKNOWN_VARIANCE and unknown[0, 1] == 0.0 and np.isfinite(unknown).all()
+
+
+def test_composed_covariance_matches_sampling():
+    from cvo_ros.geometry import compose, compose_covariance
+
+    rng = np.random.default_rng(0)
+    pose, delta = np.array([1.0, 2.0, 0.7]), np.array([0.25, 0.02, 0.1])
+    cp, cd = np.diag([1e-4, 2e-4, 3e-4]), np.diag([4e-4, 1e-4, 2e-4])
+    poses = pose + rng.multivariate_normal(np.zeros(3), cp, 20000)
+    deltas = delta + rng.multivariate_normal(np.zeros(3), cd, 20000)
+    sampled = np.cov(compose(poses, deltas).T)
+    np.testing.assert_allclose(compose_covariance(pose, delta, cp, cd), sampled, rtol=0.1, atol=2e-6)
