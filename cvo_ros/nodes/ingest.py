@@ -53,6 +53,9 @@ class Ingest:
     transport accepted for it in a stream is used, the other is ignored (counted as
     ``{camera}_{transport}_ignored``, not as bad), so that a camera driver publishing both
     through image_transport is not read twice. ``transport`` says which arrived.
+
+    ``messages`` counts every message handed in: accepted, refused (under ``Health.bad``) or
+    ignored.
     """
 
     def __init__(self, *, health: h.Health, require_pose: bool = False, pair_all: bool = False,
@@ -99,6 +102,7 @@ class Ingest:
 
     # -- helpers -----------------------------------------------------------------------------
     def _guard(self, kind: str, topic: str, stamp: int | None, fn) -> list[Frame]:
+        self.health.count("messages")
         restarts, clock = self.sync.stats.restarts, self.sync.clock
         try:
             frames = fn()
@@ -124,6 +128,7 @@ class Ingest:
         chosen = self.transport.get(camera)
         if chosen is None or chosen == transport:
             return True
+        self.health.count("messages")
         self.health.count(f"{camera}_{transport}_ignored")
         return False
 
@@ -237,14 +242,15 @@ class Ingest:
 
         Returns the previous stream's last frames (flushed: they still belong to the old scene).
         """
-        return self.start_scene(str(msg.data), topic=topic)
+        self.health.count("messages")
+        return self.start_scene(str(msg.data))
 
-    def start_scene(self, scene: str, *, topic: str = "cvo/scene_change") -> list[Frame]:
+    def start_scene(self, scene: str) -> list[Frame]:
         flushed = self.sync.flush()
         self.scene = scene or None
         self._reset()
         if scene:
-            self._guard("scene", topic, 0, lambda: self.sync.add_scene(0, scene))
+            self.sync.add_scene(0, scene)  # a fresh stream: nothing to refuse
         return flushed
 
 

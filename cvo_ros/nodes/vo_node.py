@@ -142,6 +142,7 @@ class VoNode(Node):
         self.health.set("scene", self.ingest.scene or "")
 
     def on_model_updated(self, msg):
+        self.health.count("announcements")
         try:
             update = announce.parse(msg.data, model_dir=self.model_dir)
         except announce.Refused as err:
