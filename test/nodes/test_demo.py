@@ -33,3 +33,30 @@ def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
     assert report["loss_matrix"][0][1] is None and report["loss_matrix"][1][0] is not None
     for png in ("before_after.png", "loss_matrix.png", "live_error.png"):
         assert (out / png).stat().st_size > 1000
+
+
+def test_recorder_survives_malformed_announcements_and_the_reason_is_told(ros_env):
+    """A malformed cvo/model_updated once ended the recorder, and the demo only timed out."""
+    from cvo_ros.bagio import convert
+    from cvo_ros.nodes.demo import Live, Recorder, incomplete_reason
+    from graph_tools import STREAM_TOPICS, Listener
+
+    live = Live()
+    recorder = Recorder(live)
+    talker = Listener()
+    try:
+        talker.connect({"cvo/model_updated": STREAM_TOPICS["cvo/model_updated"]})
+        texts = ("{oops", json.dumps({"version": "1"}),
+                 json.dumps({"version": 1, "scene": "apt_p", "path": "/x.pt", "metrics": {}}))
+        for i, text in enumerate(texts):
+            talker.write("cvo/model_updated", convert.string_msg(text))
+            talker.wait(lambda n=i + 1: len(live.bad_updates) + len(live.updates) == n, 10, "the recorder to take it")
+    finally:
+        talker.close()
+        recorder.close()
+    assert [u["version"] for u in live.updates] == [1] and len(live.bad_updates) == 2
+    diagnostics = {"learner_node": {"model_updates": "1", "experiences_failed": "1"},
+                   "vo_node": {"bad.model_sha256_mismatch": "1"}}
+    why = incomplete_reason(live, diagnostics, 3)
+    assert "finished 2 of 3 apartments (1 failed)" in why and "model_sha256_mismatch" in why
+    assert "2 malformed cvo/model_updated messages" in why and "runs model version 0" in why
