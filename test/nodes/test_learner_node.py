@@ -26,8 +26,8 @@ def offline(bag, checkpoint):
     from cvo_ros.bagio import iter_pairs, read_frames
     from cvo_ros.model import Estimator
 
-    est = Estimator.from_checkpoint(checkpoint, threads=1)
-    return {p.stamp: est.estimate(p.prev, p.curr, p.action) for p in iter_pairs(read_frames(bag))}
+    est = Estimator.from_checkpoint(checkpoint)  # one torch thread: set for the whole module
+    return {p.stamp: est.estimate(p.prev, p.curr, p.action).delta for p in iter_pairs(read_frames(bag))}
 
 
 def test_scene_change_updates_the_model_and_the_vo_node_switches_without_losing_a_pair(tmp_path, ros_env):
@@ -38,7 +38,9 @@ def test_scene_change_updates_the_model_and_the_vo_node_switches_without_losing_
     learner = spawn(node_command("cvo_ros.nodes.learner_node", {"checkpoint": ckpt, "state_dir": tmp_path / "state",
                                                                **LEARN}),
                     ros_env, tmp_path / "learner.log")
-    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3}), ros_env,
+    # The VO node loads updates only from the learner's checkpoint folder, here under tmp_path.
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3,
+                                                      "model_dir": tmp_path / "state" / "checkpoints"}), ros_env,
                tmp_path / "vo.log")
     procs = [learner, vo]
     try:
@@ -114,7 +116,7 @@ def test_kill9_and_restart_lose_no_sample(tmp_path, ros_env):
             player.kill()
         stop(learner)
     store = SampleStore(state)
-    frames = store.current.frames()          # every file whole and readable
+    frames = list(store.current.frames())    # every file whole and readable
     assert store.current.scene == "apt_a" and len(frames) >= reported
     stamps = [f.stamp for f in frames]
     all_frames = list(read_frames(bag_a, require_pose=True))
