@@ -8,6 +8,11 @@ learner_node:
     height: 0
     val_fraction: 0.06        # share of an apartment's pairs, by whole episodes, for early stopping
     test_fraction: 0.12       # ... held out, never trained on: the forgetting measurements
+    # The most pairs (with ground truth) one apartment gives to learning, before the split; a
+    # longer apartment gives a seeded random subset. It bounds the learner's memory: at most
+    # 2 frames per pair, stored at the model resolution as uint8 RGB + uint16 mm (5 bytes a
+    # pixel: 46 kB a frame at 128 x 72, so 10000 pairs hold at most 0.9 GB). 0 = every pair.
+    max_pairs: 10000
     compressed: false         # true: subscribe to the compressed image topics
     pair_all: false
     max_invalid_depth: 0.5

@@ -8,6 +8,8 @@ only per batch: ``PairStore.batch`` gathers with numpy fancy indexing and conver
 
 from __future__ import annotations
 
+import zipfile
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -236,16 +238,22 @@ class PairStore:
                 return cls(rgb=f["rgb"], depth=f["depth"], prev=f["prev"], curr=f["curr"], action=f["action"],
                            target=f["target"], collision=f["collision"], episode=f["episode"],
                            scene=f["scene"], intrinsics=intr)
-        except (OSError, KeyError, ValueError) as err:
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as err:
             raise DatasetError(f"{path}: not a pair store: {err}") from err
 
 
 class _StoreBuilder:
-    """Accumulates pairs, resizing each frame once; consecutive pairs share their frame."""
+    """Accumulates pairs, resizing each frame once; consecutive pairs share their frame.
 
-    def __init__(self, *, width: int, height: int):
+    ``frames``: how many frames will come, when known; they then go straight into arrays of
+    that size (stacking a list at the end holds every frame twice for a moment).
+    """
+
+    def __init__(self, *, width: int, height: int, frames: int | None = None):
         self.width, self.height = width, height
-        self.rgb, self.depth = [], []
+        self.count = 0
+        self.rgb, self.depth = ([], []) if frames is None else (
+            np.empty((frames, height, width, 3), np.uint8), np.empty((frames, height, width), np.uint16))
         self.rows = {n: [] for n in ("prev", "curr", "action", "target", "collision", "episode", "scene")}
         self._last = None  # (Frame object, its index): only the previous pair's frame is kept
         self.intrinsics = None
@@ -254,11 +262,17 @@ class _StoreBuilder:
         if self._last is not None and self._last[0] is frame:
             return self._last[1]
         rgb, depth = prepare_frame(frame.rgb, frame.depth, width=self.width, height=self.height)
-        self.rgb.append(rgb)
-        self.depth.append(depth)
+        index = self.count
+        if isinstance(self.rgb, list):
+            self.rgb.append(rgb)
+            self.depth.append(depth)
+        elif index < len(self.rgb):
+            self.rgb[index], self.depth[index] = rgb, depth
+        else:
+            raise DatasetError(f"PairStore: more than the {len(self.rgb)} frames announced")
+        self.count += 1
         if self.intrinsics is None and frame.intrinsics is not None:
             self.intrinsics = frame.intrinsics.resized(self.width, self.height)
-        index = len(self.rgb) - 1
         self._last = (frame, index)
         return index
 
@@ -274,15 +288,32 @@ class _StoreBuilder:
     def build(self) -> PairStore:
         w, h = self.width, self.height
         r = self.rows
+        if isinstance(self.rgb, list):
+            rgb = np.stack(self.rgb) if self.rgb else np.zeros((0, h, w, 3), np.uint8)
+            depth = np.stack(self.depth) if self.depth else np.zeros((0, h, w), np.uint16)
+        else:
+            rgb, depth = self.rgb[:self.count], self.depth[:self.count]
         return PairStore(
-            rgb=np.stack(self.rgb) if self.rgb else np.zeros((0, h, w, 3), np.uint8),
-            depth=np.stack(self.depth) if self.depth else np.zeros((0, h, w), np.uint16),
+            rgb=rgb, depth=depth,
             prev=np.asarray(r["prev"], np.int64), curr=np.asarray(r["curr"], np.int64),
             action=np.asarray(r["action"], np.int8),
             target=np.asarray(r["target"], np.float32).reshape(-1, 3),
             collision=np.asarray(r["collision"], bool), episode=np.asarray(r["episode"], np.int32),
             scene=np.asarray(r["scene"], dtype=str), intrinsics=self.intrinsics,
         )
+
+
+def build_stores(named_pairs: Iterable[tuple[str | None, Pair]], names, *, width: int, height: int,
+                 frames: Mapping[str, int] | None = None) -> dict[str, PairStore]:
+    """One store per name from one pass over ``(name, pair)`` in time order (a pair named None
+    goes nowhere): each frame is resized once and kept in stored form, so the pairs' full-size
+    frames are never all held at once. ``frames``: each store's number of frames, when known."""
+    builders = {n: _StoreBuilder(width=width, height=height, frames=None if frames is None else frames[n])
+                for n in names}
+    for name, pair in named_pairs:
+        if name is not None:
+            builders[name].add(pair)
+    return {n: b.build() for n, b in builders.items()}
 
 
 def load_apartment(dataset, apartment_id: str, *, width: int, height: int,
@@ -298,17 +329,13 @@ def load_apartment(dataset, apartment_id: str, *, width: int, height: int,
         dataset = load_dataset(dataset)
     info = dataset.apartment(apartment_id)
     bag = dataset.bag_path(apartment_id)
-    builders = {n: _StoreBuilder(width=width, height=height) for n in ("train", "val", "test")}
     pairs = iter_pairs(read_frames(bag))
     if progress:
         from tqdm import tqdm
 
         pairs = tqdm(pairs, desc=apartment_id, unit="pair", leave=False)
-    for pair in pairs:
-        name = info.split.of(pair.episode)
-        if name is not None:
-            builders[name].add(pair)
-    stores = {n: b.build() for n, b in builders.items()}
+    stores = build_stores(((info.split.of(pair.episode), pair) for pair in pairs), ("train", "val", "test"),
+                          width=width, height=height)
     for store in stores.values():
         # A bag without a scene_change message carries no scene: the apartment id is it.
         store.scene = np.where(store.scene == "", apartment_id, store.scene)

@@ -5,7 +5,12 @@ previous run saved one), turns a closed apartment's stored frames into train / v
 ``PairStore``s (split by episode with ``dataset.split_episodes``), learns it, evaluates every
 apartment's held-out test episodes before and after (the forgetting the demo reports), saves the
 learner state and, when the update changed the model, exports the checkpoint and returns the
-announcement. With ``train.keep_initial`` an update that no epoch of which beat the model in
+announcement.
+
+Memory stays bounded however long the robot lives: an apartment is read from its files one
+frame at a time into stores of at most ``max_pairs`` pairs in stored form (uint8 RGB, uint16 mm
+at the model resolution); each apartment's test set is saved beside its samples (``test.npz``)
+and read back one apartment at a time to be measured. With ``train.keep_initial`` an update that no epoch of which beat the model in
 force on validation leaves the weights as they were: it is recorded as kept and nothing is
 published (the VO node has nothing to reload).
 
@@ -17,6 +22,7 @@ trained. Only how training runs (``RUNTIME_KEYS``) follows the parameters.
 from __future__ import annotations
 
 import dataclasses
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Literal
@@ -75,7 +81,9 @@ class Lifelong:
         if (p.width and p.width != self.width) or (p.height and p.height != self.height):
             raise ConfigError(f"learner resolution {p.width}x{p.height} does not fit the model's "
                               f"{self.width}x{self.height}")
-        self.tests: dict[str, object] = {}      # apartment -> its held-out test PairStore
+        if p.max_pairs < 0:
+            raise ConfigError(f"max_pairs must be >= 0 (0: every pair), got {p.max_pairs}")
+        self.tests: dict[str, Apartment] = {}   # learned apartment -> where its held-out test pairs lie
         self.own_after: dict[str, float] = {}   # apartment -> test loss right after learning it
 
     def _initial_model(self):
@@ -137,41 +145,78 @@ class Lifelong:
     def last_announcement(self, store: SampleStore) -> dict | None:
         self.recover(store)
         done = [a.trained for a in store.apartments() if _published(a.trained)]
-        for apt in store.apartments():  # rebuild the held-out sets of what was learned before a restart
+        for apt in store.apartments():  # what was learned before a restart is measured for forgetting again
             info = apt.trained
             if _learned(info):
-                stores = self.stores(apt)
-                if stores is not None and len(stores["test"]):
-                    self.tests[apt.scene] = stores["test"]
+                self.tests[apt.scene] = apt
                 self.own_after[apt.scene] = info["metrics"].get("test_loss_after", {}).get(apt.scene, float("nan"))
         return done[-1] if done else None
 
     def stores(self, apt: Apartment) -> dict | None:
-        """The apartment's pairs with ground truth as train / val / test PairStores (None if too few)."""
-        from ..model import PairStore
+        """The apartment's pairs with ground truth as train / val / test PairStores (None if too few).
 
-        pairs = [q for q in iter_pairs(apt.frames()) if q.target is not None]
-        if len(pairs) < MIN_PAIRS:
-            return None
-        episodes = sorted({q.episode for q in pairs})
-        sizes = [sum(q.episode == e for q in pairs) for e in episodes]
+        The apartment is read twice, a frame at a time, never whole: first without its images,
+        to choose the pairs (every one, or a seeded random ``max_pairs`` of them when there are
+        more) and split their episodes; then reading only the images the chosen pairs use,
+        straight into the stores.
+        """
+        from ..model.data import build_stores
+
         p = self.params
+        frames = list(apt.frames(images=False))
+        position = {id(f): k for k, f in enumerate(frames)}
+        pairs = [(k, q) for k, q in enumerate(iter_pairs(frames)) if q.target is not None]
+        total = len(pairs)
+        if total < MIN_PAIRS:
+            return None
+        rng = np.random.default_rng(p.train.seed + apt.seq)
+        if p.max_pairs and total > p.max_pairs:
+            pairs = [pairs[i] for i in np.sort(rng.choice(total, p.max_pairs, replace=False))]
+            self.log(f"apartment {apt.scene}: learning from {p.max_pairs} of its {total} pairs (max_pairs)")
+        counts = Counter(q.episode for _, q in pairs)
+        episodes = sorted(counts)
+        sizes = [counts[e] for e in episodes]
         if len(episodes) >= 3:
-            rng = np.random.default_rng(p.train.seed + apt.seq)
             split = split_episodes(sizes, rng, fractions=(1.0 - p.val_fraction - p.test_fraction, p.val_fraction,
                                                           p.test_fraction))
-            part = {name: {episodes[i] for i in getattr(split, name)} for name in ("train", "val", "test")}
+            names = ("train", "val", "test")
+            part = {episodes[i]: name for name in names for i in getattr(split, name)}
         else:
             # Too few episodes to hold any out: early stopping watches the training episodes.
-            part = {"train": set(episodes), "val": set(episodes), "test": set()}
-        make = lambda name: PairStore.from_pairs([q for q in pairs if q.episode in part[name]],  # noqa: E731
-                                                 width=self.width, height=self.height)
-        return {**{name: make(name) for name in ("train", "val", "test")}, "total": len(pairs)}
+            names = ("train", "test")  # val is the train store itself
+            part = dict.fromkeys(episodes, "train")
+        route = {k: part[q.episode] for k, q in pairs}
+        uses = {name: set() for name in names}   # positions of the frames each store holds
+        for k, q in pairs:
+            uses[route[k]].update((position[id(q.prev)], position[id(q.curr)]))
+        read = set().union(*uses.values())
+        out = build_stores(((route.get(k), q) for k, q in enumerate(iter_pairs(apt.frames(images=read)))), names,
+                           width=self.width, height=self.height, frames={n: len(u) for n, u in uses.items()})
+        return {"val": out["train"], **out, "total": total}
+
+    def _test_set(self, apt: Apartment):
+        """The apartment's held-out test pairs, saved when it was learned; rebuilt from its
+        samples when that file is missing or unreadable (a state from before test sets were
+        saved, or a crash while writing one)."""
+        from ..errors import DatasetError
+        from ..model import PairStore
+
+        try:
+            return PairStore.load(apt.test_file)
+        except DatasetError:
+            stores = self.stores(apt)
+            test = stores["test"] if stores else PairStore.empty(width=self.width, height=self.height)
+            test.save(apt.test_file)
+            return test
+
+    def _test_loss(self, scene: str, apt: Apartment) -> float | None:
+        test = self._test_set(apt)
+        return float(self.learner.evaluate({scene: test})[scene].loss) if len(test) else None
 
     def _losses(self) -> dict[str, float]:
-        if not self.tests:
-            return {}
-        return {name: float(r.loss) for name, r in self.learner.evaluate(self.tests).items()}
+        """Test loss on every learned apartment, one test set in memory at a time."""
+        losses = {scene: self._test_loss(scene, apt) for scene, apt in self.tests.items()}
+        return {scene: loss for scene, loss in losses.items() if loss is not None}
 
     def learn(self, apt: Apartment) -> Outcome:
         """Learn one closed apartment; publish the model only if the update changed it."""
@@ -183,8 +228,8 @@ class Lifelong:
             apt.mark_trained(info)
             self.log(f"apartment {apt.scene}: too few pairs to learn from, skipped")
             return Outcome("skipped", info)
-        if len(stores["test"]):
-            self.tests[apt.scene] = stores["test"]
+        stores["test"].save(apt.test_file)  # even empty: then there is nothing to rebuild after a restart
+        self.tests[apt.scene] = apt
         before = self._losses()
         result = self.learner.learn(Experience(apt.scene, self.learner.experiences, stores["train"], stores["val"],
                                                stores["test"] if len(stores["test"]) else None))

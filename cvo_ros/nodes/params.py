@@ -56,6 +56,7 @@ class LearnerParams:
     height: int = 0
     val_fraction: float = 0.06        # share of an apartment's pairs (whole episodes) for validation
     test_fraction: float = 0.12       # ... held out to measure forgetting, never trained on
+    max_pairs: int = 10000            # most pairs one apartment gives (a seeded random subset of more); 0 = all
     compressed: bool = False
     pair_all: bool = False
     max_invalid_depth: float = 0.5

@@ -5,13 +5,15 @@ Layout of a state directory::
     samples/003_apt_0003/f_000042.npz   one file per frame (rgb uint8, depth uint16 mm, meta)
     samples/003_apt_0003/closed         the apartment ended (a scene change followed it)
     samples/003_apt_0003/trained.json   its experience was learned: version, checkpoint, metrics
+    samples/003_apt_0003/test.npz       its held-out test pairs at the model resolution (a cache)
     learner/v003/                       the continual learner's state after version 3
     checkpoints/model_v003.pt           the checkpoint announced as version 3
 
 Each file is written to a temporary name, fsynced and renamed (then the folder is fsynced), so
 a kill -9 leaves either the whole frame or nothing; a restart reads the folders back and goes
 on where it stopped. Depth is kept as uint16 millimetres (0 = invalid), which is what
-``PairStore`` stores anyway. No ROS and no torch here.
+``PairStore`` stores anyway. An apartment is read back one frame at a time (``Apartment.frames``),
+never whole: at 17k frames it would not fit in memory. No ROS and no torch here.
 """
 
 from __future__ import annotations
@@ -20,15 +22,20 @@ import io
 import json
 import os
 import re
+from collections.abc import Container, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import DatasetError
-from ..types import Action, Frame
+from ..types import Action, Frame, metres_to_millimetres, millimetres_to_metres
 
 _APT = re.compile(r"^(\d{3,})_(.*)$")
+# What a frame read without its images holds instead (enough to pair frames and count them).
+_NO_RGB = np.zeros((0, 0, 3), dtype=np.uint8)
+_NO_DEPTH = np.zeros((0, 0), dtype=np.float32)
+_NO_RGB.flags.writeable = _NO_DEPTH.flags.writeable = False
 
 
 def _fsync_dir(path: Path) -> None:
@@ -47,17 +54,6 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         os.fsync(f.fileno())
     os.replace(tmp, path)
     _fsync_dir(path.parent)
-
-
-def depth_to_mm(depth_m: np.ndarray) -> np.ndarray:
-    mm = np.nan_to_num(np.asarray(depth_m, dtype=np.float32) * 1000.0, nan=0.0, posinf=0.0, neginf=0.0)
-    return np.clip(np.rint(mm), 0, 65535).astype(np.uint16)
-
-
-def mm_to_depth(mm: np.ndarray) -> np.ndarray:
-    depth = mm.astype(np.float32) / 1000.0
-    depth[mm == 0] = np.nan
-    return depth
 
 
 @dataclass(frozen=True)
@@ -83,24 +79,36 @@ class Apartment:
     def __len__(self) -> int:
         return len(self.frame_files())
 
-    def frames(self) -> list[Frame]:
-        """Every stored frame, in arrival order."""
-        out = []
-        for file in self.frame_files():
+    @property
+    def test_file(self) -> Path:
+        """Where the learner keeps this apartment's held-out test pairs (rebuilt when missing)."""
+        return self.path / "test.npz"
+
+    def frames(self, *, images: bool | Container[int] = True) -> Iterator[Frame]:
+        """The stored frames in arrival order, read one at a time.
+
+        ``images``: True reads every frame whole (depth back in float32 metres, NaN invalid);
+        False only what pairing needs (stamp, action, pose, collision, episode), the images
+        being empty placeholders; a set of positions (0 = the first frame) reads the images of
+        those frames only.
+        """
+        for k, file in enumerate(self.frame_files()):
+            whole = images if isinstance(images, bool) else k in images
             try:
                 with np.load(file) as z:
                     action = int(z["action"])
                     pose = z["pose"]
                     collision = int(z["collision"])
-                    out.append(Frame(
-                        stamp=int(z["stamp"]), rgb=z["rgb"], depth=mm_to_depth(z["depth"]),
+                    frame = Frame(
+                        stamp=int(z["stamp"]), rgb=z["rgb"] if whole else _NO_RGB,
+                        depth=millimetres_to_metres(z["depth"]) if whole else _NO_DEPTH,
                         action=None if action < 0 else Action(action),
                         pose=None if np.any(np.isnan(pose)) else pose.astype(np.float64),
                         collision=None if collision < 0 else bool(collision),
-                        scene=self.scene, episode=int(z["episode"]), index=int(z["index"])))
+                        scene=self.scene, episode=int(z["episode"]), index=int(z["index"]))
             except (OSError, KeyError, ValueError) as err:
                 raise DatasetError(f"{file}: unreadable sample: {err}") from err
-        return out
+            yield frame
 
     def mark_closed(self) -> None:
         atomic_write_bytes(self.path / "closed", b"")
@@ -140,8 +148,7 @@ class SampleStore:
         self.current = apt
         files = apt.frame_files()
         self._next_file = int(files[-1].stem[2:]) + 1 if files else 0
-        episodes = [f.episode for f in apt.frames()] if files else []
-        self._episode_offset = max(episodes) + 1 if episodes else 0
+        self._episode_offset = max((f.episode + 1 for f in apt.frames(images=False)), default=0)
         self._max_episode = self._episode_offset - 1
 
     def begin(self, scene: str) -> Apartment:
@@ -173,7 +180,7 @@ class SampleStore:
         pose = np.full(3, np.nan) if frame.pose is None else np.asarray(frame.pose, dtype=np.float64)
         buf = io.BytesIO()
         np.savez(buf, stamp=np.int64(frame.stamp), rgb=np.ascontiguousarray(frame.rgb, dtype=np.uint8),
-                 depth=depth_to_mm(frame.depth),
+                 depth=metres_to_millimetres(frame.depth),
                  action=np.int8(-1 if frame.action is None else int(frame.action)), pose=pose,
                  collision=np.int8(-1 if frame.collision is None else int(frame.collision)),
                  episode=np.int32(episode), index=np.int64(frame.index))

@@ -25,8 +25,8 @@ def learner_params(tmp_path, *, strategy=StrategyConfig(), **train) -> LearnerPa
                          train=TrainConfig(**train), strategy=strategy)
 
 
-def stored_apartment(tmp_path, store, scene, seed):
-    bag = write_bag(tmp_path / scene, scene=scene, episodes=(4, 4, 3, 3, 3), seed=seed)
+def stored_apartment(tmp_path, store, scene, seed, episodes=(4, 4, 3, 3, 3)):
+    bag = write_bag(tmp_path / scene, scene=scene, episodes=episodes, seed=seed)
     store.begin(scene)
     for frame in read_frames(bag, require_pose=True):
         store.append(frame)
@@ -118,3 +118,96 @@ def test_an_update_that_does_not_beat_the_model_in_force_is_kept_not_published(t
     assert again.last_announcement(SampleStore(params.state_dir)) is None and again.version == 0
     assert b.trained["kept"] and b.trained["metrics"]["recovered"]
     assert not (tmp_path / "state" / "checkpoints").exists()
+
+
+def _whole_read(life, apt):
+    """The apartment's stores as the learner built them before it streamed: every frame in memory at once."""
+    from cvo_ros.bagio import iter_pairs
+    from cvo_ros.model import PairStore
+
+    stores = life.stores(apt)
+    pairs = [q for q in iter_pairs(list(apt.frames())) if q.target is not None]
+    return stores, {name: PairStore.from_pairs([q for q in pairs if q.episode in set(stores[name].episode.tolist())],
+                                               width=life.width, height=life.height)
+                    for name in ("train", "val", "test")}
+
+
+def test_stores_stream_the_apartment_and_keep_frames_compact(tmp_path, monkeypatch):
+    import weakref
+
+    import numpy as np
+
+    from cvo_ros.nodes import samples
+
+    params = learner_params(tmp_path)
+    store = SampleStore(params.state_dir)
+    apt = stored_apartment(tmp_path, store, "apt_a", 1)
+    life = Lifelong(params)
+    stores, whole = _whole_read(life, apt)
+    for name in ("train", "val", "test"):   # the same pairs and frames as reading it whole
+        for field in ("rgb", "depth", "prev", "curr", "action", "target", "episode"):
+            np.testing.assert_array_equal(getattr(stores[name], field), getattr(whole[name], field))
+        assert stores[name].rgb.dtype == np.uint8 and stores[name].depth.dtype == np.uint16
+        assert stores[name].rgb.shape[1:] == (life.height, life.width, 3)
+
+    # Building the stores holds a few frames with their images at a time, not the apartment's 60.
+    long = stored_apartment(tmp_path, store, "apt_long", 2, episodes=(15, 15, 15, 15))
+    read_frames, alive, most = samples.Apartment.frames, [], [0]
+
+    def watched(self, **how):
+        for frame in read_frames(self, **how):
+            if frame.rgb.size:
+                alive.append(weakref.ref(frame))
+            most[0] = max(most[0], sum(r() is not None for r in alive))
+            yield frame
+
+    monkeypatch.setattr(samples.Apartment, "frames", watched)
+    assert len(life.stores(long)["train"]) >= 28
+    assert len(alive) == 60 and 2 <= most[0] <= 8, most
+
+
+def test_max_pairs_bounds_what_one_apartment_holds(tmp_path):
+    import numpy as np
+
+    params = dataclasses.replace(learner_params(tmp_path), max_pairs=5)
+    store = SampleStore(params.state_dir)
+    apt = stored_apartment(tmp_path, store, "apt_a", 1)   # 12 pairs with ground truth
+    life = Lifelong(params)
+    stores = life.stores(apt)
+    assert stores["total"] == 12 and sum(len(stores[n]) for n in ("train", "val", "test")) == 5
+    assert sum(stores[n].frames for n in ("train", "val", "test")) <= 2 * 5
+    again = life.stores(apt)   # a seeded subset: the same one every time
+    np.testing.assert_array_equal(np.concatenate([stores[n].target for n in ("train", "val", "test")]),
+                                  np.concatenate([again[n].target for n in ("train", "val", "test")]))
+    info = life.learn(apt).info
+    assert info["metrics"]["pairs"] == {"train": len(stores["train"]), "val": len(stores["val"]),
+                                        "test": len(stores["test"]), "total": 12}
+    with pytest.raises(ConfigError, match="max_pairs must be >= 0"):
+        Lifelong(dataclasses.replace(params, max_pairs=-1, state_dir=str(tmp_path / "other")))
+
+
+def test_test_sets_live_on_disk_and_measure_as_the_in_memory_ones_did(tmp_path):
+    from cvo_ros.model import PairStore
+
+    params = learner_params(tmp_path)
+    store = SampleStore(params.state_dir)
+    a = stored_apartment(tmp_path, store, "apt_a", 1)
+    life = Lifelong(params)
+    life.learn(a)
+    b = stored_apartment(tmp_path, store, "apt_b", 2)
+    info = life.learn(b).info
+    assert set(life.tests) == {"apt_a", "apt_b"} and a.test_file.is_file() and b.test_file.is_file()
+    assert not any(isinstance(v, PairStore) for v in vars(life).values())   # none kept in memory
+    # The figures from the saved test sets are those of the test sets built afresh, evaluated in memory.
+    fresh = {apt.scene: life.stores(apt)["test"] for apt in (a, b)}
+    in_memory = {s: float(r.loss) for s, r in life.learner.evaluate(fresh).items()}
+    assert info["metrics"]["test_loss_after"] == pytest.approx(in_memory, rel=1e-6)
+
+    # A torn file (a crash while writing it) and a missing one (a state from before they were
+    # saved) are rebuilt from the samples, after a restart too.
+    a.test_file.write_bytes(a.test_file.read_bytes()[:100])
+    b.test_file.unlink()
+    again = Lifelong(params)
+    again.last_announcement(SampleStore(params.state_dir))
+    assert again._losses() == pytest.approx(in_memory, rel=1e-6)
+    assert len(PairStore.load(a.test_file)) == len(fresh["apt_a"]) and b.test_file.is_file()

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cvo_ros.errors import DatasetError
-from cvo_ros.nodes.samples import SampleStore, depth_to_mm, mm_to_depth
-from cvo_ros.types import Action, Frame
+from cvo_ros.nodes.samples import SampleStore
+from cvo_ros.types import Action, Frame, metres_to_millimetres, millimetres_to_metres
 
 
 def frame(k, episode=0, action=Action.FORWARD):
@@ -30,16 +30,22 @@ def test_frames_round_trip_and_resume_continues_numbering(tmp_path):
     (store.current.path / ".f_000003.npz.tmp").write_bytes(b"torn")
     again = SampleStore(tmp_path)           # a restart
     assert again.current is not None and again.current.scene == "apt"
-    back = again.current.frames()
+    back = list(again.current.frames())
     assert [f.stamp for f in back] == [1000, 1001, 1002]
     assert back[0].action is None and back[1].action == Action.FORWARD and back[1].collision is True
     np.testing.assert_array_equal(back[2].rgb, frame(2).rgb)
-    np.testing.assert_allclose(back[2].depth, mm_to_depth(depth_to_mm(frame(2).depth)), equal_nan=True)
+    np.testing.assert_allclose(back[2].depth, millimetres_to_metres(metres_to_millimetres(frame(2).depth)), equal_nan=True)
     np.testing.assert_allclose(back[2].depth, frame(2).depth, atol=5e-4, equal_nan=True)
     assert np.isnan(back[2].depth[0, 0])
+    # Read without images (what pairing needs), or with the images of chosen frames only.
+    light = list(again.current.frames(images={1}))
+    assert [f.stamp for f in light] == [1000, 1001, 1002] and [f.rgb.size for f in light] == [0, 4 * 6 * 3, 0]
+    assert light[0].depth.shape == (0, 0) and light[2].action == Action.FORWARD
+    np.testing.assert_array_equal(light[1].rgb, frame(1).rgb)
+    assert all(f.rgb.size == 0 for f in again.current.frames(images=False))
     # Frames after the restart start a new episode, numbered after the stored ones.
     again.append(frame(3, episode=0))
-    assert [f.episode for f in again.current.frames()] == [0, 0, 0, 1]
+    assert [f.episode for f in again.current.frames(images=False)] == [0, 0, 0, 1]
     assert len(again.current) == 4
 
 
@@ -52,10 +58,3 @@ def test_apartments_close_in_order(tmp_path):
     assert [x.seq for x in store.apartments()] == [0, 1]
     assert store.close() == b and b.closed and store.current is None
     assert SampleStore(tmp_path).current is None
-
-
-def test_depth_mm_round_trip_marks_invalid():
-    d = np.array([[0.1, np.nan, 10.0, -1.0]], np.float32)
-    mm = depth_to_mm(d)
-    assert mm.tolist() == [[100, 0, 10000, 0]]
-    assert np.isnan(mm_to_depth(mm)[0, 1]) and mm_to_depth(mm)[0, 2] == pytest.approx(10.0)
