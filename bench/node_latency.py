@@ -1,18 +1,20 @@
-"""VO node latency and rate at 341 x 192: end to end over ROS against the bare forward pass.
+"""VO node latency and rate at 341 x 192: end to end over ROS against the estimate pipeline's parts.
 
 Three figures, measured in one run so that load from other processes hits all of them:
 
-1. the bare forward pass (batch 1, 1 thread, eval, inference_mode) and the Estimator pipeline
-   (preprocess + pack + forward) on the same checkpoint, in this process;
-2. the VO node as its own process, fed live at --hz (default 30) by a publisher here: the
-   end-to-end latency from publishing a frame's last message (rgb/image) to receiving its
-   cvo/displacement, and the sustained estimate rate;
+1. in this process, on the frames of a shipped bag: the bare forward pass (batch 1, 1 thread,
+   eval, inference_mode), the alignment (``hybrid``: pyramid of the new frame, alignment,
+   verification) and the whole Estimator in ``--mode``;
+2. the VO node as its own process in ``--mode``, fed those frames live at --hz (default 30)
+   by a publisher here: the end-to-end latency from publishing a frame's last message
+   (rgb/image) to receiving its cvo/displacement, and the sustained estimate rate;
 3. the same while a learner node (another process) trains on an apartment it saw before.
 
-Goal (issue 6): sustained --hz with p95 latency <= 1.25 x forward + 5 ms; >= 15 Hz while the
-learner trains. DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, random domain).
+Goals: sustained --hz with p95 latency <= forward + alignment + 5 ms (medians, in-process);
+>= 15 Hz while the learner trains. DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
+random domain).
 
-    .venv/bin/python bench/node_latency.py [--seconds 10] [--hz 30] [--checkpoint PATH] [--json FILE]
+    .venv/bin/python bench/node_latency.py [--mode hybrid] [--seconds 10] [--hz 30] [--json FILE]
 """
 
 from __future__ import annotations
@@ -44,38 +46,59 @@ def _ms(values):
             "max": float(v.max())}
 
 
-def forward_timings(checkpoint, width, height, iters=60):
+def bag_frames(bag, limit: int = 150):
+    """The first ``limit`` frames of a bag (decoded; actions and intrinsics with them)."""
+    from cvo_ros.bagio import read_frames
+
+    frames = []
+    for f in read_frames(bag):
+        frames.append(f)
+        if len(frames) >= limit:
+            break
+    return frames
+
+
+def pipeline_timings(checkpoint, frames, mode):
+    """Medians of the bare forward, the alignment, and the whole estimate, in this process."""
     import torch
 
-    from cvo_ros.model import Estimator, load_checkpoint
-    from cvo_ros.types import Action, Frame
+    from cvo_ros.model import Estimator
 
     torch.set_num_threads(1)
-    model, meta = load_checkpoint(checkpoint)
-    est = Estimator(model, meta, threads=1)
-    rng = np.random.default_rng(0)
-    frames = [Frame(stamp=i, rgb=rng.integers(0, 256, (height, width, 3), dtype=np.uint8),
-                    depth=rng.uniform(0.3, 8, (height, width)).astype(np.float32)) for i in range(iters + 1)]
-    x = torch.rand(1, 8, est.height, est.width)  # the packed pair; the action plane is built inside
+    est = Estimator.from_checkpoint(checkpoint, mode=mode)
+    hybrid = Estimator(est.model, est.meta, mode="hybrid")
+    pairs = [(a, b) for a, b in zip(frames, frames[1:]) if b.action is not None]
+    x = torch.rand(1, 8, est.height, est.width)
     act = torch.ones(1, dtype=torch.long)
-    bare, pipe = [], []
+    bare, align, whole = [], [], []
     with torch.inference_mode():
         for _ in range(5):
-            model(x, act)
-        for i in range(iters):
+            est.model(x, act)
+        for prev, curr in pairs:
             t = time.perf_counter()
-            model(x, act)
+            est.model(x, act)
             bare.append(time.perf_counter() - t)
+            net = hybrid.predict(prev, curr, curr.action)
+            p = hybrid.pyramid(prev)
             t = time.perf_counter()
-            est.estimate(frames[i], frames[i + 1], Action.FORWARD)
-            pipe.append(time.perf_counter() - t)
-    return _ms(bare), _ms(pipe)
+            hybrid.refine(net, curr.action, p, hybrid.pyramid_stored(_mm(curr.depth), curr.intrinsics))
+            align.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            est.estimate(prev, curr, curr.action)
+            whole.append(time.perf_counter() - t)
+    return _ms(bare), _ms(align), _ms(whole)
+
+
+def _mm(depth):
+    from cvo_ros.types import metres_to_millimetres
+
+    return metres_to_millimetres(depth)
 
 
 class Feeder:
     """Publishes synthetic frames at a fixed rate and times their estimates."""
 
-    def __init__(self, width, height, hz):
+    def __init__(self, frames, hz):
         import rclpy
         from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TwistStamped
         from rclpy.executors import SingleThreadedExecutor
@@ -101,10 +124,11 @@ class Feeder:
         self.got: dict[int, float] = {}
         self.lock = threading.Lock()
         n.create_subscription(PoseWithCovarianceStamped, "cvo/displacement", self._got, STREAM)
-        self.width, self.height, self.period = width, height, 1.0 / hz
-        rng = np.random.default_rng(1)
-        self.images = [(rng.integers(0, 256, (height, width, 3), dtype=np.uint8).tobytes(),
-                        rng.uniform(0.3, 8, (height, width)).astype(np.float32).tobytes()) for _ in range(16)]
+        self.height, self.width = frames[0].depth.shape
+        self.period = 1.0 / hz
+        self.frames = frames
+        self.images = [(np.ascontiguousarray(f.rgb).tobytes(), np.ascontiguousarray(f.depth, np.float32).tobytes())
+                       for f in frames]
         self.Image, self.TwistStamped, self.PoseStamped, self.Bool, self.String, self.CameraInfo = (
             Image, TwistStamped, PoseStamped, Bool, String, CameraInfo)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -145,7 +169,7 @@ class Feeder:
         start = time.perf_counter()
         n = int(seconds / self.period)
         period_ns = int(self.period * 1e9)
-        stamps = []
+        stamps, paired = [], []
         for k in range(n):
             due = start + k * self.period
             wait = due - time.perf_counter()
@@ -153,23 +177,27 @@ class Feeder:
                 time.sleep(wait)
             self.stamp += period_ns
             s = self.stamp
-            if k:
+            frame = self.frames[k % len(self.frames)]
+            if k and frame.action is not None:   # the bag's own actions; its first frame starts an episode
                 a = self.TwistStamped()
                 a.header.stamp = t(s - period_ns // 2)
-                a.twist.linear.x = 0.25
+                a.twist.linear.x, a.twist.angular.z = frame.action.command()
                 self.pub["action"].publish(a)
-            info = self.CameraInfo(width=self.width, height=self.height, k=[200.0, 0, self.width / 2, 0, 200.0,
-                                                                            self.height / 2, 0, 0, 1])
+            K = frame.intrinsics
+            info = self.CameraInfo(width=self.width, height=self.height, k=[K.fx, 0, K.cx, 0, K.fy, K.cy, 0, 0, 1])
             info.header.stamp = t(s)
             self.pub["info"].publish(info)
             pose = self.PoseStamped()
             pose.header.stamp = t(s)
             pose.header.frame_id = "map"
-            pose.pose.position.x = 0.25 * k
-            pose.pose.orientation.w = 1.0
+            x, y, yaw = frame.pose if frame.pose is not None else (0.0, 0.0, 0.0)
+            pose.pose.position.x, pose.pose.position.y = float(x), float(y)
+            pose.pose.orientation.z, pose.pose.orientation.w = float(np.sin(yaw / 2)), float(np.cos(yaw / 2))
             self.pub["pose"].publish(pose)
             self.pub["collision"].publish(self.Bool(data=False))
             rgb, depth = self.images[k % len(self.images)]
+            if k and frame.action is not None:
+                paired.append(s)
             d = self.Image(height=self.height, width=self.width, encoding="32FC1", step=self.width * 4, data=depth)
             d.header.stamp = t(s)
             self.pub["depth"].publish(d)
@@ -183,10 +211,10 @@ class Feeder:
         end = time.perf_counter()
         time.sleep(1.0)  # the last estimates
         with self.lock:
-            lat = [self.got[s] - self.sent[s] for s in stamps[1:] if s in self.got]
-            arrived = [self.got[s] for s in stamps[1:] if s in self.got]
-        pairs = len(stamps) - 1
-        span = (max(arrived) - self.sent[stamps[1]]) if arrived else float("nan")
+            lat = [self.got[s] - self.sent[s] for s in paired if s in self.got]
+            arrived = [self.got[s] for s in paired if s in self.got]
+        pairs = len(paired)
+        span = (max(arrived) - self.sent[paired[0]]) if arrived else float("nan")
         return {"frames": len(stamps), "pairs": pairs, "estimates": len(lat), "publish_hz": len(stamps) / (end - start),
                 "estimate_hz": len(lat) / span if arrived else 0.0, "latency_ms": _ms(lat)}
 
@@ -222,8 +250,8 @@ def _stop(proc):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--checkpoint", default="", help="default: the shipped pretrained one, else a random model")
-    ap.add_argument("--width", type=int, default=341)
-    ap.add_argument("--height", type=int, default=192)
+    ap.add_argument("--mode", default="hybrid", choices=("learned", "hybrid", "geometric"))
+    ap.add_argument("--bag", default=str(REPO / "bags" / "apt_000_s2026"), help="frames to stream (341 x 192)")
     ap.add_argument("--hz", type=float, default=30.0)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--json", default=None)
@@ -233,30 +261,21 @@ def main() -> int:
                       RMW_IMPLEMENTATION=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"))
     env = dict(os.environ, PYTHONUNBUFFERED="1", OMP_NUM_THREADS="1")
     tmp = Path(tempfile.mkdtemp(prefix="cvo_node_latency_"))
-    checkpoint = args.checkpoint
-    if not checkpoint:
-        from cvo_ros.errors import CheckpointError
-        from cvo_ros.model import pretrained_path
+    from cvo_ros.model import pretrained_path
 
-        try:
-            checkpoint = str(pretrained_path())
-        except CheckpointError:
-            import torch
+    checkpoint = args.checkpoint or str(pretrained_path())
+    frames = bag_frames(args.bag)
+    bare, align, whole = pipeline_timings(checkpoint, frames, args.mode)
+    print(f"in-process, 1 thread, {bare['n']} pairs of {args.bag}: forward {bare['median']:.1f} ms median / "
+          f"{bare['p95']:.1f} p95; alignment {align['median']:.1f} / {align['p95']:.1f} ms; "
+          f"the {args.mode} Estimator {whole['median']:.1f} / {whole['p95']:.1f} ms")
 
-            from cvo_ros.model import build_model, save_checkpoint
-
-            torch.manual_seed(0)
-            checkpoint = str(save_checkpoint(tmp / "random.pt", build_model(args.width, args.height)))
-            print(f"no shipped checkpoint: a random {args.width}x{args.height} model stands in")
-    bare, pipe = forward_timings(checkpoint, args.width, args.height)
-    print(f"forward (batch 1, 1 thread): bare {bare['median']:.1f} ms median / {bare['p95']:.1f} p95; "
-          f"Estimator pipeline {pipe['median']:.1f} / {pipe['p95']:.1f} ms")
-
-    feeder = Feeder(args.width, args.height, args.hz)
-    vo = _spawn("cvo_ros.nodes.vo_node", {"checkpoint": checkpoint, "threads": 1}, env, tmp / "vo.log")
+    feeder = Feeder(frames, args.hz)
+    vo = _spawn("cvo_ros.nodes.vo_node", {"checkpoint": checkpoint, "threads": 1, "mode": args.mode,
+                                           "images": "raw"}, env, tmp / "vo.log")
     learner = None
-    results = {"checkpoint": checkpoint, "width": args.width, "height": args.height, "hz": args.hz,
-               "forward_ms": bare, "pipeline_ms": pipe}
+    results = {"checkpoint": checkpoint, "mode": args.mode, "bag": args.bag, "hz": args.hz,
+               "forward_ms": bare, "alignment_ms": align, "estimate_ms": whole}
     try:
         if not feeder.wait_for(1):
             raise RuntimeError("the VO node did not subscribe within 60 s")
@@ -265,7 +284,8 @@ def main() -> int:
         alone = feeder.stream(args.seconds, "bench_a")
         results["vo_alone"] = alone
         learner = _spawn("cvo_ros.nodes.learner_node", {"checkpoint": checkpoint, "state_dir": tmp / "learner",
-                                                        "epochs": 100, "patience": 100, "threads": 1}, env,
+                                                        "train.epochs": 100, "train.patience": 100,
+                                                        "train.threads": 1}, env,
                          tmp / "learner.log")
         if not feeder.wait_for(2):
             raise RuntimeError("the learner node did not subscribe within 60 s")
@@ -282,12 +302,13 @@ def main() -> int:
             _stop(learner)
         feeder.close()
 
-    fwd = bare["median"]
-    goal = 1.25 * fwd + 5.0
+    fwd = bare["median"] + (align["median"] if args.mode != "learned" else 0.0)
+    goal = fwd + 5.0
     a, b = results["vo_alone"], results["vo_while_training"]
     print(f"VO node alone at {a['publish_hz']:.1f} Hz published: {a['estimates']}/{a['pairs']} pairs estimated, "
           f"{a['estimate_hz']:.1f} Hz sustained; latency median {a['latency_ms'].get('median', float('nan')):.1f} ms, "
-          f"p95 {a['latency_ms'].get('p95', float('nan')):.1f} ms (goal p95 <= {goal:.1f} ms = 1.25 x {fwd:.1f} + 5)")
+          f"p95 {a['latency_ms'].get('p95', float('nan')):.1f} ms (goal p95 <= {goal:.1f} ms = forward + alignment "
+          f"{fwd:.1f} + 5)")
     print(f"VO node while the learner trains: {b['estimates']}/{b['pairs']} pairs, {b['estimate_hz']:.1f} Hz; "
           f"latency median {b['latency_ms'].get('median', float('nan')):.1f} ms, p95 "
           f"{b['latency_ms'].get('p95', float('nan')):.1f} ms (goal >= 15 Hz; learner trained throughout: "

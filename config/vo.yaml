@@ -3,11 +3,13 @@
 vo_node:
   ros__parameters:
     checkpoint: ""            # "" = the shipped pretrained checkpoint (cvo_ros/data/pretrained.pt)
+    mode: hybrid              # learned: the network alone | hybrid: network -> RGB-D alignment -> verification
+                              # | geometric: the alignment from the action's expected motion, no network
     model_dir: ""             # model updates load only from here; "" = learner_state/checkpoints (the learner's default)
     images: both              # camera transports: both (each camera read from the first to arrive) | raw | compressed
     pair_all: false           # true: pair every consecutive frame (streams without action commands)
     threads: 1                # torch threads of the inference thread
-    covariance_scale: 1.0     # scales the checkpoint's validation variances in the published covariance
+    covariance_scale: 1.0     # scales every published covariance (the estimator's own, calibrated per pair)
     max_queue: 100            # pairs waiting for inference; beyond it the oldest is dropped (and counted)
     max_invalid_depth: 0.5    # a depth image with a larger share of invalid (NaN) pixels is rejected
     diagnostics_period: 1.0   # seconds between /diagnostics messages

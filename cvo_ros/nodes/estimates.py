@@ -4,6 +4,7 @@
 pair reads it once and is computed wholly with that model, while a replacement loads in a
 thread of its own and is swapped in with one reference assignment, between two pairs.
 ``prior_displacement`` is what the node publishes for a pair the model failed on.
+The estimate's covariance is the Estimator's own, per pair (calibrated; see cvo_ros.model).
 """
 
 from __future__ import annotations
@@ -17,42 +18,21 @@ import numpy as np
 
 from ..errors import CheckpointError, CvoError
 
-# Fallback standard deviations (dx m, dy m, dyaw rad) when a checkpoint records no validation error.
-DEFAULT_SIGMA = (0.05, 0.05, 0.05)
 # Of the action prior standing in for a failed estimate: about the size of a step, so that
 # whoever fuses the odometry trusts it little.
 PRIOR_SIGMA = (0.25, 0.25, 0.5)
-COMPONENTS = ("dx", "dy", "dyaw")
 
 
 @dataclass(frozen=True)
 class ActiveModel:
-    estimator: object
+    estimator: object               # cvo_ros.model.Estimator, in the node's mode
     meta: dict
     version: int
     path: str
-    variance: np.ndarray            # (3,) displacement variances, scaled
 
 
-def sigma_from_meta(meta: dict) -> np.ndarray:
-    """Per-component validation RMSE (3,) from checkpoint meta (list or {dx, dy, dyaw}), else MAE, else defaults."""
-    for key in ("val_rmse", "val_mae"):
-        value = meta.get(key)
-        if value is None:
-            continue
-        if isinstance(value, dict):
-            value = [value.get(c) for c in COMPONENTS]
-        try:
-            arr = np.asarray(value, dtype=np.float64).reshape(3)
-        except (TypeError, ValueError):
-            continue
-        if np.all(np.isfinite(arr)) and np.all(arr > 0):
-            return arr
-    return np.asarray(DEFAULT_SIGMA)
-
-
-def load_active(path: str | Path, *, version: int, covariance_scale: float) -> ActiveModel:
-    """Load a checkpoint into an Estimator (all weights in place before anyone sees it).
+def load_active(path: str | Path, *, version: int, mode: str = "learned") -> ActiveModel:
+    """Load a checkpoint into an Estimator in ``mode`` (all weights in place before anyone sees it).
 
     Torch's thread count is not touched here: it is the inference thread's to set, once.
     """
@@ -64,9 +44,7 @@ def load_active(path: str | Path, *, version: int, covariance_scale: float) -> A
         raise
     except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
         raise CheckpointError(f"cannot load checkpoint {path}: {err}") from err
-    estimator = Estimator(model, meta)
-    variance = (sigma_from_meta(meta) ** 2) * covariance_scale
-    return ActiveModel(estimator, dict(meta), int(version), str(path), variance)
+    return ActiveModel(Estimator(model, meta, mode=mode), dict(meta), int(version), str(path))
 
 
 def prior_displacement(meta: dict, action) -> np.ndarray:
@@ -97,10 +75,10 @@ class ModelSlot:
     further requests and waits for the load in flight, so that nothing outlives its owner.
     """
 
-    def __init__(self, active: ActiveModel, *, covariance_scale: float = 1.0,
+    def __init__(self, active: ActiveModel, *, mode: str = "learned",
                  done: Callable[[ActiveModel | None, Exception | None, str], None] = lambda *a: None):
         self.active = active
-        self.covariance_scale = covariance_scale
+        self.mode = mode
         self.done = done
         self._wanted: tuple[int, str, str | None] | None = None
         self._loading: threading.Thread | None = None
@@ -132,7 +110,7 @@ class ModelSlot:
             try:
                 if sha256 is not None:
                     verify(path, sha256)
-                new = load_active(path, version=version, covariance_scale=self.covariance_scale)
+                new = load_active(path, version=version, mode=self.mode)
             except Exception as err:  # noqa: BLE001 - reported through done(); the old model stays
                 with self._lock:
                     if self._wanted == wanted:
@@ -154,12 +132,3 @@ class ModelSlot:
             self._closed = True
             self._wanted = None
         self.join()
-
-
-def covariance6(variance3: np.ndarray, *, planar: float = 1e-9) -> list[float]:
-    """A row-major 6x6 covariance (x, y, z, roll, pitch, yaw) from planar variances (dx, dy, dyaw).
-
-    z, roll and pitch are fixed by the planar motion model: a tiny variance, not an unknown one.
-    """
-    cov = np.diag([variance3[0], variance3[1], planar, planar, planar, variance3[2]])
-    return [float(v) for v in cov.reshape(-1)]

@@ -25,11 +25,12 @@ from ..errors import ConfigError
 @dataclass(frozen=True)
 class VoParams:
     checkpoint: str = ""              # "" = the shipped pretrained checkpoint
+    mode: str = "hybrid"              # learned (network alone) | hybrid (network -> alignment -> verification) | geometric
     model_dir: str = ""               # updates load only from here; "" = the learner's default checkpoint folder
     images: str = "both"              # camera transports: both (the first to arrive is used) | raw | compressed
     pair_all: bool = False            # pair every consecutive frame (action-free streams)
     threads: int = 1                  # torch threads for inference
-    covariance_scale: float = 1.0     # multiplies the checkpoint's validation variances
+    covariance_scale: float = 1.0     # multiplies every published covariance (the Estimator's, calibrated)
     max_queue: int = 100              # pairs waiting for inference before the oldest is dropped
     max_invalid_depth: float = 0.5    # a depth image with more invalid (NaN) pixels is rejected
     diagnostics_period: float = 1.0   # seconds between /diagnostics messages

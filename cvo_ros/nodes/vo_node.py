@@ -44,11 +44,12 @@ from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import String
 
 from .. import geometry
-from ..errors import CvoError
+from ..config import ESTIMATE_MODES
+from ..errors import ConfigError, CvoError
 from ..types import Pair
 from . import announce
 from . import health as h
-from .estimates import PRIOR_SIGMA, ModelSlot, covariance6, load_active, prior_displacement
+from .estimates import PRIOR_SIGMA, ModelSlot, load_active, prior_displacement
 from .images import subscribe_images
 from .ingest import Ingest
 from .params import LearnerParams, VoParams, declare
@@ -80,16 +81,18 @@ class VoNode(Node):
         super().__init__(NODE_NAME)
         self.params = p = declare(self, VoParams)
         self.health = h.Health(NODE_NAME)
+        if p.mode not in ESTIMATE_MODES:
+            raise ConfigError(f"mode: expected one of {', '.join(ESTIMATE_MODES)}, got {p.mode!r}")
         for key in ("frames", "pairs", "estimates", "estimates_prior", "pairs_dropped", "pairs_failed",
-                    "scene_changes", "stream_restarts", "model_updates"):
+                    "scene_changes", "stream_restarts", "model_updates", "verified", "unverified"):
             self.health.count(key, 0)  # present in /diagnostics from the start
+        self.health.set("mode", p.mode)
         self.ingest = Ingest(health=self.health, pair_all=p.pair_all, max_invalid_depth=p.max_invalid_depth,
                              log=self.get_logger().warning)
         self.model_dir = Path(p.model_dir or default_model_dir()).resolve()
         self.health.set("model_dir", str(self.model_dir))
         path = p.checkpoint or default_checkpoint()
-        self.slot = ModelSlot(load_active(path, version=0, covariance_scale=p.covariance_scale),
-                              covariance_scale=p.covariance_scale, done=self._model_loaded)
+        self.slot = ModelSlot(load_active(path, version=0, mode=p.mode), mode=p.mode, done=self._model_loaded)
         self._set_model_values()
 
         self.pub_disp = self.create_publisher(PoseWithCovarianceStamped, p.topics.displacement, STREAM)
@@ -107,13 +110,13 @@ class VoNode(Node):
         self.create_timer(p.diagnostics_period, self.publish_diagnostics)
 
         self.odom_pose = np.zeros(3)
-        self.odom_var = np.zeros(3)
+        self.odom_cov = np.zeros((3, 3))
         self._queue: collections.deque = collections.deque()
         self._wake = threading.Condition()
         self._stop = False
         self._worker = threading.Thread(target=self._run_inference, name="vo-inference")
         self._worker.start()
-        self.get_logger().info(f"estimating with {path} (model version 0); topics {t.rgb}, {t.depth} ({p.images}), "
+        self.get_logger().info(f"estimating ({p.mode}) with {path} (model version 0); topics {t.rgb}, {t.depth} ({p.images}), "
                                f"{t.action}; model updates from {self.model_dir} only")
 
     # -- input (executor thread) --------------------------------------------------------------
@@ -191,20 +194,23 @@ class VoNode(Node):
             d = np.asarray(estimate.delta, dtype=np.float64).reshape(3)
             if not np.all(np.isfinite(d)):
                 raise CvoError(f"non-finite estimate {d}")
-            variance = active.variance
+            covariance = estimate.covariance
         except Exception as err:  # noqa: BLE001 - one bad pair must not stop the odometry
             self.health.count("pairs_failed")
             self.get_logger().error(f"inference failed on the pair at stamp {pair.stamp}, publishing the action "
                                     f"prior instead: {err!r}")
-            d, variance = prior_displacement(active.meta, pair.action), np.square(PRIOR_SIGMA)
+            d, covariance = prior_displacement(active.meta, pair.action), np.diag(np.square(PRIOR_SIGMA))
             self.health.count("estimates_prior")
         else:
             self.health.count("estimates")
             self.health.count(f"estimates_v{active.version}")
-        self.publish_estimate(pair, d, variance)
+            self.health.count("verified" if estimate.verified else "unverified")
+            self.health.count(f"source_{estimate.source}")
+        self.publish_estimate(pair, d, covariance * self.params.covariance_scale)
         self.health.latency(time.perf_counter() - received)
 
-    def publish_estimate(self, pair: Pair, d: np.ndarray, variance: np.ndarray) -> None:
+    def publish_estimate(self, pair: Pair, d: np.ndarray, covariance: np.ndarray) -> None:
+        """``d`` (3,) with its covariance (3, 3) of (x, y, yaw); infinite where unknown."""
         p = self.params
         stamp = _stamp_msg(pair.curr.stamp)
         msg = PoseWithCovarianceStamped()
@@ -214,11 +220,13 @@ class VoNode(Node):
         q = geometry.yaw_to_quaternion(d[2])
         o = msg.pose.pose.orientation
         o.x, o.y, o.z, o.w = (float(v) for v in q)
-        msg.pose.covariance = covariance6(variance)
+        msg.pose.covariance = geometry.planar_covariance(covariance).ravel().tolist()
         self.pub_disp.publish(msg)
 
+        # Unknown components (an uninformed fallback) make the pose's uncertainty unknown too.
+        known = np.where(np.isfinite(covariance), covariance, geometry.UNKNOWN_VARIANCE)
+        self.odom_cov = geometry.compose_covariance(self.odom_pose, d, self.odom_cov, known)
         self.odom_pose = geometry.compose(self.odom_pose, d)
-        self.odom_var = self.odom_var + variance  # random-walk growth; yaw coupling ignored
         odom = Odometry()
         odom.header.stamp = stamp
         odom.header.frame_id = p.odom_frame
@@ -227,18 +235,20 @@ class VoNode(Node):
         q = geometry.yaw_to_quaternion(self.odom_pose[2])
         o = odom.pose.pose.orientation
         o.x, o.y, o.z, o.w = (float(v) for v in q)
-        odom.pose.covariance = covariance6(self.odom_var)
+        odom.pose.covariance = geometry.planar_covariance(self.odom_cov).ravel().tolist()
         dt = (pair.curr.stamp - pair.prev.stamp) * 1e-9
         if dt > 0:
             odom.twist.twist.linear.x, odom.twist.twist.linear.y = float(d[0] / dt), float(d[1] / dt)
             odom.twist.twist.angular.z = float(d[2] / dt)
-            odom.twist.covariance = covariance6(variance / dt**2)
+            odom.twist.covariance = geometry.planar_covariance(covariance / dt**2).ravel().tolist()
         self.pub_odom.publish(odom)
 
     # -- diagnostics -----------------------------------------------------------------------------
     def publish_diagnostics(self):
         with self._wake:
             self.health.set("queue", len(self._queue))
+        done = self.health.counts.get("verified", 0) + self.health.counts.get("unverified", 0)
+        self.health.set("verified_share", round(self.health.counts.get("verified", 0) / done, 4) if done else 0.0)
         self.health.set("frames_incomplete", self.ingest.frames_dropped)
         self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))
 

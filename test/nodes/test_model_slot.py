@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from cvo_ros.nodes.estimates import ModelSlot, covariance6, load_active, sigma_from_meta
+from cvo_ros.nodes.estimates import ModelSlot, load_active
 from cvo_ros.types import Action, Frame
 from graph_tools import H, W, tiny_checkpoint
 
@@ -27,11 +27,11 @@ def test_swaps_whole_models_between_estimates_and_survives_a_bad_update(tmp_path
         if active is not None:
             done.set()
 
-    slot = ModelSlot(load_active(a, version=0, covariance_scale=1.0), done=on_done)
+    slot = ModelSlot(load_active(a, version=0), done=on_done)
     rng = np.random.default_rng(0)
     f0, f1 = (Frame(stamp=i, rgb=rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
                     depth=rng.uniform(0.5, 5, (H, W)).astype(np.float32)) for i in range(2))
-    ref = {v: load_active(p, version=v, covariance_scale=1.0).estimator.estimate(f0, f1, Action.LEFT).delta
+    ref = {v: load_active(p, version=v).estimator.estimate(f0, f1, Action.LEFT).delta
            for v, p in ((0, a), (1, b))}
     assert not np.allclose(ref[0], ref[1])
 
@@ -61,12 +61,5 @@ def test_swaps_whole_models_between_estimates_and_survives_a_bad_update(tmp_path
     assert slot.active.version == 1 and not slot.request(str(a), version=1)  # not newer: ignored
     for version, d in results:  # every estimate is wholly one model's
         np.testing.assert_allclose(d, ref[version], atol=1e-6)
-    np.testing.assert_allclose(slot.active.variance, [0.01, 0.04, 0.09])
-
-
-def test_covariance_from_meta_and_layout():
-    assert sigma_from_meta({"val_rmse": {"dx": 0.1, "dy": 0.2, "dyaw": 0.3}}).tolist() == [0.1, 0.2, 0.3]
-    assert sigma_from_meta({"val_mae": [0.5, 0.5, 0.5]}).tolist() == [0.5, 0.5, 0.5]
-    assert sigma_from_meta({"val_rmse": [float("nan"), 1, 1]}).tolist() == [0.05, 0.05, 0.05]
-    cov = np.array(covariance6(np.array([1.0, 2.0, 3.0]))).reshape(6, 6)
-    assert cov[0, 0] == 1.0 and cov[1, 1] == 2.0 and cov[5, 5] == 3.0 and cov[2, 2] == pytest.approx(1e-9)
+    # The new model brings its own error figures (an uncalibrated checkpoint: its validation RMSE).
+    np.testing.assert_allclose(slot.active.estimator.calibration.network(Action.LEFT), [0.1, 0.2, 0.3])

@@ -11,24 +11,29 @@ from graph_tools import Listener, node_command, play, spawn, stop, tiny_checkpoi
 torch.set_num_threads(1)
 
 
-def offline_estimates(bag, checkpoint):
+def offline_estimates(bag, checkpoint, mode="learned", limit=None):
+    """stamp -> the offline Estimator's ``Estimate`` in ``mode`` (what ``cvo eval`` computes)."""
     from cvo_ros.bagio import iter_pairs, read_frames
     from cvo_ros.model import Estimator
 
-    est = Estimator.from_checkpoint(checkpoint)
-    return {p.stamp: est.estimate(p.prev, p.curr, p.action).delta for p in iter_pairs(read_frames(bag))}
+    est = Estimator.from_checkpoint(checkpoint, mode=mode)
+    pairs = list(iter_pairs(read_frames(bag)))[:limit]
+    return {p.stamp: est.estimate(p.prev, p.curr, p.action) for p in pairs}
 
 
-@pytest.mark.parametrize("compressed", [False, True], ids=["raw", "compressed"])
-def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compressed):
+@pytest.mark.parametrize("compressed, mode", [(False, "learned"), (True, "learned"), (False, "hybrid"),
+                                              (False, "geometric")], ids=["raw", "compressed", "hybrid", "geometric"])
+def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compressed, mode):
     """With its default parameters the node reads whichever transport the bag carries."""
     bag = write_bag(tmp_path / "bag", scene="apt_a", episodes=(7, 1, 5), compressed=compressed)
     ckpt = tiny_checkpoint(tmp_path / "model.pt")
-    expected = offline_estimates(bag, ckpt)
+    offline = offline_estimates(bag, ckpt, mode)
+    expected = {stamp: e.delta for stamp, e in offline.items()}
     assert len(expected) == 6 + 4  # the 1-frame episode contributes no pair
 
     listener = Listener()
-    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3}), ros_env, tmp_path / "vo.log")
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3, "mode": mode}),
+               ros_env, tmp_path / "vo.log")
     try:
         listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
         play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"])
@@ -40,10 +45,20 @@ def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compre
         assert sorted(got) == sorted(expected)
         for stamp, d in expected.items():
             np.testing.assert_allclose(got[stamp], d, atol=1e-5)
-        # The covariance comes from the checkpoint's validation RMSE (0.02, 0.03, 0.04).
-        cov = np.asarray(listener.displacements[0][2]).reshape(6, 6)
-        np.testing.assert_allclose(np.diag(cov)[[0, 1, 5]], [0.02**2, 0.03**2, 0.04**2], rtol=1e-6)
+        # Each pair's covariance is the Estimator's: for the network, the checkpoint's validation RMSE
+        # (0.02, 0.03, 0.04); for an alignment, its own; z, roll and pitch unknown.
+        from cvo_ros.geometry import UNKNOWN_VARIANCE, planar_covariance
+
+        for stamp, _, cov in listener.displacements:
+            np.testing.assert_allclose(np.asarray(cov).reshape(6, 6), planar_covariance(offline[stamp].covariance),
+                                       rtol=1e-4, atol=1e-12)
+            assert (np.diag(np.asarray(cov).reshape(6, 6))[2:5] == UNKNOWN_VARIANCE).all()
+        if mode == "learned":
+            cov = np.asarray(listener.displacements[0][2]).reshape(6, 6)
+            np.testing.assert_allclose(np.diag(cov)[[0, 1, 5]], [0.02**2, 0.03**2, 0.04**2], rtol=1e-6)
         diag = listener.diagnostics["vo_node"]
+        verified = sum(e.verified for e in offline.values())
+        assert diag["mode"] == mode and diag["verified"] == str(verified)
         assert diag["model_version"] == "0" and diag["bad.total"] == "0"
         assert diag["pairs_dropped"] == "0" and diag["pairs_failed"] == "0"
         transport = "compressed" if compressed else "raw"
@@ -75,3 +90,33 @@ def test_started_without_arguments_it_runs_the_shipped_checkpoint(tmp_path, ros_
         rc = stop(vo)
         listener.close()
     assert rc == 0
+
+
+def test_hybrid_on_a_shipped_bag_is_verified_and_equal_to_offline(tmp_path, ros_env):
+    """Real geometry (a shipped apartment, compressed images): the frames verify the alignments."""
+    from pathlib import Path
+
+    from cvo_ros.model import pretrained_path
+
+    bag = Path(__file__).resolve().parents[2] / "bags" / "apt_003_s2026"
+    offline = offline_estimates(bag, pretrained_path(), "hybrid")
+    listener = Listener()
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"diagnostics_period": 0.3, "threads": 1}), ros_env,
+               tmp_path / "vo.log")
+    try:
+        listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
+        play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"], rate=2.0)
+        listener.wait(lambda: len(listener.displacements) >= len(offline), 60, "all estimates", [vo])
+        got = {stamp: d for stamp, d, _ in listener.displacements}
+        assert sorted(got) == sorted(offline)
+        for stamp, e in offline.items():
+            np.testing.assert_allclose(got[stamp], e.delta, atol=1e-5)
+        listener.wait(lambda: listener.diagnostics["vo_node"].get("estimates") == str(len(offline)), 10,
+                      "diagnostics to count them", [vo])
+        diag = listener.diagnostics["vo_node"]
+        assert diag["mode"] == "hybrid" and float(diag["verified_share"]) > 0.9
+        assert diag["verified"] == str(sum(e.verified for e in offline.values()))
+    finally:
+        rc = stop(vo)
+        listener.close()
+    assert rc == 0, (tmp_path / "vo.log").read_text()
