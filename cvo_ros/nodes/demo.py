@@ -42,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--strategy", default=None, help="learner strategy (default: config/learner.yaml's)")
     parser.add_argument("--epochs", type=int, default=10,
                         help="learner epochs per apartment at most (early stopping, patience 2, usually ends it sooner)")
+    parser.add_argument("--publish-all", action="store_true",
+                        help="publish every update, also one that does not beat the model in force on validation")
     parser.add_argument("--checkpoint", default="", help="starting checkpoint (default: the shipped pretrained one)")
     parser.add_argument("--timeout", type=float, default=540.0, help="give up after this many seconds")
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: a random one)")
@@ -251,6 +253,8 @@ def run_demo(args, *, say=lambda line: None) -> int:
                     "-p", f"train.epochs:={args.epochs}"]
     if args.strategy:
         learner_args += ["-p", f"strategy.name:={args.strategy}"]
+    if args.publish_all:
+        learner_args += ["-p", "train.keep_initial:=false"]
     # The VO node takes updates from the learner's checkpoint folder only.
     vo_args = ["cvo_ros.nodes.vo_node", "--ros-args", "--params-file", str(_config("vo.yaml")),
                "-p", f"checkpoint:={checkpoint}", "-p", f"model_dir:={(state / CHECKPOINT_DIR).resolve()}"]

@@ -46,10 +46,12 @@ def test_bad_inputs_are_counted_and_skipped(tmp_path, ros_env):
     good = [p.stamp for p in iter_pairs(read_frames(clean))]
     ckpt = tiny_checkpoint(tmp_path / "model.pt")
     listener = Listener()
-    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3}), ros_env,
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3,
+                                                      "model_dir": tmp_path / "state" / "checkpoints"}), ros_env,
                tmp_path / "vo.log")
     learner = spawn(node_command("cvo_ros.nodes.learner_node", {
-        "checkpoint": ckpt, "state_dir": tmp_path / "state", "epochs": 30, "patience": 30, "batch_size": 2,
+        "checkpoint": ckpt, "state_dir": tmp_path / "state", "train.epochs": 30, "train.patience": 30,
+        "train.batch_size": 2, "train.keep_initial": False,
         "diagnostics_period": 0.3}), ros_env, tmp_path / "learner.log")
     procs = [vo, learner]
     try:

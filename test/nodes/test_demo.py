@@ -19,7 +19,7 @@ def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
     ckpt = tiny_checkpoint(tmp_path / "model.pt")
     out = tmp_path / "demo"
     res = subprocess.run([sys.executable, "-m", "cvo_ros.cli", "demo", "--bags", str(root), "--out", str(out),
-                          "--checkpoint", str(ckpt), "--epochs", "1", "--rate", "2", "--timeout", "150"],
+                          "--checkpoint", str(ckpt), "--epochs", "1", "--publish-all", "--rate", "2", "--timeout", "150"],
                          env=ros_env, cwd=REPO, capture_output=True, text=True, timeout=200)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "apt_q" in res.stdout and "forgetting" in res.stdout

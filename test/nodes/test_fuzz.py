@@ -41,6 +41,7 @@ class Fuzzer:
         self.total = 0
         self.t = 10**12  # 1000 s: room for a jump back
         self.pose = np.zeros(3)
+        self.bare = True   # the last frame had no action
         self.intr = Intrinsics.from_hfov(W, H, 70.0)
 
     def handled(self, node) -> int:
@@ -105,7 +106,11 @@ class Fuzzer:
         msgs.append(("ground_truth/pose", convert.pose_stamped_msg(self.pose, stamp_ns=self.t)))
         msgs.append(("sim/collision", convert.bool_msg(False)))
         msgs += self.images(self.t, packed=packed)
-        for topic, msg in msgs:
+        for i, (topic, msg) in enumerate(msgs):
+            if i == 1 and action and self.bare:
+                # After a frame without an action the synchroniser cannot know this one has one: its
+                # images, taken before the action, would complete it (the action then comes late).
+                self.barrier()
             bad = None
             if refused is not None:  # the first two clocked messages each node hears are refused
                 bad = {}
@@ -114,6 +119,7 @@ class Fuzzer:
                         bad[n] = refused[n][0]
                         refused[n][1] -= 1
             self.send(topic, msg, bad=bad)
+        self.bare = not action
 
     def scene(self, name, *, packed):
         self.send("cvo/scene_change", convert.string_msg(name))
