@@ -12,7 +12,8 @@ Three figures, each per action (Habitat ids; ``None``, no action, counts as ``ST
   median of ``|error / sigma|`` on validation pairs is the Gaussian 0.674 per component.
 
 A checkpoint carries its calibration in its meta (``calibration``); one without falls back to
-its validation RMSE for every moving action and to its action prior with an unknown spread.
+its validation RMSE for every moving action and to its action prior (else the commanded step)
+with an unknown spread.
 """
 
 from __future__ import annotations
@@ -88,11 +89,14 @@ class Calibration:
         if rmse is not None:
             for a in _MOVING:
                 net[int(a)] = np.asarray(rmse, np.float64)
-        mean = np.zeros((len(Action), 3))
+        # Each action's mean training step where the checkpoint recorded it, else the commanded one.
+        mean = np.array([[a.command()[0], 0.0, a.command()[1]] for a in Action])
         prior = meta.get("action_prior")
         if isinstance(prior, dict):
             for a in Action:
-                mean[int(a)] = prior.get(a.name.lower(), [0.0, 0.0, 0.0])
+                value = np.asarray(prior.get(a.name.lower(), mean[int(a)]), np.float64).reshape(3)
+                if np.all(np.isfinite(value)):
+                    mean[int(a)] = value
         return cls(net, mean, np.full((len(Action), 3), np.inf), np.ones(3), 0, "uncalibrated")
 
 

@@ -222,7 +222,11 @@ def native_size(data) -> tuple[int, int]:
     from ..errors import DatasetError
 
     path = Path(data[0])
-    bag = load_dataset(path).bag_path(load_dataset(path).ids[0]) if (path / DATASET_FILE).is_file() else path
+    if (path / DATASET_FILE).is_file():
+        dataset = load_dataset(path)
+        bag = dataset.bag_path(dataset.ids[0])
+    else:
+        bag = path
     for pair in iter_pairs(read_frames(bag, pair_all=not _has_actions(bag))):
         h, w = pair.curr.depth.shape
         return w, h

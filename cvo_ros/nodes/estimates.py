@@ -3,7 +3,6 @@
 ``ModelSlot`` holds the active ``(estimator, meta, version)`` as one immutable record: a
 pair reads it once and is computed wholly with that model, while a replacement loads in a
 thread of its own and is swapped in with one reference assignment, between two pairs.
-``prior_displacement`` is what the node publishes for a pair the model failed on.
 The estimate's covariance is the Estimator's own, per pair (calibrated; see cvo_ros.model).
 """
 
@@ -14,12 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
 
 from ..errors import CheckpointError, CvoError
 
-# Of the action prior standing in for a failed estimate: about the size of a step, so that
-# whoever fuses the odometry trusts it little.
+# Of the action's expected motion standing in for a failed estimate: about the size of a step,
+# so that whoever fuses the odometry trusts it little.
 PRIOR_SIGMA = (0.25, 0.25, 0.5)
 
 
@@ -45,24 +43,6 @@ def load_active(path: str | Path, *, version: int, mode: str = "learned") -> Act
     except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
         raise CheckpointError(f"cannot load checkpoint {path}: {err}") from err
     return ActiveModel(Estimator(model, meta, mode=mode), dict(meta), int(version), str(path))
-
-
-def prior_displacement(meta: dict, action) -> np.ndarray:
-    """The displacement ``(3,)`` an action is expected to make: the checkpoint's action prior
-    (mean training target per action) when it records one, else the commanded step."""
-    from ..types import Action
-
-    action = Action(action)
-    prior = meta.get("action_prior")
-    if isinstance(prior, dict):
-        try:
-            value = np.asarray(prior[action.name.lower()], dtype=np.float64).reshape(3)
-            if np.all(np.isfinite(value)):
-                return value
-        except (KeyError, TypeError, ValueError):
-            pass
-    linear, angular = action.command()
-    return np.array([linear, 0.0, angular])
 
 
 class ModelSlot:

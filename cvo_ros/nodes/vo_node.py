@@ -16,8 +16,8 @@ else is refused and counted in ``/diagnostics`` under its reason (``bad.model_un
 
 Lost pairs, counted apart: ``pairs_dropped`` when the inference queue was full (the oldest
 waiting pair goes: nothing is published for it, and ``odom`` misses that step), and
-``pairs_failed`` when the model raised or gave a non-finite estimate: then the action prior
-(the model's mean step for that action, else the commanded step) is published in its place
+``pairs_failed`` when the model raised or gave a non-finite estimate: then the action's expected
+motion (the calibrated mean step, else the commanded step) is published in its place
 with a covariance about the size of a step (``estimates_prior``), so that ``odom`` has no
 silent gap and whoever fuses it sees how little to trust that step.
 
@@ -49,7 +49,7 @@ from ..errors import ConfigError, CvoError
 from ..types import Pair
 from . import announce
 from . import health as h
-from .estimates import PRIOR_SIGMA, ModelSlot, load_active, prior_displacement
+from .estimates import PRIOR_SIGMA, ModelSlot, load_active
 from .images import subscribe_images
 from .ingest import Ingest
 from .params import LearnerParams, VoParams, declare
@@ -199,7 +199,8 @@ class VoNode(Node):
             self.health.count("pairs_failed")
             self.get_logger().error(f"inference failed on the pair at stamp {pair.stamp}, publishing the action "
                                     f"prior instead: {err!r}")
-            d, covariance = prior_displacement(active.meta, pair.action), np.diag(np.square(PRIOR_SIGMA))
+            d = active.estimator.calibration.motion(pair.action)[0].copy()
+            covariance = np.diag(np.square(PRIOR_SIGMA))
             self.health.count("estimates_prior")
         else:
             self.health.count("estimates")

@@ -74,8 +74,8 @@ def test_a_pair_the_model_fails_on_publishes_the_action_prior(tmp_path, ros_env)
     bag = write_bag(tmp_path / "bag", scene="apt_a", episodes=(6, 4), seed=2)
     pairs = {p.stamp: p.action for p in iter_pairs(read_frames(bag))}
     listener = Listener()
-    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.2}), ros_env,
-               tmp_path / "vo.log")
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.2,
+                                                      "mode": "learned"}), ros_env, tmp_path / "vo.log")
     try:
         listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
         play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"])
