@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-
 from ..errors import CheckpointError, CvoError
 
 # Of the action's expected motion standing in for a failed estimate: about the size of a step,
