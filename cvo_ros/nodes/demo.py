@@ -296,7 +296,8 @@ def run_demo(args, *, say=lambda line: None) -> int:
         for proc in procs.values():
             _stop(proc)
         recorder.close()
-    report = build_report(live, scenes, diagnostics, seconds=time.monotonic() - started)
+    report = build_report(live, scenes, diagnostics, seconds=time.monotonic() - started,
+                          records=learner_records(state))
     write_outputs(report, live, out)
     for line in report_lines(report):
         say(line)
@@ -340,10 +341,24 @@ def incomplete_reason(live: Live, diagnostics: dict, apartments: int) -> str:
 
 
 # -- the report ----------------------------------------------------------------------------
-def build_report(live: Live, scenes: list[str], diagnostics: dict, *, seconds: float) -> dict:
+def learner_records(state_dir: Path) -> list[dict]:
+    """What the learner recorded of each apartment it learned, published or kept, in order."""
+    records = []
+    for folder in sorted((Path(state_dir) / "samples").glob("*/trained.json")):
+        try:
+            records.append(json.loads(folder.read_text()))
+        except (OSError, ValueError):
+            continue  # a torn record: the apartment shows as not learned
+    return records
+
+
+def build_report(live: Live, scenes: list[str], diagnostics: dict, *, seconds: float,
+                 records: list[dict] | None = None) -> dict:
+    """The report, per apartment the learner finished: from its own records (``learner_records``),
+    which also hold the updates it kept, else from the announcements the recorder heard."""
     from ..continual import metrics
 
-    updates = sorted(live.updates, key=lambda u: u["version"])
+    updates = list(records) if records else sorted(live.updates, key=lambda u: u["version"])
     learned = [u["scene"] for u in updates]
     k = len(updates)
     matrix = np.full((k, k), np.nan)
@@ -357,7 +372,7 @@ def build_report(live: Live, scenes: list[str], diagnostics: dict, *, seconds: f
         m = u["metrics"]
         errs = live.errors.get(u["scene"], [])
         per.append({
-            "apartment": u["scene"], "version": u["version"],
+            "apartment": u["scene"], "version": u.get("version", u.get("in_force")), "kept": bool(u.get("kept")),
             "live_vo_loss": float(np.mean([e for _, e, _ in errs])) if errs else None,
             "live_pairs": len(errs),
             "live_models": sorted({v for _, _, v in errs}),
@@ -414,11 +429,13 @@ def report_lines(report: dict) -> list[str]:
     if vo:
         lines.append(f"VO node: {vo.get('estimates', '0')} estimates of {vo.get('pairs', '0')} pairs, "
                      f"{vo.get('pairs_dropped', '0')} dropped, {vo.get('bad.total', '0')} bad messages, "
-                     f"latency p95 {vo.get('latency_p95_ms', '?')} ms, model version {vo.get('model_version', '?')}")
+                     f"latency p95 {vo.get('latency_p95_ms', '?')} ms, model version {vo.get('model_version', '?')}; "
+                     f"mode {vo.get('mode', '?')}, {float(vo.get('verified_share', 0.0)):.1%} verified by the frames")
     le = report["learner_node"]
     if le:
         lines.append(f"learner node: {le.get('frames_stored', '0')} frames stored, {le.get('model_updates', '0')} "
-                     f"updates, {le.get(SCENE_KEY, '0')} scene changes while training (queued)")
+                     f"updates published, {le.get('experiences_kept', '0')} kept, {le.get(SCENE_KEY, '0')} scene "
+                     f"changes while training (queued)")
     return lines
 
 
