@@ -38,7 +38,7 @@ class AlignOptions:
     """The alignment's knobs; per-level tuples run coarse to fine, one entry per stride."""
 
     strides: tuple[int, ...] = (8, 4, 2)                  # pyramid, in pixels of the input image
-    iteration_number_per_pyramid_level: tuple[int, ...] = (8, 6, 20)  # most pairs stop early
+    iteration_number_per_pyramid_level: tuple[int, ...] = (6, 4, 20)  # most pairs stop early
     depth_diff_max: tuple[float, ...] = (0.3, 0.15, 0.08)  # metres, association rejected beyond
     max_points: int = 1500                                # source points per level (regular thinning)
     depth_min: float = 0.1
@@ -48,7 +48,7 @@ class AlignOptions:
     depth_noise: tuple[float, float] = (0.001, 0.0013)    # s(z) = a + b z^2, metres
     huber_delta: float = 0.02                             # metres
     yaw_search: float = 0.3                               # half-width (rad) of the coarse yaw search
-    yaw_search_step: float = 0.015
+    yaw_search_step: float = 0.02
     covariance_scale: float = 10.0                        # kappa: calibrated on validation pairs
     tolerance: float = 1e-4                               # step (m, rad) that ends a level
     max_step: float = 0.1                                 # largest Gauss-Newton step (m, rad)
@@ -136,9 +136,10 @@ class _System:
 
 
 def _transform(points: np.ndarray, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    c, s = np.cos(x[2]), np.sin(x[2])
+    # Python floats keep the float32 points float32 (a numpy float64 scalar would promote them).
+    c, s, tx, ty = float(np.cos(x[2])), float(np.sin(x[2])), float(x[0]), float(x[1])
     qx, qy = points[..., 0], points[..., 1]
-    return c * qx - s * qy + x[0], s * qx + c * qy + x[1], points[..., 2]
+    return c * qx - s * qy + tx, s * qx + c * qy + ty, points[..., 2]
 
 
 def _associate(target: Level, px, py, pz, depth_diff_max: float, depth_min: float):
@@ -191,9 +192,10 @@ def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, d
     off its background costs what it should, instead of merely dropping those points."""
     if len(points) == 0:
         return np.zeros(len(candidates))
-    c, s = np.cos(candidates[:, 2])[:, None], np.sin(candidates[:, 2])[:, None]
+    cand = candidates.astype(np.float32)    # float32 like the points (float64 would promote them)
+    c, s = np.cos(cand[:, 2])[:, None], np.sin(cand[:, 2])[:, None]
     qx, qy = points[None, :, 0], points[None, :, 1]
-    px, py = c * qx - s * qy + candidates[:, :1], s * qx + c * qy + candidates[:, 1:2]
+    px, py = c * qx - s * qy + cand[:, :1], s * qx + c * qy + cand[:, 1:2]
     pz = np.broadcast_to(points[None, :, 2], px.shape)
     rows, ok = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
     with np.errstate(invalid="ignore"):

@@ -85,20 +85,23 @@ def depth_metres(depth: np.ndarray, *, depth_min: float, depth_max: float) -> np
 
 
 def _reduce(stats, factor: int):
-    """Block statistics (sum, count, min, max) of ``factor`` x ``factor`` blocks of finer ones."""
+    """Block statistics (sum, count, min, max) of ``factor`` x ``factor`` blocks of finer ones.
+
+    Min and max skip NaN (``fmin`` / ``fmax``): a block with no valid depth stays NaN."""
     total, count, lo, hi = stats
     h, w = total.shape[0] // factor, total.shape[1] // factor
-    views = [(di, dj) for di in range(factor) for dj in range(factor)]
 
     def part(a, di, dj):
         return a[di: h * factor: factor, dj: w * factor: factor]
 
     out = [part(a, 0, 0).copy() for a in stats]
-    for di, dj in views[1:]:  # strided views: much faster than reducing a reshaped copy
-        out[0] += part(total, di, dj)
-        out[1] += part(count, di, dj)
-        np.minimum(out[2], part(lo, di, dj), out=out[2])
-        np.maximum(out[3], part(hi, di, dj), out=out[3])
+    for di in range(factor):  # strided views: much faster than reducing a reshaped copy
+        for dj in range(factor):
+            if di or dj:
+                out[0] += part(total, di, dj)
+                out[1] += part(count, di, dj)
+                np.fmin(out[2], part(lo, di, dj), out=out[2])
+                np.fmax(out[3], part(hi, di, dj), out=out[3])
     return tuple(out)
 
 
@@ -147,8 +150,7 @@ def build_pyramid(depth: np.ndarray, intrinsics: Intrinsics, *, strides=(8, 4, 2
         raise ValueError(f"intrinsics are for {intrinsics.width}x{intrinsics.height}, depth is "
                          f"{d.shape[1]}x{d.shape[0]}")
     valid = np.isfinite(d)
-    full = (np.where(valid, d, 0.0), valid.astype(np.float32), np.where(valid, d, np.inf),
-            np.where(valid, d, -np.inf))
+    full = (np.where(valid, d, 0.0), valid.astype(np.float32), d, d)   # sum, count, min, max (NaN: none)
     levels, stats, done = [], full, 1
     for s in sorted({int(s) for s in strides}):  # fine to coarse, each level from the previous one
         stats = _reduce(stats, s // done) if s % done == 0 else _reduce(full, s)
@@ -163,9 +165,10 @@ def build_pyramid(depth: np.ndarray, intrinsics: Intrinsics, *, strides=(8, 4, 2
         px, py, pz = z, -u[None, :] * z, -v[:, None] * z   # forward = optical z, left = -x, up = -y
         points = np.stack([px, py, pz], axis=-1)
         normals = _normals(px, py, pz, edge_jump, normal_radius)
-        planes = np.empty((h * w, 5), np.float32)
-        planes[:, :3] = normals.reshape(-1, 3)
-        planes[:, 3] = -np.sum(normals * points, axis=-1).reshape(-1)
-        planes[:, 4] = z.reshape(-1)
+        planes = np.empty((h, w, 5), np.float32)
+        planes[..., :3] = normals
+        planes[..., 3] = -(normals[..., 0] * px + normals[..., 1] * py + normals[..., 2] * pz)
+        planes[..., 4] = z
+        planes = planes.reshape(-1, 5)
         levels.append(Level(s, fx, fy, cx, cy, z, points, normals, planes))
     return Pyramid(tuple(reversed(levels)), width=d.shape[1], height=d.shape[0])
