@@ -101,7 +101,7 @@ def main() -> None:
     cal, gate = hybrid.calibration, VerifyOptions().gate
     sizes = [(hybrid.width, hybrid.height), native_size([args.data])]
     parts = list(pair_sources([args.data], split=args.split, sizes=sizes))
-    rows = {k: [] for k in ("target", "action", "net", "prior", "ours", "ours_ver", "o3d_net", "o3d_net_gated",
+    rows = {k: [] for k in ("target", "action", "net", "prior", "ours", "ours_ver", "ours_sigma", "o3d_net", "o3d_net_gated",
                             "o3d_prior", "o3d_prior_gated")}
     t_ours, t_o3d = [], []
     for _, _, stores, _ in parts:
@@ -128,7 +128,8 @@ def main() -> None:
             net_ok = mahalanobis2(o_net, network[i], cal.network(a)) <= gate
             prior_ok = mahalanobis2(o_prior, mean, spread) <= gate
             for key, value in (("target", store.target[i]), ("action", a), ("net", network[i]), ("prior", mean),
-                               ("ours", out.delta), ("ours_ver", out.verified), ("o3d_net", o_net),
+                               ("ours", out.delta), ("ours_ver", out.verified),
+                               ("ours_sigma", np.sqrt(np.diag(out.covariance))), ("o3d_net", o_net),
                                ("o3d_net_gated", o_net if net_ok else network[i]), ("o3d_prior", o_prior),
                                ("o3d_prior_gated", o_prior if prior_ok else mean)):
                 rows[key].append(value)
@@ -154,6 +155,10 @@ def main() -> None:
         print(f"{name:<44} {total * 1e3:>8.3f} {total / dead:>7.3f} {parts_}")
     ms_ours, ms_o3d = np.array(t_ours) * 1e3, np.array(t_o3d) * 1e3
     print(f"\nverified by this project's gate: {100 * r['ours_ver'].mean():.1f} %")
+    z = np.abs(r["ours"] - target) / r["ours_sigma"]
+    calibrated = np.median(z[r["ours_ver"]], axis=0)
+    print(f"covariance: median |error / sigma| (dx, dy, dyaw) {np.round(calibrated, 3).tolist()} on the verified "
+          f"pairs, {np.round(np.median(z, axis=0), 3).tolist()} on all (0.674 is calibrated)")
     print(f"time per pair, one thread: this project {statistics.median(ms_ours):.2f} ms median, "
           f"{ms_ours.mean():.2f} ms mean, p95 {np.percentile(ms_ours, 95):.2f} ms; "
           f"Open3D {statistics.median(ms_o3d):.2f} ms median, {ms_o3d.mean():.2f} ms mean")
@@ -163,7 +168,8 @@ def main() -> None:
           f"{figures['ours'] / figures['o3d_net_gated']:.3f}x "
           f"({'met' if figures['ours'] <= 0.3 * figures['o3d_net_gated'] else 'NOT met'}); "
           f"alignment <= 8 ms per pair: {ms_ours.mean():.2f} ms mean "
-          f"({'met' if ms_ours.mean() <= 8.0 else 'NOT met'})")
+          f"({'met' if ms_ours.mean() <= 8.0 else 'NOT met'}); median |error / sigma| within 0.5-0.9: "
+          f"{'met' if np.all((calibrated >= 0.5) & (calibrated <= 0.9)) else 'NOT met'}")
 
 
 if __name__ == "__main__":
