@@ -78,7 +78,8 @@ def parse_train(out: Path, text: str) -> dict:
 def parse_node(out: Path, text: str) -> dict:
     r = json.loads((out / "node_latency.json").read_text())
     alone, training = r["vo_alone"], r["vo_while_training"]
-    return {"forward_ms": r["forward_ms"]["median"], "hz": alone["estimate_hz"],
+    return {"mode": r.get("mode"), "forward_ms": r["forward_ms"]["median"],
+            "alignment_ms": r.get("alignment_ms", {}).get("median"), "hz": alone["estimate_hz"],
             "p95_ms": alone["latency_ms"].get("p95"), "estimates": alone["estimates"], "pairs": alone["pairs"],
             "hz_while_training": training["estimate_hz"], "p95_ms_while_training": training["latency_ms"].get("p95")}
 
@@ -101,6 +102,26 @@ def _eval_losses(file: Path, held_out=()) -> dict:
 
 def parse_shipped(out: Path, text: str) -> dict:
     return _eval_losses(out / "eval.json")["sequence"]
+
+
+def parse_modes(out: Path, text: str) -> dict:
+    """``cvo eval`` with every mode: loss x 1e3 per method over all pairs, and the verified shares."""
+    overall = json.loads((out / "modes.json").read_text())["overall"]
+    figures = {m: 1e3 * overall[m]["loss"] for m in ("learned", "hybrid", "geometric", "prior", "zero")}
+    figures.update({f"{m}_verified": overall["verification"][m]["share"] for m in ("hybrid", "geometric")})
+    return figures
+
+
+def parse_align(out: Path, text: str) -> dict:
+    """bench/align.py's table: loss x 1e3 per method, time per pair, covariance calibration."""
+    rows = dict(re.findall(r"^(this project, hybrid|Open3D ICP, network start, same gate)\S*[^\d]*([\d.]+)", text, re.M))
+    times = _floats(r"this project ([\d.]+) ms median, ([\d.]+) ms mean.*Open3D ([\d.]+) ms median", text)
+    calib = re.search(r"median \|error / sigma\| \(dx, dy, dyaw\) \[([^\]]+)\]", text)
+    return {"hybrid": float(rows.get("this project, hybrid", "nan")),
+            "open3d_gated": float(rows.get("Open3D ICP, network start, same gate", "nan")),
+            "ms_median": times[0][0] if times else None, "ms_mean": times[0][1] if times else None,
+            "open3d_ms_median": times[0][2] if times else None,
+            "median_abs_z": [float(v) for v in calib.group(1).split(",")] if calib else None}
 
 
 def parse_joint(out: Path, text: str) -> dict:
@@ -156,6 +177,15 @@ def figures() -> list[Figure]:
                1.0, (node,), parse_node),
         Figure("node_latency_341", "VO node with a (random) 341 x 192 model: rate, p95, while the learner trains", 1.0,
                (random_341, node + " --checkpoint {out}/random_341x192.pt"), parse_node),
+        Figure("node_latency_hybrid", "VO node in hybrid mode (default), shipped model, frames of `bags/`: rate, "
+               "p95 against forward + alignment", 1.0,
+               (f"{PY} bench/node_latency.py --mode hybrid --seconds 10 --json {{out}}/node_latency.json",), parse_node),
+        Figure("modes_on_bags", "`cvo eval` on `bags/` (test split): learned, hybrid, geometric, dead reckoning, zero "
+               "motion; verified shares", 1.0,
+               (f"{CVO} eval cvo_ros/data/pretrained.pt bags --no-progress --json {{out}}/modes.json",), parse_modes),
+        Figure("align_bench", "`bench/align.py`: hybrid against Open3D point-to-plane ICP (same start, same gate), "
+               "time per pair, covariance calibration (needs requirements-bench.txt)", 1.0,
+               (f"{PY} bench/align.py",), parse_align),
         Figure("shipped_on_bags", "shipped checkpoint on unseen `bags/`: loss beside dead reckoning and zero motion",
                0.2, (f"{CVO} eval cvo_ros/data/pretrained.pt bags --modes learned --json {{out}}/eval.json",),
                parse_shipped),
