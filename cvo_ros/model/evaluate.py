@@ -19,7 +19,6 @@ from ..config import ESTIMATE_MODES as MODE_METHODS
 from ..types import Action
 from .metrics import COMPONENTS, EvalResult, GroupResult, baselines, summarise
 
-BASELINES = ("prior", "zero")
 
 
 def action_prior(store) -> np.ndarray:
