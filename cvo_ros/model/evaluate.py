@@ -20,7 +20,6 @@ from ..types import Action
 from .metrics import COMPONENTS, EvalResult, GroupResult, baselines, summarise
 
 
-
 def action_prior(store) -> np.ndarray:
     """Mean target per action id (4, 3) over a store's pairs with known targets (0 if none)."""
     prior = np.zeros((len(Action), 3))
