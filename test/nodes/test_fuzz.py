@@ -13,7 +13,6 @@ import torch
 
 from cvo_ros import geometry
 from cvo_ros.bagio import convert
-from cvo_ros.nodes.announce import file_sha256
 from cvo_ros.types import Action, Intrinsics
 from graph_tools import PERIOD, STREAM_TOPICS, H, Listener, W, node_command, spawn, stop, tiny_checkpoint
 

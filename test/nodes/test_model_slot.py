@@ -6,7 +6,6 @@ import threading
 import time
 
 import numpy as np
-import pytest
 import torch
 
 from cvo_ros.nodes.estimates import ModelSlot, load_active
