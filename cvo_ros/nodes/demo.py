@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bagio import convert
 from ..errors import CvoError, DatasetError
 from .announce import CHECKPOINT_DIR
 
@@ -103,10 +104,6 @@ class Recorder:
                 with self.lock:
                     self.live.errors_seen.append(repr(err))
 
-    @staticmethod
-    def _ns(stamp) -> int:
-        return stamp.sec * 1_000_000_000 + stamp.nanosec
-
     def _scene(self, msg):
         with self.lock:
             self.live.scene = msg.data or None
@@ -121,12 +118,12 @@ class Recorder:
         pose = np.array([msg.pose.position.x, msg.pose.position.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
         with self.lock:
             if self.live.scene is not None:
-                self.live.poses[self.live.scene][self._ns(msg.header.stamp)] = pose
+                self.live.poses[self.live.scene][convert.stamp_to_ns(msg.header.stamp)] = pose
 
     def _disp(self, msg):
         from ..geometry import quaternion_to_yaw, relative, wrap_angle
 
-        stamp = self._ns(msg.header.stamp)
+        stamp = convert.stamp_to_ns(msg.header.stamp)
         q = msg.pose.pose.orientation
         d = np.array([msg.pose.pose.position.x, msg.pose.pose.position.y, quaternion_to_yaw(q.x, q.y, q.z, q.w)])
         with self.lock:

@@ -91,11 +91,3 @@ def to_diagnostics(health: Health, stamp, *, hardware_id: str = "cvo_ros"):
     array = DiagnosticArray(status=[status])
     array.header.stamp = stamp
     return array
-
-
-def from_diagnostics(array, name: str) -> dict[str, str] | None:
-    """The key/values of status ``name`` in a DiagnosticArray (for tests and the demo)."""
-    for status in array.status:
-        if status.name == name:
-            return {kv.key: kv.value for kv in status.values}
-    return None

@@ -19,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..bagio import convert
 from ..dataset import DATASET_FILE, load_dataset
 from ..errors import BagError
 
@@ -88,6 +89,7 @@ def play(paths, *, rate: float = 1.0, clock: bool = False, wait_nodes=(), wait_t
          gap: float = 0.5, log=lambda text: None, context=None) -> PlayReport:
     """Publish the bags at ``paths`` in order; rclpy must be initialised (``context`` or the default)."""
     from rclpy.node import Node
+    from builtin_interfaces.msg import Time
     from rosgraph_msgs.msg import Clock
 
     from ..bagio import BagReader
@@ -134,7 +136,7 @@ def play(paths, *, rate: float = 1.0, clock: bool = False, wait_nodes=(), wait_t
                     else:
                         played.late_ms = max(played.late_ms, -wait * 1e3)
                     if clock_pub is not None:
-                        clock_pub.publish(Clock(clock=_time(stamp)))
+                        clock_pub.publish(Clock(clock=convert.ns_to_stamp(stamp, Time)))
                     pubs[topic].publish(bytes(data))
                     counts[topic] += 1
                 played.seconds = time.monotonic() - start_wall
@@ -145,12 +147,6 @@ def play(paths, *, rate: float = 1.0, clock: bool = False, wait_nodes=(), wait_t
     finally:
         node.destroy_node()
     return report
-
-
-def _time(ns: int):
-    from builtin_interfaces.msg import Time
-
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
 def _wait(node, pubs, types, wait_nodes, timeout) -> tuple[float, list[str]]:

@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseWithCovarianceStamped, TwistStamped
 from nav_msgs.msg import Odometry
@@ -43,6 +44,7 @@ from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import String
 
 from .. import geometry
+from ..bagio import convert
 from ..config import ESTIMATE_MODES
 from ..errors import ConfigError, CvoError
 from ..types import Pair
@@ -56,12 +58,6 @@ from .qos import DIAGNOSTICS, LATCHED, STREAM
 from .runner import run_node
 
 NODE_NAME = "vo_node"
-
-
-def _stamp_msg(ns: int):
-    from builtin_interfaces.msg import Time
-
-    return Time(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
 
 
 def default_checkpoint() -> str:
@@ -212,7 +208,7 @@ class VoNode(Node):
     def publish_estimate(self, pair: Pair, d: np.ndarray, covariance: np.ndarray) -> None:
         """``d`` (3,) with its covariance (3, 3) of (x, y, yaw); infinite where unknown."""
         p = self.params
-        stamp = _stamp_msg(pair.curr.stamp)
+        stamp = convert.ns_to_stamp(pair.curr.stamp, Time)
         msg = PoseWithCovarianceStamped()
         msg.header.stamp = stamp
         msg.header.frame_id = p.base_frame
