@@ -182,3 +182,30 @@ def test_parameters_are_the_offline_sections_read_only_and_checked(tmp_path, ros
                 _start_in_process({**base, **params})
         finally:
             rclpy.try_shutdown()
+
+
+def test_a_failed_experience_is_counted_and_logged_with_its_traceback(tmp_path, ros_env):
+    """The worker survives a failure (here: the checkpoint folder is a file, so the export fails)
+    and says where it happened, not only what."""
+    state = tmp_path / "state"
+    state.mkdir()
+    (state / "checkpoints").write_text("not a folder")
+    bags = [write_bag(tmp_path / name, scene=name, episodes=(5, 4, 4), seed=i, t0=(i + 1) * 10**9)
+            for i, name in enumerate(["apt_a", "apt_b"])]
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    listener = Listener()
+    learner = spawn(node_command("cvo_ros.nodes.learner_node", {"checkpoint": ckpt, "state_dir": state, **LEARN}),
+                    ros_env, tmp_path / "learner.log")
+    try:
+        listener.wait(lambda: "learner_node" in listener.diagnostics, 60, "the learner", [learner])
+        play(bags, ros_env, tmp_path / "play.log", wait_nodes=["learner_node"])
+        listener.wait(lambda: listener.diagnostics["learner_node"].get("experiences_failed") == "1", 60,
+                      "the failed experience", [learner])
+        assert learner.poll() is None
+    finally:
+        rc = stop(learner)
+        listener.close()
+    log = (tmp_path / "learner.log").read_text()
+    assert rc == 0, log
+    assert "learning apartment apt_a failed" in log and "Traceback (most recent call last)" in log
+    assert "in export_checkpoint" in log   # the frame where it failed
