@@ -1,0 +1,47 @@
+"""The alignment on noise-free renders of a simulated apartment: known motions to mm / mrad."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cvo_ros import geometry
+from cvo_ros.align import align
+
+MOTIONS = [(0.25, 0.0, 0.0), (0.0, 0.0, math.radians(30)), (0.0, 0.0, -math.radians(30)), (0.02, 0.005, 0.017)]
+
+
+@pytest.fixture(scope="module")
+def scene():
+    from cvo_ros.sim.episodes import plan_episodes
+    from cvo_ros.sim.generate import apartment_streams, build_apartment
+    from cvo_ros.sim.noise import clip_depth
+    from cvo_ros.sim.render import Renderer, camera_intrinsics
+    from cvo_ros.sim.scenes import to_mjcf
+
+    apt = build_apartment(5, 0)
+    _, motion, _ = apartment_streams(5, 0)
+    poses = np.concatenate([ep.poses for ep in plan_episodes(apt, motion, frames=40, noise=False)])
+    w, h = 341, 192
+    with Renderer(to_mjcf(apt, width=w, height=h), width=w, height=h) as renderer:
+        def depth(pose):
+            return clip_depth(renderer.render(pose)[1])
+
+        pairs = [(depth(start), depth(geometry.compose(start, d)), d) for start in poses[[3, 17, 31]] for d in MOTIONS]
+    return camera_intrinsics(w, h), pairs
+
+
+def test_known_motions_are_recovered_on_rendered_pairs(scene):
+    intrinsics, pairs = scene
+    errors = []
+    for prev, curr, delta in pairs:
+        result = align(prev, curr, intrinsics, np.asarray(delta) + (0.03, -0.03, 0.06))
+        if result.converged and not result.degenerate:
+            errors.append(result.delta - delta)
+    errors = np.abs(np.array(errors))
+    # Most of these views see enough structure; on them the error is at the millimetre level.
+    assert len(errors) >= 0.9 * len(pairs)
+    assert np.median(errors[:, :2]) < 1e-3 and np.median(errors[:, 2]) < 1e-3, np.median(errors, 0)
+    assert np.percentile(errors[:, :2], 75) < 2e-3 and errors[:, 2].max() < 2e-3, errors
