@@ -49,7 +49,7 @@ class AlignOptions:
     huber_delta: float = 0.02                             # metres
     yaw_search: float = 0.3                               # half-width (rad) of the coarse yaw search
     yaw_search_step: float = 0.02
-    covariance_scale: float = 10.0                        # kappa: calibrated on validation pairs
+    covariance_scale: float = 10.0                        # kappa: how much ~10^4 correlated residuals overstate
     tolerance: float = 1e-4                               # step (m, rad) that ends a level
     max_step: float = 0.1                                 # largest Gauss-Newton step (m, rad)
     min_points: int = 150                                 # associated points needed at the finest level
@@ -261,7 +261,6 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     coarse_points = curr.level(o.strides[0]).valid_points(o.max_points)
     x = _search_yaw(prev.level(o.strides[0]), coarse_points, x, half, o)
     iterations, step = 0, np.full(3, np.inf)
-    system = None
     for stride, iters, diff in zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max):
         target = prev.level(stride)
         points = coarse_points if stride == o.strides[0] else curr.level(stride).valid_points(o.max_points)
