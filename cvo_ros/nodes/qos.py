@@ -1,4 +1,4 @@
-"""QoS profiles of the cvo_ros topics (design.md's table), shared by every node and the player.
+"""QoS profiles of the cvo_ros topics (the ROS interface table of the README), shared by every node and the player.
 
 Streams are RELIABLE / KEEP_LAST 10 on both ends: a RELIABLE subscriber receives nothing from a
 BEST_EFFORT publisher, so one profile for both sides avoids silent mismatches. Latched topics
