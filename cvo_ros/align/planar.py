@@ -25,7 +25,7 @@ walls into wrong minima and reports them as confident.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -112,7 +112,6 @@ class Alignment:
     degenerate: bool
     residual_sigma: float
     reason: str = ""
-    start: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @property
     def sigma(self) -> np.ndarray:
@@ -253,7 +252,6 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     """Align ``curr`` to ``prev`` (both built with ``options``) from ``init`` (3,)."""
     o = options
     x = np.asarray(init, np.float64).reshape(3).copy()
-    start = x.copy()
     if prior is not None:
         half = min(o.yaw_search, 3.0 * float(prior.sigma[2]))
     else:
@@ -303,8 +301,7 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     fraction = final.inliers / max(final.sources, 1)
     return Alignment(delta=x, covariance=cov, data_covariance=data_cov, inlier_fraction=float(fraction),
                      points=final.count, iterations=iterations, converged=not reason, degenerate=degenerate,
-                     residual_sigma=float(np.sqrt(final.chi2 / max(final.count - 3, 1))), reason=reason,
-                     start=start)
+                     residual_sigma=float(np.sqrt(final.chi2 / max(final.count - 3, 1))), reason=reason)
 
 
 def align(prev_depth: np.ndarray, curr_depth: np.ndarray, intrinsics: Intrinsics, init, *,

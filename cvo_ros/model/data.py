@@ -308,12 +308,19 @@ def build_stores(named_pairs: Iterable[tuple[str | None, Pair]], names, *, width
     """One store per name from one pass over ``(name, pair)`` in time order (a pair named None
     goes nowhere): each frame is resized once and kept in stored form, so the pairs' full-size
     frames are never all held at once. ``frames``: each store's number of frames, when known."""
-    builders = {n: _StoreBuilder(width=width, height=height, frames=None if frames is None else frames[n])
-                for n in names}
+    return build_stores_at(named_pairs, names, sizes=[(width, height)], frames=frames)[(width, height)]
+
+
+def build_stores_at(named_pairs: Iterable[tuple[str | None, Pair]], names, *, sizes,
+                    frames: Mapping[str, int] | None = None) -> dict[tuple[int, int], dict[str, PairStore]]:
+    """``build_stores`` at several resolutions ``(width, height)`` from the same one pass."""
+    builders = {size: {n: _StoreBuilder(width=size[0], height=size[1], frames=None if frames is None else frames[n])
+                       for n in names} for size in sizes}
     for name, pair in named_pairs:
         if name is not None:
-            builders[name].add(pair)
-    return {n: b.build() for n, b in builders.items()}
+            for by_name in builders.values():
+                by_name[name].add(pair)
+    return {size: {n: b.build() for n, b in by_name.items()} for size, by_name in builders.items()}
 
 
 def load_apartment(dataset, apartment_id: str, *, width: int, height: int,
@@ -322,6 +329,12 @@ def load_apartment(dataset, apartment_id: str, *, width: int, height: int,
 
     ``dataset`` is a ``cvo_ros.dataset.Dataset`` or a data set folder.
     """
+    return load_apartment_at(dataset, apartment_id, sizes=[(width, height)], progress=progress)[(width, height)]
+
+
+def load_apartment_at(dataset, apartment_id: str, *, sizes,
+                      progress: bool = False) -> dict[tuple[int, int], dict[str, PairStore]]:
+    """``load_apartment`` at several resolutions ``(width, height)``, still reading the bag once."""
     from ..bagio import iter_pairs, read_frames
     from ..dataset import Dataset, load_dataset
 
@@ -334,12 +347,13 @@ def load_apartment(dataset, apartment_id: str, *, width: int, height: int,
         from tqdm import tqdm
 
         pairs = tqdm(pairs, desc=apartment_id, unit="pair", leave=False)
-    stores = build_stores(((info.split.of(pair.episode), pair) for pair in pairs), ("train", "val", "test"),
-                          width=width, height=height)
-    for store in stores.values():
-        # A bag without a scene_change message carries no scene: the apartment id is it.
-        store.scene = np.where(store.scene == "", apartment_id, store.scene)
-    return stores
+    out = build_stores_at(((info.split.of(pair.episode), pair) for pair in pairs), ("train", "val", "test"),
+                          sizes=list(dict.fromkeys(sizes)))
+    for stores in out.values():
+        for store in stores.values():
+            # A bag without a scene_change message carries no scene: the apartment id is it.
+            store.scene = np.where(store.scene == "", apartment_id, store.scene)
+    return out
 
 
 def load_apartments(dataset, apartment_ids, *, width: int, height: int, cache_dir=None,

@@ -175,7 +175,7 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
 
     from ..bagio import iter_pairs, read_frames
     from ..dataset import DATASET_FILE, load_dataset
-    from .data import PairStore, load_apartment
+    from .data import PairStore, build_stores_at, load_apartment_at
 
     for item in data:
         path = Path(item)
@@ -184,7 +184,7 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
             for apt in dataset.ids:
                 if apartments is not None and apt not in apartments:
                     continue
-                by_size = {s: load_apartment(dataset, apt, width=s[0], height=s[1], progress=progress) for s in sizes}
+                by_size = load_apartment_at(dataset, apt, sizes=sizes, progress=progress)
                 names = ("train", "val", "test") if split == "all" else (split,)
                 chosen = {s: PairStore.concat([st[n] for n in names]) for s, st in by_size.items()}
                 used = split
@@ -196,8 +196,9 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
             name = path.stem if path.is_file() else path.name
             if apartments is not None and name not in apartments:
                 continue
-            pairs = list(iter_pairs(read_frames(path, pair_all=not _has_actions(path))))
-            chosen = {s: PairStore.from_pairs(pairs, width=s[0], height=s[1], progress=progress) for s in sizes}
+            pairs = iter_pairs(read_frames(path, pair_all=not _has_actions(path)))
+            chosen = {s: by_name["all"] for s, by_name in
+                      build_stores_at((("all", p) for p in pairs), ("all",), sizes=sizes).items()}
             for store in chosen.values():
                 store.scene = np.where(store.scene == "", name, store.scene)
             yield name, "all", chosen, None

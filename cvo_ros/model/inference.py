@@ -53,10 +53,6 @@ class Estimate:
     alignment: Alignment | None = None
     verdict: Verdict | None = None
 
-    @property
-    def variance(self) -> np.ndarray:
-        return np.diag(self.covariance).copy()
-
 
 def _diag(sigma) -> np.ndarray:
     return np.diag(np.asarray(sigma, np.float64) ** 2)
