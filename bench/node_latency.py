@@ -4,7 +4,10 @@ Three figures, measured in one run so that load from other processes hits all of
 
 1. in this process, on the frames of a shipped bag: the bare forward pass (batch 1, 1 thread,
    eval, inference_mode), the alignment (``hybrid``: pyramid of the new frame, alignment,
-   verification) and the whole Estimator in ``--mode``;
+   verification) and the whole Estimator in ``--mode``, back to back; then the whole Estimator
+   again, paced at --hz as the node is: on an otherwise idle virtual machine the same work
+   measures slower when the core sleeps between frames, and the node's own overhead is its
+   latency less this paced figure;
 2. the VO node as its own process in ``--mode``, fed those frames live at --hz (default 30)
    by a publisher here: the end-to-end latency from publishing a frame's last message
    (rgb/image) to receiving its cvo/displacement, and the sustained estimate rate;
@@ -57,8 +60,9 @@ def bag_frames(bag, limit: int = 150):
     return frames
 
 
-def pipeline_timings(checkpoint, frames, mode):
-    """Medians of the bare forward, the alignment, and the whole estimate, in this process."""
+def pipeline_timings(checkpoint, frames, mode, hz):
+    """The bare forward, the alignment and the whole estimate back to back, and the whole
+    estimate again paced at ``hz`` (the node's cadence), in this process."""
     import torch
 
     from cvo_ros.model import Estimator
@@ -85,7 +89,16 @@ def pipeline_timings(checkpoint, frames, mode):
             t = time.perf_counter()
             est.estimate(prev, curr, curr.action)
             whole.append(time.perf_counter() - t)
-    return _ms(bare), _ms(align), _ms(whole)
+        paced = []
+        start = time.perf_counter()
+        for k, (prev, curr) in enumerate(pairs):
+            wait = start + k / hz - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            t = time.perf_counter()
+            est.estimate(prev, curr, curr.action)
+            paced.append(time.perf_counter() - t)
+    return _ms(bare), _ms(align), _ms(whole), _ms(paced)
 
 
 def _mm(depth):
@@ -264,17 +277,18 @@ def main() -> int:
 
     checkpoint = args.checkpoint or str(pretrained_path())
     frames = bag_frames(args.bag)
-    bare, align, whole = pipeline_timings(checkpoint, frames, args.mode)
+    bare, align, whole, paced = pipeline_timings(checkpoint, frames, args.mode, args.hz)
     print(f"in-process, 1 thread, {bare['n']} pairs of {args.bag}: forward {bare['median']:.1f} ms median / "
           f"{bare['p95']:.1f} p95; alignment {align['median']:.1f} / {align['p95']:.1f} ms; "
-          f"the {args.mode} Estimator {whole['median']:.1f} / {whole['p95']:.1f} ms")
+          f"the {args.mode} Estimator {whole['median']:.1f} / {whole['p95']:.1f} ms back to back, "
+          f"{paced['median']:.1f} / {paced['p95']:.1f} ms paced at {args.hz:g} Hz")
 
     feeder = Feeder(frames, args.hz)
     vo = _spawn("cvo_ros.nodes.vo_node", {"checkpoint": checkpoint, "threads": 1, "mode": args.mode,
                                            "images": "raw"}, env, tmp / "vo.log")
     learner = None
     results = {"checkpoint": checkpoint, "mode": args.mode, "bag": args.bag, "hz": args.hz,
-               "forward_ms": bare, "alignment_ms": align, "estimate_ms": whole}
+               "forward_ms": bare, "alignment_ms": align, "estimate_ms": whole, "estimate_paced_ms": paced}
     try:
         if not feeder.wait_for(1):
             raise RuntimeError("the VO node did not subscribe within 60 s")
@@ -308,6 +322,11 @@ def main() -> int:
           f"{a['estimate_hz']:.1f} Hz sustained; latency median {a['latency_ms'].get('median', float('nan')):.1f} ms, "
           f"p95 {a['latency_ms'].get('p95', float('nan')):.1f} ms (goal p95 <= {goal:.1f} ms = forward + alignment "
           f"{fwd:.1f} + 5)")
+    lat = a["latency_ms"]
+    if lat.get("n"):
+        print(f"the node's own overhead (its latency less the same Estimator's time paced at {args.hz:g} Hz in this "
+              f"process): median {lat['median'] - paced['median']:.1f} ms, p95 {lat['p95'] - paced['p95']:.1f} ms")
+        results["node_overhead_ms"] = {"median": lat["median"] - paced["median"], "p95": lat["p95"] - paced["p95"]}
     print(f"VO node while the learner trains: {b['estimates']}/{b['pairs']} pairs, {b['estimate_hz']:.1f} Hz; "
           f"latency median {b['latency_ms'].get('median', float('nan')):.1f} ms, p95 "
           f"{b['latency_ms'].get('p95', float('nan')):.1f} ms (goal >= 15 Hz; learner trained throughout: "

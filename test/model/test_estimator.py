@@ -122,3 +122,55 @@ def test_an_action_free_stream_comes_out_better_than_zero_motion(tmp_path):
     for mode in ("hybrid", "geometric"):
         assert overall[mode]["loss"] < 0.5 * overall["zero"]["loss"], mode
         assert overall["verification"][mode]["share"] > 0.8
+
+
+def test_a_pyramid_warmed_in_another_thread_is_built_once_and_changes_nothing(scene, monkeypatch):
+    """The VO node warms the new frame's pyramid in its executor thread while the inference
+    thread runs the network: the estimate is the same, and no pyramid is built twice."""
+    import threading
+    import time
+
+    from cvo_ros.model import inference
+    from cvo_ros.types import Frame
+
+    delta, prev, curr = scene
+    rgb = np.zeros((*prev.shape, 3), np.uint8)
+    a, b = (Frame(stamp=i, rgb=rgb, depth=d, intrinsics=K) for i, d in enumerate((prev, curr)))
+    expected = estimator("hybrid").estimate(a, b, Action.FORWARD)
+
+    built, started = [], threading.Event()
+    real = inference.build_pyramid
+
+    def slow_build(*args, **kw):
+        built.append(threading.current_thread().name)
+        if threading.current_thread().name == "warmer":
+            started.set()
+            time.sleep(0.3)               # still building when the estimate asks for it
+        return real(*args, **kw)
+
+    monkeypatch.setattr(inference, "build_pyramid", slow_build)
+    est = estimator("hybrid")
+    est.pyramid(a)
+    warmer = threading.Thread(target=est.warm, args=(b,), name="warmer")
+    warmer.start()
+    started.wait(10.0)
+    out = est.estimate(a, b, Action.FORWARD)
+    warmer.join()
+    assert built == ["MainThread", "warmer"]
+    np.testing.assert_array_equal(out.delta, expected.delta)
+    np.testing.assert_array_equal(out.covariance, expected.covariance)
+    assert est.pyramid(b) is est.pyramid(b) and len(built) == 2
+
+
+def test_a_failed_warm_leaves_the_error_to_the_estimate(scene):
+    from cvo_ros.types import Frame
+
+    delta, prev, curr = scene
+    rgb = np.zeros((*prev.shape, 3), np.uint8)
+    a, b = (Frame(stamp=i, rgb=rgb, depth=d, intrinsics=None) for i, d in enumerate((prev, curr)))
+    est = estimator("geometric")
+    with pytest.raises(ValueError, match="intrinsics"):
+        est.warm(b)
+    with pytest.raises(ValueError, match="intrinsics"):   # tried again, not a cached failure
+        est.estimate(a, b, Action.FORWARD)
+    estimator("learned").warm(b)                          # learned needs no pyramid
