@@ -23,6 +23,10 @@ def _eval_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--modes", default=",".join(MODES),
                    help=f"comma-separated estimate modes to compare (default {','.join(MODES)})")
     p.add_argument("--json", help="write the figures as JSON to this file")
+    p.add_argument("--trajectories", metavar="DIR",
+                   help="write each episode's TUM trajectories (ground truth and every method, from the ground-truth "
+                        "start) and plots here, and add their APE / RPE (evo) to the table and the JSON")
+    p.add_argument("--no-plots", action="store_true", help="with --trajectories: TUM files and figures only")
 
 
 def _set_threads(threads) -> None:
@@ -36,7 +40,8 @@ def _set_threads(threads) -> None:
 def run_eval(args) -> int:
     """Evaluate a checkpoint: the estimate modes (learned, hybrid, geometric) beside zero motion and
     dead reckoning (each action's mean displacement on the training split), on the same pairs:
-    loss (paper eq. 1) per apartment and by action, and the share of pairs the frames verified.
+    loss (paper eq. 1) per apartment and by action, and the share of pairs the frames verified;
+    with ``--trajectories``, each episode's integrated trajectories with their APE and RPE.
     """
     import json
     from pathlib import Path
@@ -50,7 +55,8 @@ def run_eval(args) -> int:
         raise ConfigError(f"--modes takes a comma-separated list of {', '.join(MODES)}; got {args.modes!r}")
     _set_threads(args.threads)
     doc = evaluate_checkpoint(args.checkpoint, args.data, split=args.split, apartments=args.apartments,
-                              modes=modes, batch_size=args.batch_size, progress=not args.no_progress)
+                              modes=modes, batch_size=args.batch_size, progress=not args.no_progress,
+                              trajectories=args.trajectories, plots=not args.no_plots)
     print(doc["table"])
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

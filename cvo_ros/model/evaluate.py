@@ -164,12 +164,14 @@ def format_table(reports: list[ApartmentReport], overall: ApartmentReport | None
     return "\n".join(lines)
 
 
-def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = False):
+def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = False, tracks=None):
     """(apartment, split used, {size: PairStore}, training PairStore or None) for each data argument.
 
     A data set folder gives each apartment's ``split`` (all of it for an apartment whose
     episodes all sit in other splits, as held-out ones may); a plain bag gives all its pairs
     (every consecutive pair of frames when it carries no actions: a hand-held stream).
+    ``tracks``: a dict that receives, per apartment, the ``PairTracks`` (stamps and ground-truth
+    poses) of the pairs yielded, in the stores' order, from the same one pass over the bag.
     """
     from pathlib import Path
 
@@ -184,24 +186,81 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
             for apt in dataset.ids:
                 if apartments is not None and apt not in apartments:
                     continue
-                by_size = load_apartment_at(dataset, apt, sizes=sizes, progress=progress)
+                if tracks is None:
+                    by_size = load_apartment_at(dataset, apt, sizes=sizes, progress=progress)
+                else:
+                    rows: dict = {}
+                    by_size = _tracked_apartment(dataset, apt, sizes=sizes, progress=progress, rows=rows)
                 names = ("train", "val", "test") if split == "all" else (split,)
                 chosen = {s: PairStore.concat([st[n] for n in names]) for s, st in by_size.items()}
                 used = split
                 if not len(next(iter(chosen.values()))):
-                    chosen = {s: PairStore.concat([st[n] for n in ("train", "val", "test")]) for s, st in by_size.items()}
+                    names = ("train", "val", "test")
+                    chosen = {s: PairStore.concat([st[n] for n in names]) for s, st in by_size.items()}
                     used = "all"
+                if tracks is not None:
+                    tracks[apt] = PairTracks.of([r for n in names for r in rows.get(n, [])])
                 yield apt, used, chosen, next(iter(by_size.values()))["train"]
         else:
             name = path.stem if path.is_file() else path.name
             if apartments is not None and name not in apartments:
                 continue
             pairs = iter_pairs(read_frames(path, pair_all=not _has_actions(path)))
+            rows = {}
+            if tracks is not None:
+                pairs = (p for _, p in _tapped((("all", p) for p in pairs), rows))
             chosen = {s: by_name["all"] for s, by_name in
                       build_stores_at((("all", p) for p in pairs), ("all",), sizes=sizes).items()}
             for store in chosen.values():
                 store.scene = np.where(store.scene == "", name, store.scene)
+            if tracks is not None:
+                tracks[name] = PairTracks.of(rows.get("all", []))
             yield name, "all", chosen, None
+
+
+@dataclass(frozen=True)
+class PairTracks:
+    """Per pair (store order): the stamps (ns) of its two frames and their ground-truth poses
+    (N, 3), NaN where unknown: what the stores leave out and trajectories need."""
+
+    prev_stamp: np.ndarray
+    curr_stamp: np.ndarray
+    prev_pose: np.ndarray
+    curr_pose: np.ndarray
+
+    @classmethod
+    def of(cls, rows) -> PairTracks:
+        """From ``(prev stamp, curr stamp, prev pose, curr pose)`` rows (poses None when unknown)."""
+        pose = lambda p: np.full(3, np.nan) if p is None else np.asarray(p, np.float64).reshape(3)  # noqa: E731
+        return cls(np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows], np.int64),
+                   np.array([pose(r[2]) for r in rows]).reshape(-1, 3), np.array([pose(r[3]) for r in rows]).reshape(-1, 3))
+
+
+def _tapped(named_pairs, rows: dict):
+    """``named_pairs`` passed on; each named pair's stamps and poses kept in ``rows[name]``."""
+    for name, pair in named_pairs:
+        if name is not None:
+            rows.setdefault(name, []).append((pair.prev.stamp, pair.curr.stamp, pair.prev.pose, pair.curr.pose))
+        yield name, pair
+
+
+def _tracked_apartment(dataset, apt: str, *, sizes, progress: bool, rows: dict):
+    """``data.load_apartment_at`` with the pairs' stamps and poses kept in ``rows`` (same one pass)."""
+    from ..bagio import iter_pairs, read_frames
+    from .data import build_stores_at
+
+    info = dataset.apartment(apt)
+    pairs = iter_pairs(read_frames(dataset.bag_path(apt)))
+    if progress:
+        from tqdm import tqdm
+
+        pairs = tqdm(pairs, desc=apt, unit="pair", leave=False)
+    out = build_stores_at(_tapped(((info.split.of(p.episode), p) for p in pairs), rows), ("train", "val", "test"),
+                          sizes=list(dict.fromkeys(sizes)))
+    for stores in out.values():
+        for store in stores.values():
+            store.scene = np.where(store.scene == "", apt, store.scene)  # as load_apartment_at names them
+    return out
 
 
 def _has_actions(bag) -> bool:
@@ -233,7 +292,8 @@ def native_size(data) -> tuple[int, int]:
 
 
 def evaluate_checkpoint(checkpoint, data, *, split: str = "test", apartments=None, modes=MODE_METHODS,
-                        batch_size: int = 64, align_options=None, progress: bool = False) -> dict:
+                        batch_size: int = 64, align_options=None, progress: bool = False, trajectories=None,
+                        plots: bool = True) -> dict:
     """``cvo eval``: every mode in ``modes`` and the baselines on the ``split`` of every apartment
     of ``data`` (data set folders, or plain bags with ground truth: all their pairs).
 
@@ -241,6 +301,10 @@ def evaluate_checkpoint(checkpoint, data, *, split: str = "test", apartments=Non
     resolution, the alignment at the frames' resolution. The action prior is each action's mean
     displacement on the training splits of the evaluated apartments (the checkpoint's own when
     the data have no training split). Returns the JSON document plus the printed ``table``.
+
+    ``trajectories``: a folder for each episode's TUM files (ground truth and every method,
+    integrated from the ground-truth start) and, with ``plots``, its plots; their APE / RPE
+    (evo) join the table and the JSON, per apartment and overall (``trajectory_report``).
     """
     from ..align import AlignOptions
     from ..errors import DatasetError
@@ -259,8 +323,9 @@ def evaluate_checkpoint(checkpoint, data, *, split: str = "test", apartments=Non
     native = native_size(list(data)) if any(m != "learned" for m in modes) else model_size
     sizes = list(dict.fromkeys([model_size, native]))
     tests, trains = [], []
+    tracks = None if trajectories is None else {}
     for apt, used, stores, train in pair_sources(list(data), split=split, apartments=apartments, sizes=sizes,
-                                             progress=progress):
+                                             progress=progress, tracks=tracks):
         if train is not None and len(train):
             trains.append(train)
         tests.append((apt, used, stores))
@@ -289,8 +354,107 @@ def evaluate_checkpoint(checkpoint, data, *, split: str = "test", apartments=Non
                       data=[str(d) for d in data], modes=list(modes), action_prior=prior_to_meta(prior),
                       calibration=learned.calibration.to_meta(),
                       model={k: learned.meta.get(k) for k in ("width", "height", "action", "backbone", "version")})
+    if trajectories is not None:
+        episodes = trajectory_report([(r, s[model_size]) for r, (_, _, s) in zip(reports, tests)], tracks,
+                                     folder=trajectories, maps=[map_of(data, r.apartment) for r in reports],
+                                     plots=plots)
+        summary = trajectory_summary(episodes)
+        for apt, figures in summary.items():
+            (doc["overall"] if apt == "all" else doc["apartments"][apt])["trajectories"] = figures
+        doc["trajectories"] = {"folder": str(trajectories), "episodes": [episode_json(t) for t in episodes]}
+        table += "\n\n" + format_trajectory_table(summary)
     doc["table"] = table
     return doc
+
+
+def map_of(data, apartment: str):
+    """The occupancy map YAML of ``apartment`` that the simulator wrote beside ``data`` (or None)."""
+    from pathlib import Path
+
+    for item in data:
+        path = Path(item)
+        for folder in (path, path.parent, path.parent.parent):
+            candidate = folder / "maps" / f"{apartment}.yaml"
+            if candidate.is_file():
+                return candidate
+    return None
+
+
+def trajectory_report(parts, tracks, *, folder, maps=None, plots: bool = True) -> list:
+    """``EpisodeTrajectories`` of every episode of ``parts`` ((ApartmentReport, its PairStore)
+    pairs), each method's predictions integrated from the episode's ground-truth start; TUM
+    files in ``folder/<apartment>/ep<NNN>/`` and, with ``plots``, the plots beside them and one
+    per method in ``folder/plots/``."""
+    from pathlib import Path
+
+    from . import trajectory as tr
+
+    folder = Path(folder)
+    maps = list(maps) if maps is not None else [None] * len(parts)
+    out = []
+    for (report, store), map_yaml in zip(parts, maps):
+        t = tracks[report.apartment]
+        if len(t.prev_stamp) != len(store):
+            raise ValueError(f"{report.apartment}: {len(t.prev_stamp)} tracked pairs for {len(store)} in the store")
+        predictions = {m: report.results[m].predictions for m in report.methods}
+        seen: dict[int, int] = {}
+        for ep in tr.episodes(t.prev_stamp, t.curr_stamp, store.episode, apartment=report.apartment,
+                              prev_poses=t.prev_pose, curr_poses=t.curr_pose):
+            part = seen[ep.episode] = seen.get(ep.episode, -1) + 1
+            name = f"ep{ep.episode:03d}" + (f"_{part}" if part else "")
+            item = tr.episode_trajectories(ep, predictions, folder=folder / report.apartment / name)
+            out.append(item)
+            if plots:
+                from .trajectory_plots import plot_episode
+
+                plot_episode(item, folder / report.apartment / name / "trajectory.png", map_yaml=map_yaml)
+    if plots and out:
+        from .trajectory_plots import plot_methods
+
+        plot_methods(out, folder / "plots", maps=dict(zip((r.apartment for r, _ in parts), maps)))
+    return out
+
+
+def trajectory_summary(items) -> dict:
+    """apartment (and ``all``) -> method -> metric -> pooled statistics, plus episode and pose counts."""
+    from . import trajectory as tr
+
+    groups: dict[str, list] = {}
+    for t in items:
+        groups.setdefault(t.episode.apartment, []).append(t)
+    groups["all"] = list(items)
+    return {apt: {"episodes": len(ts), "poses": int(sum(len(t.episode.stamps) for t in ts)),
+                  "methods": tr.summary_by_method(ts)} for apt, ts in groups.items()}
+
+
+def episode_json(t) -> dict:
+    from . import trajectory as tr
+
+    return {"apartment": t.episode.apartment, "episode": t.episode.episode, "pairs": len(t.episode.rows),
+            "files": {m: str(p) for m, p in t.files.items()},
+            "methods": {m: {k: tr.statistics(v) for k, v in e.items()} for m, e in t.errors.items()}}
+
+
+def format_trajectory_table(summary: dict) -> str:
+    """APE, RPE per step and RPE per metre (RMSE, translation / rotation) per apartment and method."""
+    methods = list(next(iter(summary.values()))["methods"]) if summary else []
+    blocks = [("APE (RMSE): translation m / rotation deg", "ape", 1.0, "{:.3f}"),
+              ("RPE per step (RMSE): translation m / rotation deg", "rpe_step", 1.0, "{:.4f}"),
+              ("RPE per metre travelled (RMSE): translation % / rotation deg per m", "rpe_metre", 100.0, "{:.2f}")]
+    lines = ["trajectories: each episode integrated from its ground-truth start, errors by evo (no alignment)"]
+    for title, key, scale, fmt in blocks:
+        head = f"{'apartment':<14} {'episodes':>8} {'poses':>6}  " + " ".join(f"{m:>15}" for m in methods)
+        lines += ["", title, head, "-" * len(head)]
+        for apt, s in summary.items():
+            cells = []
+            for m in methods:
+                fig = s["methods"].get(m, {})
+                t, r = fig.get(f"{key}_translation", {}).get("rmse"), fig.get(f"{key}_rotation", {}).get("rmse")
+                cells.append("-" if t is None else f"{fmt.format(t * scale)} / {r:.2f}")
+            if apt == "all":
+                lines.append("-" * len(head))
+            lines.append(f"{apt:<14} {s['episodes']:>8} {s['poses']:>6}  " + " ".join(f"{c:>15}" for c in cells))
+    return "\n".join(lines)
 
 
 def calibrate_checkpoint(checkpoint, data, *, split: str = "all", apartments=None, batch_size: int = 64,
