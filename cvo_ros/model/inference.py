@@ -36,7 +36,6 @@ from .calibration import Calibration
 from .preprocess import pack, prepare_frame
 
 
-
 @dataclass(frozen=True)
 class Estimate:
     """One pair's displacement ``delta`` (3,) and ``covariance`` (3, 3) (inf where unknown).
@@ -98,7 +97,7 @@ class _Recent:
 
 
 class _Slot:
-    __slots__ = ("ready", "ok", "value")
+    __slots__ = ("ok", "ready", "value")
 
     def __init__(self):
         self.ready, self.ok, self.value = threading.Event(), False, None

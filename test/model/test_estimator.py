@@ -133,7 +133,7 @@ def test_a_pyramid_warmed_in_another_thread_is_built_once_and_changes_nothing(sc
     from cvo_ros.model import inference
     from cvo_ros.types import Frame
 
-    delta, prev, curr = scene
+    _, prev, curr = scene
     rgb = np.zeros((*prev.shape, 3), np.uint8)
     a, b = (Frame(stamp=i, rgb=rgb, depth=d, intrinsics=K) for i, d in enumerate((prev, curr)))
     expected = estimator("hybrid").estimate(a, b, Action.FORWARD)
@@ -165,7 +165,7 @@ def test_a_pyramid_warmed_in_another_thread_is_built_once_and_changes_nothing(sc
 def test_a_failed_warm_leaves_the_error_to_the_estimate(scene):
     from cvo_ros.types import Frame
 
-    delta, prev, curr = scene
+    _, prev, curr = scene
     rgb = np.zeros((*prev.shape, 3), np.uint8)
     a, b = (Frame(stamp=i, rgb=rgb, depth=d, intrinsics=None) for i, d in enumerate((prev, curr)))
     est = estimator("geometric")

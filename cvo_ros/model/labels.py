@@ -1,0 +1,105 @@
+"""Labels from the frames themselves: the verified alignments of stored pairs.
+
+A robot in a new apartment has no ground-truth pose. What it has is the hybrid estimate of
+each pair it drove: the planar alignment of the frames, started from (and held near, by its
+prior) the network in force, and accepted only when it converged, enough of the image agrees
+and it lies within the network's error for the action. Those verified alignments are the
+geometric labels; a pair whose alignment failed verification keeps no label (NaN), so it is
+never learned from. Each label keeps the alignment's calibrated covariance, from which the
+loss weights come: a confident label counts more than a doubtful one.
+
+Labels depend on the network they started from, so they are recomputed with the network in
+force each time an apartment is learned, and get better as the network does.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+COMPONENTS = ("dx", "dy", "dyaw")
+# Loss weights (inverse variances, relative to their median over the labelled pairs) are kept
+# within this factor of 1: a few near-degenerate covariances must not own the loss.
+MAX_WEIGHT_RATIO = 10.0
+
+
+@dataclass(frozen=True)
+class Labels:
+    """Per pair: ``delta`` float64 (N, 3), NaN where the pair has no label; ``covariance``
+    float64 (N, 3, 3), NaN where it has none."""
+
+    delta: np.ndarray
+    covariance: np.ndarray
+
+    def __post_init__(self):
+        n = len(self.delta)
+        if self.delta.shape != (n, 3) or self.covariance.shape != (n, 3, 3):
+            raise ValueError(f"labels: delta {self.delta.shape} and covariance {self.covariance.shape} disagree")
+
+    def __len__(self) -> int:
+        return len(self.delta)
+
+    @property
+    def labelled(self) -> np.ndarray:
+        """bool (N,): the pairs that carry a label."""
+        return np.all(np.isfinite(self.delta), axis=1)
+
+    @property
+    def share(self) -> float:
+        return float(self.labelled.mean()) if len(self) else 0.0
+
+    def weights(self) -> np.ndarray:
+        """float32 (N, 3) loss weights: each component's inverse variance over its median among
+        the labelled pairs, clipped to [1 / MAX_WEIGHT_RATIO, MAX_WEIGHT_RATIO]; 0 without a label."""
+        out = np.zeros((len(self), 3), np.float32)
+        ok = self.labelled
+        if not ok.any():
+            return out
+        var = np.diagonal(self.covariance[ok], axis1=1, axis2=2)
+        inverse = 1.0 / np.maximum(var, 1e-12)
+        relative = inverse / np.median(inverse, axis=0)
+        out[ok] = np.clip(relative, 1.0 / MAX_WEIGHT_RATIO, MAX_WEIGHT_RATIO)
+        return out
+
+    def errors(self, truth: np.ndarray) -> dict:
+        """Against ground truth (N, 3) where it is known: the labelled share and, per component,
+        the median and p95 of |label - truth| over the labelled pairs that have ground truth."""
+        truth = np.asarray(truth, np.float64)
+        if truth.shape != self.delta.shape:
+            raise ValueError(f"truth {truth.shape} for labels {self.delta.shape}")
+        both = self.labelled & np.all(np.isfinite(truth), axis=1)
+        err = np.abs(self.delta[both] - truth[both])
+        doc = {"pairs": len(self), "labelled": int(self.labelled.sum()), "share": self.share,
+               "compared": int(both.sum())}
+        for i, name in enumerate(COMPONENTS):
+            column = err[:, i]
+            doc[name] = ({"median": float(np.median(column)), "p95": float(np.percentile(column, 95))}
+                         if column.size else {"median": float("nan"), "p95": float("nan")})
+        return doc
+
+    def apply(self, store):
+        """``store`` (a ``PairStore`` of the same pairs) with these labels as its targets."""
+        if len(store) != len(self):
+            raise ValueError(f"{len(self)} labels for a store of {len(store)} pairs")
+        return dataclasses.replace(store, target=self.delta.astype(np.float32))
+
+
+def geometric_labels(estimator, store, *, align_store=None, network: np.ndarray | None = None,
+                     progress: bool = False) -> Labels:
+    """The verified alignments of ``store``'s pairs, started from ``estimator``'s network.
+
+    ``estimator``: an ``Estimator`` in ``hybrid`` (or ``geometric``) mode, holding the model
+    in force; ``align_store``: the same pairs at the alignment's resolution (default ``store``);
+    ``network``: the network's predictions on ``store`` when already made.
+    """
+    if estimator.mode == "learned":
+        raise ValueError("geometric labels need an estimator that aligns (hybrid or geometric), not 'learned'")
+    estimates = estimator.estimate_store(store, network=network, align_store=align_store, progress=progress)
+    delta = np.full((len(store), 3), np.nan)
+    covariance = np.full((len(store), 3, 3), np.nan)
+    for i, e in enumerate(estimates):
+        if e.verified:
+            delta[i], covariance[i] = e.delta, e.covariance
+    return Labels(delta, covariance)
