@@ -2,7 +2,7 @@
 
 Layout of a state directory::
 
-    samples/003_apt_0003/f_000042.npz   one file per frame (rgb uint8, depth uint16 mm, meta)
+    samples/003_apt_0003/f_000042.npz   one file per frame (rgb uint8, depth uint16 mm, intrinsics, meta)
     samples/003_apt_0003/closed         the apartment ended (a scene change followed it)
     samples/003_apt_0003/trained.json   its experience was learned: version, checkpoint, metrics
     samples/003_apt_0003/test.npz       its held-out test pairs at the model resolution (a cache)
@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from ..types import Action, Frame, metres_to_millimetres, millimetres_to_metres
+from ..types import Action, Frame, Intrinsics, metres_to_millimetres, millimetres_to_metres
 
 _APT = re.compile(r"^(\d{3,})_(.*)$")
 # What a frame read without its images holds instead (enough to pair frames and count them).
@@ -102,6 +102,7 @@ class Apartment:
                     frame = Frame(
                         stamp=int(z["stamp"]), rgb=z["rgb"] if whole else _NO_RGB,
                         depth=millimetres_to_metres(z["depth"]) if whole else _NO_DEPTH,
+                        intrinsics=_intrinsics(z["intrinsics"]) if "intrinsics" in z else None,
                         action=None if action < 0 else Action(action),
                         pose=None if np.any(np.isnan(pose)) else pose.astype(np.float64),
                         collision=None if collision < 0 else bool(collision),
@@ -115,6 +116,14 @@ class Apartment:
 
     def mark_trained(self, info: dict) -> None:
         atomic_write_bytes(self.path / "trained.json", json.dumps(info, indent=1).encode())
+
+
+def _intrinsics(row: np.ndarray) -> Intrinsics | None:
+    """A stored (width, height, fx, fy, cx, cy), NaN when the frame came without camera_info."""
+    if not np.all(np.isfinite(row)):
+        return None
+    w, h, fx, fy, cx, cy = row.tolist()
+    return Intrinsics(int(w), int(h), fx, fy, cx, cy)
 
 
 class SampleStore:
@@ -178,9 +187,11 @@ class SampleStore:
         episode = self._episode_offset + frame.episode
         self._max_episode = max(self._max_episode, episode)
         pose = np.full(3, np.nan) if frame.pose is None else np.asarray(frame.pose, dtype=np.float64)
+        k = frame.intrinsics
+        camera = np.full(6, np.nan) if k is None else np.array([k.width, k.height, k.fx, k.fy, k.cx, k.cy], np.float64)
         buf = io.BytesIO()
         np.savez(buf, stamp=np.int64(frame.stamp), rgb=np.ascontiguousarray(frame.rgb, dtype=np.uint8),
-                 depth=metres_to_millimetres(frame.depth),
+                 depth=metres_to_millimetres(frame.depth), intrinsics=camera,
                  action=np.int8(-1 if frame.action is None else int(frame.action)), pose=pose,
                  collision=np.int8(-1 if frame.collision is None else int(frame.collision)),
                  episode=np.int32(episode), index=np.int64(frame.index))

@@ -7,7 +7,9 @@ import pytest
 
 from cvo_ros.errors import DatasetError
 from cvo_ros.nodes.samples import SampleStore
-from cvo_ros.types import Action, Frame, metres_to_millimetres, millimetres_to_metres
+from cvo_ros.types import Action, Frame, Intrinsics, metres_to_millimetres, millimetres_to_metres
+
+CAMERA = Intrinsics(6, 4, 5.1, 5.2, 2.9, 1.8)
 
 
 def frame(k, episode=0, action=Action.FORWARD):
@@ -15,8 +17,9 @@ def frame(k, episode=0, action=Action.FORWARD):
     depth = rng.uniform(0.2, 9.0, (4, 6)).astype(np.float32)
     depth[0, 0] = np.nan
     return Frame(stamp=1000 + k, rgb=rng.integers(0, 256, (4, 6, 3), dtype=np.uint8), depth=depth,
-                 action=None if k == 0 else action, pose=np.array([k * 0.25, 0.0, 0.1 * k]),
-                 collision=bool(k % 2), scene="apt", episode=episode, index=k)
+                 intrinsics=None if k == 1 else CAMERA, action=None if k == 0 else action,
+                 pose=np.array([k * 0.25, 0.0, 0.1 * k]), collision=bool(k % 2), scene="apt", episode=episode,
+                 index=k)
 
 
 def test_frames_round_trip_and_resume_continues_numbering(tmp_path):
@@ -33,6 +36,8 @@ def test_frames_round_trip_and_resume_continues_numbering(tmp_path):
     back = list(again.current.frames())
     assert [f.stamp for f in back] == [1000, 1001, 1002]
     assert back[0].action is None and back[1].action == Action.FORWARD and back[1].collision is True
+    # The camera comes back with each frame (the geometric labels align with it), None where none came.
+    assert back[0].intrinsics == CAMERA and back[1].intrinsics is None and back[2].intrinsics == CAMERA
     np.testing.assert_array_equal(back[2].rgb, frame(2).rgb)
     np.testing.assert_allclose(back[2].depth, millimetres_to_metres(metres_to_millimetres(frame(2).depth)), equal_nan=True)
     np.testing.assert_allclose(back[2].depth, frame(2).depth, atol=5e-4, equal_nan=True)
