@@ -15,6 +15,8 @@ vo_node:
     diagnostics_period: 1.0   # seconds between /diagnostics messages
     odom_frame: odom
     base_frame: base_link
+    record: ""                # a new bag folder: the node writes odom, cvo/displacement, /diagnostics, the model updates
+                              # it hears and the ground truth it sees there (mcap, zstd: Foxglove, evo); "" = off
     topics:                   # names are also remappable with --ros-args -r
       rgb: rgb/image
       rgb_compressed: rgb/image/compressed

@@ -36,6 +36,7 @@ class VoParams:
     diagnostics_period: float = 1.0   # seconds between /diagnostics messages
     odom_frame: str = "odom"
     base_frame: str = "base_link"
+    record: str = ""                  # write the outputs (and model updates, ground truth) to this new mcap bag; "" = off
     topics: Topics = field(default_factory=Topics)
 
 

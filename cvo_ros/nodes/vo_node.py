@@ -21,6 +21,9 @@ motion (the calibrated mean step, else the commanded step) is published in its p
 with a covariance about the size of a step (``estimates_prior``), so that ``odom`` has no
 silent gap and whoever fuses it sees how little to trust that step.
 
+Recording: with ``record`` set to a new bag folder, the node also writes what it publishes, the
+model updates it hears and the ground truth it sees to that mcap bag (``nodes.record``).
+
 Shutdown (SIGINT, SIGTERM) stops the inference thread after the pair in hand and waits for a
 model load in flight, before the ROS context goes: the process exits 0.
 
@@ -55,6 +58,7 @@ from .images import subscribe_images
 from .ingest import Ingest
 from .params import LearnerParams, VoParams, declare
 from .qos import DIAGNOSTICS, LATCHED, STREAM
+from .record import open_recorder, record_ground_truth
 from .runner import run_node
 
 NODE_NAME = "vo_node"
@@ -93,6 +97,7 @@ class VoNode(Node):
         self.pub_disp = self.create_publisher(PoseWithCovarianceStamped, p.topics.displacement, STREAM)
         self.pub_odom = self.create_publisher(Odometry, p.topics.odom, STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS)
+        self.recorder = open_recorder(p.record, self)  # outputs to an mcap bag (a no-op when record is "")
 
         # Creation order is the executor's order among messages ready at once: the scene and the
         # action of a step are handled before that step's images.
@@ -102,6 +107,7 @@ class VoNode(Node):
         self.create_subscription(CameraInfo, t.camera_info, self.on_camera_info, LATCHED)
         subscribe_images(self, self.ingest, t, images=p.images, on_frames=self._frames, qos=STREAM)
         self.create_subscription(String, t.model_updated, self.on_model_updated, LATCHED)
+        record_ground_truth(self, self.recorder, t.pose, STREAM)
         self.create_timer(p.diagnostics_period, self.publish_diagnostics)
 
         self.odom_pose = np.zeros(3)
@@ -148,6 +154,7 @@ class VoNode(Node):
         self.health.set("scene", self.ingest.scene or "")
 
     def on_model_updated(self, msg):
+        self.recorder.write(self.resolve_topic_name(self.params.topics.model_updated), msg)
         self.health.count("announcements")
         try:
             update = announce.parse(msg.data, model_dir=self.model_dir)
@@ -226,6 +233,7 @@ class VoNode(Node):
         o.x, o.y, o.z, o.w = (float(v) for v in q)
         msg.pose.covariance = geometry.planar_covariance(covariance).ravel().tolist()
         self.pub_disp.publish(msg)
+        self.recorder.write(self.pub_disp.topic_name, msg, pair.curr.stamp)
 
         # Unknown components (an uninformed fallback) make the pose's uncertainty unknown too.
         known = np.where(np.isfinite(covariance), covariance, geometry.UNKNOWN_VARIANCE)
@@ -246,6 +254,7 @@ class VoNode(Node):
             odom.twist.twist.angular.z = float(d[2] / dt)
             odom.twist.covariance = geometry.planar_covariance(covariance / dt**2).ravel().tolist()
         self.pub_odom.publish(odom)
+        self.recorder.write(self.pub_odom.topic_name, odom, pair.curr.stamp)
 
     # -- diagnostics -----------------------------------------------------------------------------
     def publish_diagnostics(self):
@@ -254,7 +263,9 @@ class VoNode(Node):
         done = self.health.counts.get("verified", 0) + self.health.counts.get("unverified", 0)
         self.health.set("verified_share", round(self.health.counts.get("verified", 0) / done, 4) if done else 0.0)
         self.health.set("frames_incomplete", self.ingest.frames_dropped)
-        self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))
+        diagnostics = h.to_diagnostics(self.health, self.get_clock().now().to_msg())
+        self.pub_diag.publish(diagnostics)
+        self.recorder.write(self.pub_diag.topic_name, diagnostics)
 
     def destroy_node(self):
         # Both threads end before the node's publishers and the ROS context go: the pair in
@@ -264,6 +275,7 @@ class VoNode(Node):
             self._stop = True
             self._wake.notify_all()
         self._worker.join()
+        self.recorder.close()
         return super().destroy_node()
 
 

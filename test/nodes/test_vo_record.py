@@ -1,0 +1,72 @@
+"""The VO node with ``record`` set: its outputs, the model updates it hears and the ground truth
+land in an mcap bag that ``cvo_ros.bagio`` and evo read, as many as it published."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import torch
+
+from graph_tools import STREAM_TOPICS, Listener, node_command, play, spawn, stop, tiny_checkpoint, write_bag
+
+torch.set_num_threads(1)
+
+
+def test_a_replayed_bag_is_recorded_with_every_output(tmp_path, ros_env):
+    from cvo_ros.bagio import BagReader, convert
+
+    bag = write_bag(tmp_path / "bag", scene="apt_a", episodes=(7, 1, 5))
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    out = tmp_path / "runs" / "vo_record"
+    listener = Listener()
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"checkpoint": ckpt, "diagnostics_period": 0.3, "mode": "learned",
+                                                      "record": out}), ros_env, tmp_path / "vo.log")
+    try:
+        listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
+        listener.connect({"cvo/model_updated": STREAM_TOPICS["cvo/model_updated"]}, [vo])
+        listener.write("cvo/model_updated", convert.string_msg(json.dumps({"version": 1, "path": "nowhere.pt"})))
+        play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"])
+        listener.wait(lambda: len(listener.odom) >= 10, 30, "all estimates", [vo])
+        listener.wait(lambda: listener.diagnostics["vo_node"].get("estimates") == "10", 10, "diagnostics", [vo])
+    finally:
+        rc = stop(vo)
+        listener.close()
+    assert rc == 0, (tmp_path / "vo.log").read_text()
+
+    with BagReader(out) as reader:
+        topics = {t.lstrip("/"): (i.typename, i.count) for t, i in reader.topics.items()}
+        messages = list(reader.messages())
+    assert topics["odom"] == ("nav_msgs/msg/Odometry", 10)
+    assert topics["cvo/displacement"] == ("geometry_msgs/msg/PoseWithCovarianceStamped", 10)
+    assert topics["ground_truth/pose"] == ("geometry_msgs/msg/PoseStamped", 13)   # one per frame
+    assert topics["cvo/model_updated"] == ("std_msgs/msg/String", 1)
+    assert topics["diagnostics"][0] == "diagnostic_msgs/msg/DiagnosticArray" and topics["diagnostics"][1] >= 1
+    # The recorded estimates are the published ones, logged at their frame's stamp.
+    published = {s: d for s, d, _ in listener.displacements}
+    recorded = [(t, m) for topic, t, m in messages if topic.lstrip("/") == "cvo/displacement"]
+    assert sorted(t for t, _ in recorded) == sorted(published)
+    for t, m in recorded:
+        assert convert.stamp_to_ns(m.header.stamp) == t
+        np.testing.assert_allclose([m.pose.pose.position.x, m.pose.pose.position.y], published[t][:2], atol=1e-12)
+    # evo reads the bag (rosbags' rosbag2 reader): the odometry as a trajectory.
+    from evo.tools.file_interface import read_bag_trajectory
+    from rosbags.rosbag2 import Reader
+
+    with Reader(out) as r:
+        odom = read_bag_trajectory(r, "/odom")
+    assert odom.num_poses == 10
+    np.testing.assert_allclose(odom.positions_xyz[-1, :2], [listener.odom[-1].pose.pose.position.x,
+                                                           listener.odom[-1].pose.pose.position.y], atol=1e-9)
+
+
+def test_an_existing_bag_is_not_overwritten(tmp_path):
+    import pytest
+
+    from cvo_ros.errors import ConfigError
+    from cvo_ros.nodes.record import NullRecorder, OutputRecorder, open_recorder
+
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(ConfigError, match="exists"):
+        OutputRecorder(tmp_path / "taken", clock_ns=lambda: 0)
+    assert isinstance(open_recorder("", node=None), NullRecorder)
