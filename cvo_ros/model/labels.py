@@ -15,6 +15,7 @@ force each time an apartment is learned, and get better as the network does.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,3 +104,31 @@ def geometric_labels(estimator, store, *, align_store=None, network: np.ndarray 
         if e.verified:
             delta[i], covariance[i] = e.delta, e.covariance
     return Labels(delta, covariance)
+
+
+def label_pair(estimator, pair, net: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One pair's label and its covariance (NaN both when its alignment is not verified).
+
+    ``pair``: a ``types.Pair`` whose frames carry intrinsics (the estimator caches the last
+    frames' pyramids, so consecutive pairs build each once); ``net``: the network's estimate,
+    used where the network is informative for the pair's action."""
+    action = int(pair.action)
+    if estimator.mode == "geometric" or not estimator.calibration.informative(action):
+        net = None
+    e = estimator.refine(net, action, estimator.pyramid(pair.prev), estimator.pyramid(pair.curr))
+    if not e.verified:
+        return np.full(3, np.nan), np.full((3, 3), np.nan)
+    return np.asarray(e.delta, np.float64), np.asarray(e.covariance, np.float64)
+
+
+def stream_labels(estimator, pairs: Iterable, network: np.ndarray | None = None) -> Labels:
+    """The labels of ``pairs`` (``types.Pair`` in time order, frames at their own resolution
+    with intrinsics), one frame in memory at a time. ``network``: the network's estimate per
+    pair (``estimator.predict_store`` on the same pairs at the model resolution); None aligns
+    from the action's expected motion only."""
+    if estimator.mode == "learned":
+        raise ValueError("geometric labels need an estimator that aligns (hybrid or geometric), not 'learned'")
+    rows = [label_pair(estimator, pair, None if network is None else network[i]) for i, pair in enumerate(pairs)]
+    if not rows:
+        return Labels(np.zeros((0, 3)), np.zeros((0, 3, 3)))
+    return Labels(np.stack([d for d, _ in rows]), np.stack([c for _, c in rows]))

@@ -1,7 +1,9 @@
 """learner_node: lifelong learning on the live stream, one apartment at a time.
 
-Every synchronised frame (with its ground-truth pose) is written durably into the state
-directory as it arrives (``samples.SampleStore``). A scene change closes the apartment; a
+Every synchronised frame (with its ground-truth pose, with ``train.supervision:=ground_truth``;
+without waiting for one otherwise) is written durably into the state directory as it arrives
+(``samples.SampleStore``). With ``geometric`` (or ``auto`` where a pair has no pose) the targets
+are the pairs' verified alignments, started from the network in force: no pose topic needed. A scene change closes the apartment; a
 background worker turns it into an experience (its episodes split into train / val / test),
 learns it with the shared ``ContinualLearner`` and the configured strategy, saves the learner
 state and, if the update changed the model (with ``train.keep_initial``, only when it beat the
@@ -57,7 +59,7 @@ class LearnerNode(Node):
         log = self.get_logger()
         self.store = SampleStore(p.state_dir)
         self.lifelong = Lifelong(p, log=log.info)
-        self.ingest = Ingest(health=self.health, require_pose=True, pair_all=p.pair_all,
+        self.ingest = Ingest(health=self.health, require_pose=p.train.supervision == "ground_truth", pair_all=p.pair_all,
                              max_invalid_depth=p.max_invalid_depth, log=log.warning)
         if self.store.current is not None:
             self.ingest.start_scene(self.store.current.scene)

@@ -34,7 +34,7 @@ from ..config import to_dict
 from ..dataset import split_episodes
 from ..errors import ConfigError
 from .announce import CHECKPOINT_DIR, file_sha256
-from .samples import Apartment, SampleStore
+from .samples import Apartment, SampleStore, atomic_write_bytes
 
 MIN_PAIRS = 4
 RUNTIME_KEYS = ("threads", "device", "eval_batch_size")  # train.* keys that change how, not what, it learns
@@ -153,19 +153,21 @@ class Lifelong:
         return done[-1] if done else None
 
     def stores(self, apt: Apartment) -> dict | None:
-        """The apartment's pairs with ground truth as train / val / test PairStores (None if too few).
+        """The apartment's labelled pairs as train / val / test PairStores (None if too few).
 
         The apartment is read twice, a frame at a time, never whole: first without its images,
         to choose the pairs (every one, or a seeded random ``max_pairs`` of them when there are
         more) and split their episodes; then reading only the images the chosen pairs use,
-        straight into the stores.
+        straight into the stores. With ``train.supervision`` ``ground_truth`` the pairs are
+        those with ground truth; otherwise every pair is chosen and labelled (``_label``).
         """
         from ..model.data import build_stores
 
         p = self.params
+        supervision = p.train.supervision
         frames = list(apt.frames(images=False))
         position = {id(f): k for k, f in enumerate(frames)}
-        pairs = [(k, q) for k, q in enumerate(iter_pairs(frames)) if q.target is not None]
+        pairs = [(k, q) for k, q in enumerate(iter_pairs(frames)) if supervision != "ground_truth" or q.target is not None]
         total = len(pairs)
         if total < MIN_PAIRS:
             return None
@@ -192,7 +194,55 @@ class Lifelong:
         read = set().union(*uses.values())
         out = build_stores(((route.get(k), q) for k, q in enumerate(iter_pairs(apt.frames(images=read)))), names,
                            width=self.width, height=self.height, frames={n: len(u) for n, u in uses.items()})
-        return {"val": out["train"], **out, "total": total}
+        stores = {"val": out["train"], **out, "total": total}
+        if supervision != "ground_truth":
+            stores = self._label(apt, stores, names, [k for k, _ in pairs], route)
+            if len(stores["train"]) < MIN_PAIRS:
+                return None
+        return stores
+
+    def _label(self, apt: Apartment, stores: dict, names, chosen: list[int], route: dict) -> dict:
+        """The stores with geometric labels as targets (ground truth first with ``auto``), and
+        only the pairs that have one; ``labels`` holds their statistics per split (against
+        ground truth where the pairs have it) and ``test_truth`` the test pairs' ground truth.
+
+        The labels are the verified alignments started from the network in force, computed
+        in chunks that a restart reuses (``apartment_labels``).
+        """
+        from ..model import Estimator
+        from ..model.labels import Labels
+        from .apartment_labels import apartment_labels
+
+        est = Estimator(self.learner.model, self.learner.meta, mode="hybrid",
+                        device=self.learner.train_config.device)
+        network = {n: est.predict_store(stores[n], batch_size=self.params.train.eval_batch_size) for n in names}
+        rows, order = dict.fromkeys(names, 0), []
+        for k in chosen:              # each chosen pair's split and row there, in time order
+            order.append((route[k], rows[route[k]]))
+            rows[route[k]] += 1
+        start = np.stack([network[n][r] for n, r in order]) if order else np.zeros((0, 3))
+        labels = apartment_labels(apt, chosen, start, est, version=self.version)
+        out, stats = dict(stores), {}
+        for n in names:
+            mine = np.array([i for i, (name, _) in enumerate(order) if name == n], dtype=np.int64)
+            part = Labels(labels.delta[mine], labels.covariance[mine])
+            truth = stores[n].target.astype(np.float64)
+            stats[n] = part.errors(truth)
+            target = part.delta
+            if self.params.train.supervision == "auto":
+                known = np.all(np.isfinite(truth), axis=1)
+                target = np.where(known[:, None], truth, target)
+            keep = np.flatnonzero(np.all(np.isfinite(target), axis=1))
+            labelled = part.apply(stores[n]) if self.params.train.supervision == "geometric" else \
+                dataclasses.replace(stores[n], target=target.astype(np.float32))
+            out[n] = labelled.subset(keep)
+            if n == "test":
+                out["test_truth"] = truth[keep]
+        out["val"] = out["val"] if "val" in names else out["train"]
+        out["labels"] = stats
+        self.log(f"apartment {apt.scene}: {int(labels.labelled.sum())} of {len(labels)} pairs labelled "
+                 f"({self.params.train.supervision})")
+        return out
 
     def _test_set(self, apt: Apartment):
         """The apartment's held-out test pairs, saved when it was learned; rebuilt from its
@@ -207,15 +257,25 @@ class Lifelong:
             stores = self.stores(apt)
             test = stores["test"] if stores else PairStore.empty(width=self.width, height=self.height)
             test.save(apt.test_file)
+            if stores and "test_truth" in stores:
+                atomic_write_bytes(apt.test_truth_file, _npy(stores["test_truth"]))
             return test
 
-    def _test_loss(self, scene: str, apt: Apartment) -> float | None:
+    def _test_loss(self, scene: str, apt: Apartment, *, truth: bool = False) -> float | None:
+        """The loss on the apartment's test pairs against their training targets, or (``truth``)
+        against their ground truth where it was saved beside labelled ones (None: nothing to measure)."""
         test = self._test_set(apt)
+        if truth:
+            known = _truth(apt, len(test))
+            if known is None:
+                return None
+            ok = np.flatnonzero(np.all(np.isfinite(known), axis=1))
+            test = dataclasses.replace(test, target=known.astype(np.float32)).subset(ok)
         return float(self.learner.evaluate({scene: test})[scene].loss) if len(test) else None
 
-    def _losses(self) -> dict[str, float]:
+    def _losses(self, *, truth: bool = False) -> dict[str, float]:
         """Test loss on every learned apartment, one test set in memory at a time."""
-        losses = {scene: self._test_loss(scene, apt) for scene, apt in self.tests.items()}
+        losses = {scene: self._test_loss(scene, apt, truth=truth) for scene, apt in self.tests.items()}
         return {scene: loss for scene, loss in losses.items() if loss is not None}
 
     def learn(self, apt: Apartment) -> Outcome:
@@ -224,16 +284,19 @@ class Lifelong:
 
         stores = self.stores(apt)
         if stores is None:
-            info = {"skipped": True, "reason": f"fewer than {MIN_PAIRS} pairs with ground truth"}
+            what = "with ground truth" if self.params.train.supervision == "ground_truth" else "labelled"
+            info = {"skipped": True, "reason": f"fewer than {MIN_PAIRS} pairs {what}"}
             apt.mark_trained(info)
             self.log(f"apartment {apt.scene}: too few pairs to learn from, skipped")
             return Outcome("skipped", info)
         stores["test"].save(apt.test_file)  # even empty: then there is nothing to rebuild after a restart
+        if "test_truth" in stores:
+            atomic_write_bytes(apt.test_truth_file, _npy(stores["test_truth"]))
         self.tests[apt.scene] = apt
-        before = self._losses()
+        before, truth_before = self._losses(), self._losses(truth=True)
         result = self.learner.learn(Experience(apt.scene, self.learner.experiences, stores["train"], stores["val"],
                                                stores["test"] if len(stores["test"]) else None))
-        after = self._losses()
+        after, truth_after = self._losses(), self._losses(truth=True)
         if apt.scene in after:
             self.own_after[apt.scene] = after[apt.scene]
         forgetting = {s: after[s] - self.own_after[s] for s in after if s != apt.scene and s in self.own_after}
@@ -244,7 +307,12 @@ class Lifelong:
             "train_seconds": result.seconds, "samples_seen": result.samples_seen,
             "val_mae": result.val_mae, "val_rmse": result.val_rmse,
             "test_loss_before": before, "test_loss_after": after, "forgetting": forgetting,
+            "supervision": self.params.train.supervision,
         }
+        if "labels" in stores:
+            # The losses above are against the labels trained with; these against ground truth.
+            metrics.update(labels=stores["labels"], test_truth_loss_before=truth_before,
+                           test_truth_loss_after=truth_after)
         return self._finish(apt, result, metrics)
 
     def _finish(self, apt: Apartment, result, metrics: dict) -> Outcome:
@@ -267,3 +335,20 @@ class Lifelong:
                 "path": str(Path(path).resolve()), "sha256": file_sha256(path), "metrics": metrics}
         apt.mark_trained(info)
         return Outcome("published", info)
+
+
+def _npy(array: np.ndarray) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(array))
+    return buf.getvalue()
+
+
+def _truth(apt: Apartment, n: int) -> np.ndarray | None:
+    """The ground truth saved beside an apartment's labelled test pairs, when it fits them."""
+    try:
+        truth = np.load(apt.test_truth_file)
+    except (OSError, ValueError):
+        return None
+    return truth if truth.shape == (n, 3) else None

@@ -6,6 +6,8 @@ Layout of a state directory::
     samples/003_apt_0003/closed         the apartment ended (a scene change followed it)
     samples/003_apt_0003/trained.json   its experience was learned: version, checkpoint, metrics
     samples/003_apt_0003/test.npz       its held-out test pairs at the model resolution (a cache)
+    samples/003_apt_0003/test_truth.npy their ground truth, when the targets are geometric labels
+    samples/003_apt_0003/labels/        geometric labels, in chunks (``apartment_labels``)
     learner/v003/                       the continual learner's state after version 3
     checkpoints/model_v003.pt           the checkpoint announced as version 3
 
@@ -83,6 +85,11 @@ class Apartment:
     def test_file(self) -> Path:
         """Where the learner keeps this apartment's held-out test pairs (rebuilt when missing)."""
         return self.path / "test.npz"
+
+    @property
+    def test_truth_file(self) -> Path:
+        """The ground truth of those pairs, when they were labelled by geometry instead."""
+        return self.path / "test_truth.npy"
 
     def frames(self, *, images: bool | Container[int] = True) -> Iterator[Frame]:
         """The stored frames in arrival order, read one at a time.

@@ -81,3 +81,23 @@ def test_statistics_and_weights_by_hand():
     np.testing.assert_allclose(w[:, 2], [1.0, 1 / MAX_WEIGHT_RATIO, 0.0, 1.0])
     with pytest.raises(ValueError):
         Labels(delta, np.zeros((3, 3, 3)))
+
+
+def test_streamed_labels_equal_the_stored_ones():
+    """The learner labels its pairs from frames streamed off disk; the same pairs in a store give
+    the same labels."""
+    from cvo_ros.model.labels import stream_labels
+
+    pose = np.array([-1.4, -0.6, 0.2])
+    rgb = np.zeros((K.height, K.width, 3), np.uint8)
+    frames = [Frame(stamp=0, rgb=rgb, depth=room_depth(pose), intrinsics=K)]
+    pairs = []
+    for k, (delta, action) in enumerate(zip(MOTIONS, ACTIONS), start=1):
+        pose = geometry.compose(pose, np.asarray(delta))
+        frames.append(Frame(stamp=k, rgb=rgb, depth=room_depth(pose), intrinsics=K, action=action))
+        pairs.append(Pair(frames[-2], frames[-1], action))
+    est = Estimator(None, mode="geometric", calibration=calibration())
+    streamed = stream_labels(est, iter(pairs))
+    stored = geometric_labels(Estimator(None, mode="geometric", calibration=calibration()), stream())
+    np.testing.assert_allclose(streamed.delta, stored.delta, atol=1e-6)
+    assert streamed.share == 1.0

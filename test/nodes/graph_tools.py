@@ -18,6 +18,7 @@ from cvo_ros.bagio import BagWriter, write_frame, write_scene
 from cvo_ros.types import Action, Intrinsics
 
 W, H = 64, 48
+ROOM_SIZE = (160, 120)
 PERIOD = 100_000_000  # 10 Hz frames
 REPO = Path(__file__).resolve().parents[2]
 # The topics a test streams into the nodes, with their types (for Listener.connect).
@@ -29,14 +30,20 @@ STREAM_TOPICS = {"rgb/image": "sensor_msgs/msg/Image", "depth/image": "sensor_ms
 
 
 def write_bag(path, *, scene: str, episodes=(6, 5), seed: int = 0, t0: int = 1_000_000_000,
-              compressed: bool = False, extra=None) -> Path:
+              compressed: bool = False, extra=None, room: bool = False, blank=(), poses: bool = True) -> Path:
     """A simulator-layout bag: ``episodes`` lists frames per episode; textured noise images.
 
-    ``extra(writer, k, stamp)`` may write more messages after frame k (bad inputs).
+    ``room``: the depth is that of a walled room with a box (``scenes.room_depth``), seen along
+    a walk that stays inside it, so that the frames align; ``blank``: frame numbers whose depth
+    is all invalid; ``poses`` False: no ground_truth/pose at all. ``extra(writer, k, stamp)`` may
+    write more messages after frame k (bad inputs).
     """
+    from scenes import room_depth
+
     rng = np.random.default_rng(seed)
-    intr = Intrinsics.from_hfov(W, H, 70.0)
-    pose = np.zeros(3)
+    w, h = ROOM_SIZE if room else (W, H)   # the alignment needs more pixels than the tiny network
+    intr = Intrinsics.from_hfov(w, h, 70.0)
+    pose = np.array([-1.0, -0.4, 0.3]) if room else np.zeros(3)
     stamp = t0
     k = 0
     with BagWriter(path) as writer:
@@ -46,11 +53,18 @@ def write_bag(path, *, scene: str, episodes=(6, 5), seed: int = 0, t0: int = 1_0
                 action = None if i == 0 else Action(int(rng.integers(1, 4)))
                 if action is not None:
                     lin, ang = action.command()
+                    ahead = geometry.compose(pose, [0.6, 0.0, 0.0])
+                    if room and action == Action.FORWARD and (abs(ahead[0]) > 2.2 or abs(ahead[1]) > 1.3):
+                        action, (lin, ang) = Action.LEFT, Action.LEFT.command()   # turn away from the wall
                     pose = geometry.compose(pose, [lin + rng.normal(0, 0.01), rng.normal(0, 0.01), ang + rng.normal(0, 0.02)])
-                rgb = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
-                depth = rng.uniform(0.5, 5.0, (H, W)).astype(np.float32)
+                rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+                depth = rng.uniform(0.5, 5.0, (h, w)).astype(np.float32)
+                if room:
+                    depth = room_depth(pose, intrinsics=intr)
+                if k in blank:
+                    depth = np.full((h, w), np.nan, np.float32)
                 write_frame(writer, stamp_ns=stamp, rgb=rgb, depth_m=depth, period_ns=PERIOD, action=action,
-                            intrinsics=intr, pose=pose.copy(), collision=bool(rng.random() < 0.1),
+                            intrinsics=intr, pose=pose.copy() if poses else None, collision=bool(rng.random() < 0.1),
                             compressed=compressed)
                 if extra is not None:
                     extra(writer, k, stamp)
@@ -60,17 +74,27 @@ def write_bag(path, *, scene: str, episodes=(6, 5), seed: int = 0, t0: int = 1_0
     return Path(path)
 
 
-def tiny_checkpoint(path, *, seed: int = 0, rmse=(0.02, 0.03, 0.04)) -> Path:
+def tiny_checkpoint(path, *, seed: int = 0, rmse=(0.02, 0.03, 0.04), calibrated: bool = False) -> Path:
+    """A small random network; ``calibrated``: with the calibration of a LoCoBot-like robot
+    (each action's mean step and spread; the network uninformative), so that it can align."""
     import torch
 
     from cvo_ros.model import build_model, save_checkpoint
+    from cvo_ros.model.calibration import Calibration
 
     torch.manual_seed(seed)
     model = build_model(W, H)
     with torch.no_grad():  # an untrained head outputs ~0 for everything: make estimates differ per pair
         for p in model.parameters():
             p.add_(torch.randn_like(p) * 0.02)
-    return save_checkpoint(path, model, meta={"val_rmse": list(rmse), "val_mae": list(rmse), "version": 0})
+    meta = {"val_rmse": list(rmse), "val_mae": list(rmse), "version": 0}
+    if calibrated:
+        mean = np.zeros((4, 3))
+        mean[Action.FORWARD], mean[Action.LEFT], mean[Action.RIGHT] = (0.25, 0, 0), (0, 0, 0.52), (0, 0, -0.52)
+        spread = np.full((4, 3), np.inf)
+        spread[1:] = (0.03, 0.03, 0.05)
+        meta["calibration"] = Calibration(np.full((4, 3), np.inf), mean, spread, np.ones(3), 0, "test").to_meta()
+    return save_checkpoint(path, model, meta=meta)
 
 
 def node_command(module: str, params: dict) -> list[str]:

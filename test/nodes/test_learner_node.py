@@ -142,6 +142,33 @@ def test_kill9_and_restart_lose_no_sample(tmp_path, ros_env):
     assert len(pairs) == len(list(iter_pairs(all_frames[:kept])))
 
 
+def test_the_learner_learns_from_geometric_labels_with_no_pose_topic_at_all(tmp_path, ros_env):
+    """A robot without ground truth: every frame is stored, the pairs are labelled by their own
+    verified alignments, and the update is announced with its label statistics."""
+    from cvo_ros.nodes.samples import SampleStore
+
+    bags = [write_bag(tmp_path / name, scene=name, episodes=(6, 6, 5, 5), seed=i, t0=(i + 1) * 10**9, room=True,
+                      poses=False) for i, name in enumerate(["apt_a", "apt_b"])]
+    ckpt = tiny_checkpoint(tmp_path / "model.pt", calibrated=True)
+    params = {"checkpoint": ckpt, "state_dir": tmp_path / "state", "train.supervision": "geometric", **LEARN}
+    listener = Listener()
+    learner = spawn(node_command("cvo_ros.nodes.learner_node", params), ros_env, tmp_path / "learner.log")
+    try:
+        listener.wait(lambda: "learner_node" in listener.diagnostics, 60, "the learner", [learner])
+        play(bags, ros_env, tmp_path / "play.log", wait_nodes=["learner_node"])
+        listener.wait(lambda: any(u["version"] == 1 for u in listener.updates), 90, "the update", [learner])
+    finally:
+        rc = stop(learner)
+        listener.close()
+    assert rc == 0, (tmp_path / "learner.log").read_text()
+    apt = [a for a in SampleStore(tmp_path / "state").apartments() if a.scene == "apt_a"][0]
+    assert len(apt) == 22 and all(f.pose is None for f in apt.frames(images=False))
+    metrics = [u for u in listener.updates if u["version"] == 1][0]["metrics"]
+    labels = metrics["labels"]
+    assert metrics["supervision"] == "geometric" and metrics["pairs"]["total"] == 18
+    assert sum(labels[n]["labelled"] for n in labels) >= 15 and metrics["pairs"]["train"] == labels["train"]["labelled"]
+
+
 def _start_in_process(params: dict):
     """A ``LearnerNode`` built in this process with ``params`` as ``-p`` overrides (the caller shuts down)."""
     import rclpy

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 
@@ -21,7 +22,8 @@ torch.set_num_threads(1)
 
 def learner_params(tmp_path, *, strategy=StrategyConfig(), **train) -> LearnerParams:
     train = {"epochs": 1, "batch_size": 4, "threads": 1, "keep_initial": False, **train}
-    return LearnerParams(checkpoint=str(tiny_checkpoint(tmp_path / "m.pt")), state_dir=str(tmp_path / "state"),
+    checkpoint = tiny_checkpoint(tmp_path / "m.pt", calibrated=train.get("supervision", "ground_truth") != "ground_truth")
+    return LearnerParams(checkpoint=str(checkpoint), state_dir=str(tmp_path / "state"),
                          train=TrainConfig(**train), strategy=strategy)
 
 
@@ -211,3 +213,118 @@ def test_test_sets_live_on_disk_and_measure_as_the_in_memory_ones_did(tmp_path):
     again.last_announcement(SampleStore(params.state_dir))
     assert again._losses() == pytest.approx(in_memory, rel=1e-6)
     assert len(PairStore.load(a.test_file)) == len(fresh["apt_a"]) and b.test_file.is_file()
+
+
+def room_apartment(tmp_path, store, scene, seed, *, pose=True, blank=(), episodes=(6, 6, 5, 5, 5)):
+    """An apartment whose frames align (a walled room), with or without ground-truth poses."""
+    bag = write_bag(tmp_path / scene, scene=scene, episodes=episodes, seed=seed, room=True, blank=blank)
+    store.begin(scene)
+    for frame in read_frames(bag, require_pose=True):
+        store.append(frame if pose else dataclasses.replace(frame, pose=None))
+    return store.close()
+
+
+def test_geometric_supervision_learns_without_any_pose(tmp_path):
+    params = learner_params(tmp_path, supervision="geometric")
+    store = SampleStore(params.state_dir)
+    apt = room_apartment(tmp_path, store, "apt_a", 3, pose=False)
+    life = Lifelong(params)
+    stores = life.stores(apt)
+    assert stores["total"] == 5 + 5 + 4 + 4 + 4           # every pair, none has ground truth
+    labels = stores["labels"]
+    assert sum(labels[n]["labelled"] for n in ("train", "val", "test")) >= 0.8 * stores["total"]
+    assert all(labels[n]["compared"] == 0 for n in ("train", "val", "test"))   # nothing to compare with
+    assert all(np.isfinite(stores[n].target).all() for n in ("train", "val", "test"))
+    info = life.learn(apt).info
+    metrics = info["metrics"]
+    assert metrics["supervision"] == "geometric" and metrics["test_truth_loss_after"] == {}
+    assert set(metrics["test_loss_after"]) == {"apt_a"}
+    assert metrics["pairs"]["train"] == labels["train"]["labelled"]
+
+
+def test_geometric_labels_are_close_to_the_truth_and_unverified_pairs_are_never_labels(tmp_path):
+    params = learner_params(tmp_path, supervision="geometric")
+    store = SampleStore(params.state_dir)
+    apt = room_apartment(tmp_path, store, "apt_a", 3, blank=(8,))     # frame 8: no valid depth
+    stores = Lifelong(params).stores(apt)
+    stats = stores["labels"]
+    for n in ("train", "val", "test"):
+        assert stats[n]["compared"] == stats[n]["labelled"]
+        for c in ("dx", "dy", "dyaw"):
+            assert stats[n][c]["median"] < 5e-3, (n, c, stats[n])
+    # The two pairs touching the blank frame fail verification: they are in no store.
+    assert sum(stats[n]["pairs"] - stats[n]["labelled"] for n in ("train", "val", "test")) >= 2
+    assert sum(len(stores[n]) for n in ("train", "val", "test")) <= stores["total"] - 2
+    # The targets are the labels, not the ground truth they come close to.
+    truth = Lifelong(learner_params(tmp_path / "gt")).stores(apt)
+    assert not np.array_equal(np.sort(stores["test"].target, axis=0), np.sort(truth["test"].target, axis=0))
+    assert stores["test_truth"].shape == stores["test"].target.shape
+    np.testing.assert_allclose(stores["test"].target, stores["test_truth"], atol=0.02)
+
+
+def test_auto_takes_ground_truth_where_there_is_some(tmp_path):
+    params = learner_params(tmp_path, supervision="auto")
+    store = SampleStore(params.state_dir)
+    apt = room_apartment(tmp_path, store, "apt_a", 3)
+    stores = Lifelong(params).stores(apt)
+    np.testing.assert_array_equal(stores["test"].target, stores["test_truth"].astype(np.float32))
+
+
+def test_a_crash_while_labelling_resumes_without_losing_or_repeating_a_label(tmp_path, monkeypatch):
+    from cvo_ros.model import labels as model_labels
+    from cvo_ros.nodes import apartment_labels
+
+    monkeypatch.setattr(apartment_labels, "CHUNK", 4)
+    calls = []
+    real = model_labels.label_pair
+
+    def counting(est, pair, net=None):
+        calls.append(pair.curr.stamp)
+        if crash and len(calls) == 6:
+            raise KeyboardInterrupt("killed")          # what a kill leaves: the first chunk on disk
+        return real(est, pair, net)
+
+    monkeypatch.setattr(apartment_labels, "label_pair", counting)
+    crash = True
+    params = learner_params(tmp_path, supervision="geometric")
+    store = SampleStore(params.state_dir)
+    apt = room_apartment(tmp_path, store, "apt_a", 3)
+    with pytest.raises(KeyboardInterrupt):
+        Lifelong(params).stores(apt)
+    assert len(list((apt.path / "labels").glob("v000_*.npz"))) == 1
+    crash, first = False, list(calls)
+    calls.clear()
+    resumed = Lifelong(params).stores(apt)
+    total = resumed["total"]
+    assert len(calls) == total - 4 and not set(calls) & set(first[:4])   # chunk 0 reused, the rest once
+    assert len(list((apt.path / "labels").glob("v000_*.npz"))) == -(-total // 4)
+    clean = Lifelong(params).stores(apt)                                      # all chunks on disk: no work
+    assert len(calls) == total - 4
+    for n in ("train", "val", "test"):
+        np.testing.assert_array_equal(resumed[n].target, clean[n].target)
+
+
+def test_labels_are_recomputed_with_the_network_in_force(tmp_path, monkeypatch):
+    from cvo_ros.nodes import apartment_labels
+
+    params = learner_params(tmp_path, supervision="geometric")
+    store = SampleStore(params.state_dir)
+    a = room_apartment(tmp_path, store, "apt_a", 3)
+    b = room_apartment(tmp_path, store, "apt_b", 4)
+    life = Lifelong(params)
+    starts = []
+    real = apartment_labels.apartment_labels
+
+    def spy(apt, chosen, network, estimator, *, version, on_chunk=None):
+        starts.append((apt.scene, version, network.copy(), estimator.model))
+        return real(apt, chosen, network, estimator, version=version, on_chunk=on_chunk)
+
+    monkeypatch.setattr(apartment_labels, "apartment_labels", spy)
+    life.stores(b)
+    assert life.learn(a).status == "published" and life.version == 1
+    life.stores(b)
+    (_, v0, net0, m0), (_, v1, net1, m1) = starts[0], starts[-1]
+    assert (v0, v1) == (0, 1) and m1 is life.learner.model
+    assert not np.allclose(net0, net1)                  # started from the updated network
+    names = sorted(p.name for p in (b.path / "labels").iterdir())
+    assert names and all(n.startswith("v001_") for n in names)   # the stale version-0 labels are gone

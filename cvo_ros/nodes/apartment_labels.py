@@ -1,0 +1,92 @@
+"""An apartment's geometric labels, computed by the learner's worker in chunks that survive kill -9.
+
+The learner labels the pairs it is about to learn from with the verified alignments of their
+frames, started from the network in force (``cvo_ros.model.labels``). That takes a while on
+a long apartment, and the worker may be killed meanwhile, so the labels are written as they
+come, ``CHUNK`` pairs to a file::
+
+    samples/003_apt_0003/labels/v002_0000.npz   pairs 0-255 of the chosen ones, model version 2
+
+each written whole or not at all (``atomic_write_bytes``). A restart reuses the chunks made
+with the same model version for the same pairs and computes only the rest, reading only the
+frames those need: no label is lost, none is computed twice. Chunks of another model version
+are stale (the network in force changed: its labels are recomputed) and are removed.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..bagio import iter_pairs
+from ..model.labels import Labels, label_pair
+from .samples import Apartment, atomic_write_bytes
+
+CHUNK = 256
+
+
+def _name(version: int, chunk: int) -> str:
+    return f"v{version:03d}_{chunk:04d}.npz"
+
+
+def _load(path: Path, expect: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """A chunk's (delta, covariance), if it is readable and labels exactly the ``expect`` pairs."""
+    try:
+        with np.load(path) as z:
+            if not np.array_equal(z["pairs"], expect):
+                return None
+            return z["delta"], z["covariance"]
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def apartment_labels(apt: Apartment, chosen: Sequence[int], network: np.ndarray, estimator, *, version: int,
+                     on_chunk=None) -> Labels:
+    """Labels of the pairs ``chosen`` (their positions among the apartment's pairs, ascending),
+    started from ``network`` (one row per chosen pair), with ``estimator`` (hybrid, holding
+    the model of ``version``). ``on_chunk(index)`` is called after each chunk is written."""
+    chosen = np.asarray(chosen, dtype=np.int64)
+    if len(chosen) != len(network):
+        raise ValueError(f"{len(network)} network estimates for {len(chosen)} pairs")
+    folder = apt.path / "labels"
+    folder.mkdir(exist_ok=True)
+    for stale in folder.glob("v*.npz"):
+        if not stale.name.startswith(f"v{version:03d}_"):
+            stale.unlink()
+    chunks = [chosen[i:i + CHUNK] for i in range(0, len(chosen), CHUNK)]
+    done = {c: got for c, part in enumerate(chunks) if (got := _load(folder / _name(version, c), part)) is not None}
+    delta = np.full((len(chosen), 3), np.nan)
+    covariance = np.full((len(chosen), 3, 3), np.nan)
+    for c, (d, cov) in done.items():
+        delta[c * CHUNK:c * CHUNK + len(d)], covariance[c * CHUNK:c * CHUNK + len(d)] = d, cov
+    todo = [c for c in range(len(chunks)) if c not in done]
+    if todo:
+        ordinal = {int(k): i for i, k in enumerate(chosen)}
+        wanted = {int(k) for c in todo for k in chunks[c]}
+        # Frame positions of the wanted pairs, from a pass without images (what pairing needs).
+        frames = list(apt.frames(images=False))
+        position = {id(f): n for n, f in enumerate(frames)}
+        read = set()
+        for k, pair in enumerate(iter_pairs(frames)):
+            if k in wanted:
+                read.update((position[id(pair.prev)], position[id(pair.curr)]))
+        left = {c: len(chunks[c]) for c in todo}
+        for k, pair in enumerate(iter_pairs(apt.frames(images=read))):
+            if k not in wanted:
+                continue
+            i = ordinal[k]
+            if pair.prev.intrinsics is not None and pair.curr.intrinsics is not None:
+                delta[i], covariance[i] = label_pair(estimator, pair, network[i])
+            c = i // CHUNK
+            left[c] -= 1
+            if not left[c]:
+                sl = slice(c * CHUNK, c * CHUNK + len(chunks[c]))
+                buf = io.BytesIO()
+                np.savez(buf, pairs=chunks[c], delta=delta[sl], covariance=covariance[sl])
+                atomic_write_bytes(folder / _name(version, c), buf.getvalue())
+                if on_chunk is not None:
+                    on_chunk(c)
+    return Labels(delta, covariance)
