@@ -1,13 +1,21 @@
-"""Training samples in memory: ``PairStore`` (compact frames + pair index) and ``Batch``.
+"""Training samples: ``PairStore`` (compact frames + pair index) and ``Batch``.
 
 Frames are kept once, at the model resolution, as ``uint8`` RGB and ``uint16`` millimetre
-depth; pairs are index arrays into them (consecutive pairs share a frame). Float tensors exist
-only per batch: ``PairStore.batch`` gathers with numpy fancy indexing and converts once
-(``preprocess.pack``). Augmentations (off by default) act on whole batches.
+depth; pairs are index arrays into them (consecutive pairs share a frame). The frames are
+either in memory (``ndarray``) or in shards on disk (``shards.Frames``, read a batch at a
+time): the same store, the same code, whatever holds the frames. Float tensors exist only per
+batch: ``PairStore.batch`` gathers the batch's frames and converts once (``preprocess.pack``).
+Augmentations (off by default) act on whole batches.
+
+``load_apartments(..., cache_dir=...)`` builds each apartment's shards once from its bag
+(frame by frame, straight to disk) and opens them: memory then holds the pair index and one
+batch, whatever the size of the data set.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -19,8 +27,11 @@ from ..errors import DatasetError
 from ..geometry import inverse
 from ..types import Action, Intrinsics, Pair
 from .preprocess import pack, prepare_frame
+from .shards import (DEPTH_DTYPE, DEPTH_FILE, PAIRS_FILE, RGB_DTYPE, RGB_FILE, Frames, FrameWriter, RawFile,
+                     concat_frames, fsync_dir, write_frames)
 
 STORE_FORMAT = 1
+SHARD_FORMAT = 1
 
 # Mirroring or reversing a turn exchanges left and right; other actions stay.
 _SWAP_LR = np.array([Action.STOP, Action.FORWARD, Action.RIGHT, Action.LEFT], dtype=np.int8)
@@ -81,7 +92,8 @@ class PairStore:
     rgb: uint8 (F, H, W, 3); depth: uint16 mm (F, H, W); prev, curr: int64 (N,) frame
     indices; action: int8 (N,); target: float32 (N, 3) (NaN where unknown); collision: bool
     (N,); episode: int32 (N,); scene: str (N,) per pair; intrinsics at the store resolution
-    when known.
+    when known. ``rgb`` and ``depth`` are ndarrays or ``shards.Frames`` (frames on disk,
+    read a batch at a time: ``PairStore.open``); the pair arrays are always in memory.
     """
 
     rgb: np.ndarray
@@ -125,7 +137,19 @@ class PairStore:
 
     @property
     def nbytes(self) -> int:
+        """Bytes of frames and pair index (on disk or in memory)."""
         return int(sum(getattr(self, n).nbytes for n in ("rgb", "depth", "prev", "curr", "action", "target")))
+
+    @property
+    def resident_bytes(self) -> int:
+        """Bytes this store holds in memory (frames on disk not counted)."""
+        frames = sum(a.resident_bytes if isinstance(a, Frames) else a.nbytes for a in (self.rgb, self.depth))
+        return int(frames + sum(getattr(self, n).nbytes for n in ("prev", "curr", "action", "target")))
+
+    @property
+    def streamed(self) -> bool:
+        """Whether the frames are read from disk per batch."""
+        return isinstance(self.rgb, Frames)
 
     # -- construction ----------------------------------------------------------------------
     @classmethod
@@ -144,8 +168,27 @@ class PairStore:
             builder.add(pair)
         return builder.build()
 
+    def take(self, indices) -> PairStore:
+        """The pairs at ``indices`` (in that order) over the same frames: nothing is copied
+        or read (a rank's share of a split, say)."""
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        return PairStore(
+            rgb=self.rgb, depth=self.depth, prev=self.prev[indices], curr=self.curr[indices],
+            action=self.action[indices], target=self.target[indices], collision=self.collision[indices],
+            episode=self.episode[indices], scene=self.scene[indices], intrinsics=self.intrinsics,
+        )
+
+    def in_memory(self) -> PairStore:
+        """This store with its frames read into memory (itself when they are already)."""
+        if not self.streamed:
+            return self
+        return PairStore(rgb=np.asarray(self.rgb), depth=np.asarray(self.depth), prev=self.prev, curr=self.curr,
+                         action=self.action, target=self.target, collision=self.collision, episode=self.episode,
+                         scene=self.scene, intrinsics=self.intrinsics)
+
     def subset(self, indices) -> PairStore:
-        """The pairs at ``indices`` (in that order), with only the frames they use."""
+        """The pairs at ``indices`` (in that order), with only the frames they use (read into
+        memory when the store streams them)."""
         indices = np.asarray(indices, dtype=np.int64).reshape(-1)
         prev, curr = self.prev[indices], self.curr[indices]
         used, inverse_idx = np.unique(np.concatenate([prev, curr]), return_inverse=True)
@@ -167,8 +210,9 @@ class PairStore:
             raise DatasetError(f"PairStore.concat: stores of different resolutions {sorted(sizes)}")
         offsets = np.cumsum([0] + [s.frames for s in stores[:-1]])
         cat = lambda name: np.concatenate([getattr(s, name) for s in stores])  # noqa: E731
+        # Frames on disk are joined, not read: a concatenation of shards streams as they do.
         return PairStore(
-            rgb=cat("rgb"), depth=cat("depth"),
+            rgb=concat_frames([s.rgb for s in stores]), depth=concat_frames([s.depth for s in stores]),
             prev=np.concatenate([s.prev + o for s, o in zip(stores, offsets)]),
             curr=np.concatenate([s.curr + o for s, o in zip(stores, offsets)]),
             action=cat("action"), target=cat("target"), collision=cat("collision"),
@@ -178,9 +222,14 @@ class PairStore:
 
     # -- batches ---------------------------------------------------------------------------
     def batch(self, indices, *, device="cpu", augment: np.random.Generator | None = None,
-              mirror_p: float = 0.5, swap_p: float = 0.5) -> Batch:
+              mirror_p: float = 0.5, swap_p: float = 0.5, draws: tuple | None = None) -> Batch:
         """The pairs at ``indices`` as one ``Batch``; ``augment`` (an rng) turns on the
-        left-right mirror (probability ``mirror_p``) and the frame swap of turns (``swap_p``)."""
+        left-right mirror (probability ``mirror_p``) and the frame swap of turns (``swap_p``).
+
+        ``draws``: the two uniform draws per pair (swap, mirror) that ``augment`` would make,
+        made by the caller instead (``augment_draws``): a rank of a distributed run draws them
+        for the whole global batch and takes its own rows, as one process would.
+        """
         import torch
 
         indices = np.asarray(indices, dtype=np.int64).reshape(-1)
@@ -188,15 +237,17 @@ class PairStore:
         action = self.action[indices].astype(np.int64)
         target = self.target[indices].astype(np.float32)
         mirror = None
-        if augment is not None and len(indices):
+        if draws is None and augment is not None and len(indices):
+            draws = augment_draws(augment, len(indices))
+        if draws is not None and len(indices):
             turn = (action == Action.LEFT) | (action == Action.RIGHT)
-            swap = turn & (augment.random(len(indices)) < swap_p)
+            swap = turn & (draws[0] < swap_p)
             if swap.any():
                 # The reversed pair moves by the inverse displacement, and turns the other way.
                 prev, curr = np.where(swap, curr, prev), np.where(swap, prev, curr)
                 target[swap] = inverse(target[swap]).astype(np.float32)
                 action[swap] = _SWAP_LR[action[swap]]
-            mirror = augment.random(len(indices)) < mirror_p
+            mirror = draws[1] < mirror_p
             if mirror.any():
                 target[mirror, 1:] *= -1.0
                 action[mirror] = _SWAP_LR[action[mirror]]
@@ -209,37 +260,110 @@ class PairStore:
         return batch if str(device) == "cpu" else batch.to(device)
 
     # -- files -----------------------------------------------------------------------------
+    def _index(self) -> dict:
+        return _index_arrays(**{n: getattr(self, n) for n in _INDEX_FIELDS})
+
+    @classmethod
+    def _from_index(cls, f, rgb, depth) -> PairStore:
+        intr = None
+        if "intrinsics" in f:
+            w, h, fx, fy, cx, cy = f["intrinsics"].tolist()
+            intr = Intrinsics(int(w), int(h), fx, fy, cx, cy, str(f["frame_id"]))
+        return cls(rgb=rgb, depth=depth, prev=f["prev"], curr=f["curr"], action=f["action"], target=f["target"],
+                   collision=f["collision"], episode=f["episode"], scene=f["scene"], intrinsics=intr)
+
     def save(self, path) -> Path:
+        """One .npz file holding everything (frames read into it when they are on disk)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        intr = self.intrinsics
-        extra = {} if intr is None else {
-            "intrinsics": np.array([intr.width, intr.height, intr.fx, intr.fy, intr.cx, intr.cy], dtype=np.float64),
-            "frame_id": np.array(intr.frame_id),
-        }
         tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez(tmp, format=np.array(STORE_FORMAT), rgb=self.rgb, depth=self.depth, prev=self.prev,
-                 curr=self.curr, action=self.action, target=self.target, collision=self.collision,
-                 episode=self.episode, scene=self.scene.astype(str), **extra)
+        np.savez(tmp, format=np.array(STORE_FORMAT), rgb=np.asarray(self.rgb), depth=np.asarray(self.depth),
+                 **self._index())
         tmp.replace(path)
         return path
 
     @classmethod
     def load(cls, path) -> PairStore:
+        """The store ``save`` wrote, whole in memory."""
         path = Path(path)
         try:
             with np.load(path, allow_pickle=False) as f:
                 if int(f["format"]) > STORE_FORMAT:
                     raise DatasetError(f"{path}: pair store format {int(f['format'])} is newer than {STORE_FORMAT}")
-                intr = None
-                if "intrinsics" in f:
-                    w, h, fx, fy, cx, cy = f["intrinsics"].tolist()
-                    intr = Intrinsics(int(w), int(h), fx, fy, cx, cy, str(f["frame_id"]))
-                return cls(rgb=f["rgb"], depth=f["depth"], prev=f["prev"], curr=f["curr"], action=f["action"],
-                           target=f["target"], collision=f["collision"], episode=f["episode"],
-                           scene=f["scene"], intrinsics=intr)
+                return cls._from_index(f, f["rgb"], f["depth"])
         except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as err:
             raise DatasetError(f"{path}: not a pair store: {err}") from err
+
+    def save_shard(self, directory) -> Path:
+        """Write the store as a shard folder (``shards``' layout) that ``open`` streams from.
+
+        Atomic: written beside ``directory`` under a temporary name, then renamed over it."""
+        directory = Path(directory)
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        tmp = directory.with_name(f".tmp-{directory.name}-{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        try:
+            write_frames(tmp / RGB_FILE, self.rgb, RGB_DTYPE)
+            write_frames(tmp / DEPTH_FILE, self.depth, DEPTH_DTYPE)
+            _write_shard_index(tmp, self._index(), frames=self.frames, width=self.width, height=self.height)
+            _replace_dir(tmp, directory)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return directory
+
+    @classmethod
+    def open(cls, directory) -> PairStore:
+        """The shard at ``directory``: pair index in memory, frames read from disk per batch."""
+        directory = Path(directory)
+        try:
+            with np.load(directory / PAIRS_FILE, allow_pickle=False) as f:
+                if int(f["format"]) > SHARD_FORMAT:
+                    raise DatasetError(f"{directory}: shard format {int(f['format'])} is newer than {SHARD_FORMAT}")
+                frames, height, width = (int(v) for v in f["shape"])
+                rgb = Frames([RawFile(directory / RGB_FILE, RGB_DTYPE, (frames, height, width, 3))])
+                depth = Frames([RawFile(directory / DEPTH_FILE, DEPTH_DTYPE, (frames, height, width))])
+                return cls._from_index(f, rgb, depth)
+        except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as err:
+            raise DatasetError(f"{directory}: not a pair store shard: {err}") from err
+
+
+_INDEX_FIELDS = ("prev", "curr", "action", "target", "collision", "episode", "scene", "intrinsics")
+
+
+def _index_arrays(*, prev, curr, action, target, collision, episode, scene, intrinsics) -> dict:
+    """The pair index (and intrinsics) as named arrays, as both file layouts store them."""
+    extra = {} if intrinsics is None else {
+        "intrinsics": np.array([intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx,
+                                intrinsics.cy], dtype=np.float64),
+        "frame_id": np.array(intrinsics.frame_id),
+    }
+    return dict(prev=prev, curr=curr, action=action, target=target, collision=collision, episode=episode,
+                scene=np.asarray(scene).astype(str), **extra)
+
+
+def augment_draws(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The uniform draws ``PairStore.batch`` makes to augment ``n`` pairs: (swap, mirror)."""
+    return rng.random(n), rng.random(n)
+
+
+def _write_shard_index(directory: Path, index: dict, *, frames: int, width: int, height: int) -> None:
+    tmp = directory / (PAIRS_FILE + ".tmp.npz")
+    np.savez(tmp, format=np.array(SHARD_FORMAT), shape=np.array([frames, height, width], np.int64), **index)
+    os.replace(tmp, directory / PAIRS_FILE)
+
+
+def _replace_dir(tmp: Path, final: Path) -> None:
+    """Rename the finished folder ``tmp`` to ``final`` (an older ``final`` goes first)."""
+    if final.exists():
+        old = final.with_name(f".old-{final.name}-{os.getpid()}")
+        os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, final)
+    fsync_dir(final.parent)
 
 
 class _StoreBuilder:
@@ -247,13 +371,25 @@ class _StoreBuilder:
 
     ``frames``: how many frames will come, when known; they then go straight into arrays of
     that size (stacking a list at the end holds every frame twice for a moment).
+    ``directory``: write the frames straight to a shard there instead (``build`` then returns
+    the opened shard); memory holds one frame. ``scene``: the scene of pairs that name none.
     """
 
-    def __init__(self, *, width: int, height: int, frames: int | None = None):
+    def __init__(self, *, width: int, height: int, frames: int | None = None, directory=None, scene: str = ""):
         self.width, self.height = width, height
         self.count = 0
-        self.rgb, self.depth = ([], []) if frames is None else (
-            np.empty((frames, height, width, 3), np.uint8), np.empty((frames, height, width), np.uint16))
+        self.scene = scene
+        self.directory = None if directory is None else Path(directory)
+        if self.directory is not None:
+            self._tmp = self.directory.with_name(f".tmp-{self.directory.name}-{os.getpid()}")
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp.mkdir(parents=True)
+            self.rgb = FrameWriter(self._tmp / RGB_FILE, RGB_DTYPE, (height, width, 3))
+            self.depth = FrameWriter(self._tmp / DEPTH_FILE, DEPTH_DTYPE, (height, width))
+        elif frames is None:
+            self.rgb, self.depth = [], []
+        else:
+            self.rgb, self.depth = np.empty((frames, height, width, 3), np.uint8), np.empty((frames, height, width), np.uint16)
         self.rows = {n: [] for n in ("prev", "curr", "action", "target", "collision", "episode", "scene")}
         self._last = None  # (Frame object, its index): only the previous pair's frame is kept
         self.intrinsics = None
@@ -266,6 +402,9 @@ class _StoreBuilder:
         if isinstance(self.rgb, list):
             self.rgb.append(rgb)
             self.depth.append(depth)
+        elif isinstance(self.rgb, FrameWriter):
+            self.rgb.write(rgb)
+            self.depth.write(depth)
         elif index < len(self.rgb):
             self.rgb[index], self.depth[index] = rgb, depth
         else:
@@ -282,25 +421,39 @@ class _StoreBuilder:
         target = np.full(3, np.nan, np.float32) if pair.target is None else np.asarray(pair.target, np.float32)
         for name, value in (("prev", prev), ("curr", curr), ("action", int(pair.action)), ("target", target),
                             ("collision", bool(pair.collision)), ("episode", int(pair.episode)),
-                            ("scene", pair.scene or "")):
+                            ("scene", pair.scene or self.scene)):
             self.rows[name].append(value)
 
     def build(self) -> PairStore:
         w, h = self.width, self.height
         r = self.rows
+        if isinstance(self.rgb, FrameWriter):
+            self.rgb.close()
+            self.depth.close()
+            _write_shard_index(self._tmp, _index_arrays(**self._rows()), frames=self.count, width=w, height=h)
+            _replace_dir(self._tmp, self.directory)
+            return PairStore.open(self.directory)
         if isinstance(self.rgb, list):
             rgb = np.stack(self.rgb) if self.rgb else np.zeros((0, h, w, 3), np.uint8)
             depth = np.stack(self.depth) if self.depth else np.zeros((0, h, w), np.uint16)
         else:
             rgb, depth = self.rgb[:self.count], self.depth[:self.count]
-        return PairStore(
-            rgb=rgb, depth=depth,
-            prev=np.asarray(r["prev"], np.int64), curr=np.asarray(r["curr"], np.int64),
-            action=np.asarray(r["action"], np.int8),
-            target=np.asarray(r["target"], np.float32).reshape(-1, 3),
-            collision=np.asarray(r["collision"], bool), episode=np.asarray(r["episode"], np.int32),
-            scene=np.asarray(r["scene"], dtype=str), intrinsics=self.intrinsics,
-        )
+        return PairStore(rgb=rgb, depth=depth, **self._rows())
+
+    def _rows(self) -> dict:
+        r = self.rows
+        return dict(prev=np.asarray(r["prev"], np.int64), curr=np.asarray(r["curr"], np.int64),
+                    action=np.asarray(r["action"], np.int8),
+                    target=np.asarray(r["target"], np.float32).reshape(-1, 3),
+                    collision=np.asarray(r["collision"], bool), episode=np.asarray(r["episode"], np.int32),
+                    scene=np.asarray(r["scene"], dtype=str), intrinsics=self.intrinsics)
+
+    def abandon(self) -> None:
+        """Drop a shard being written (after an error)."""
+        if self.directory is not None:
+            self.rgb.close()
+            self.depth.close()
+            shutil.rmtree(self._tmp, ignore_errors=True)
 
 
 def build_stores(named_pairs: Iterable[tuple[str | None, Pair]], names, *, width: int, height: int,
@@ -312,14 +465,31 @@ def build_stores(named_pairs: Iterable[tuple[str | None, Pair]], names, *, width
 
 
 def build_stores_at(named_pairs: Iterable[tuple[str | None, Pair]], names, *, sizes,
-                    frames: Mapping[str, int] | None = None) -> dict[tuple[int, int], dict[str, PairStore]]:
-    """``build_stores`` at several resolutions ``(width, height)`` from the same one pass."""
-    builders = {size: {n: _StoreBuilder(width=size[0], height=size[1], frames=None if frames is None else frames[n])
-                       for n in names} for size in sizes}
-    for name, pair in named_pairs:
-        if name is not None:
-            for by_name in builders.values():
-                by_name[name].add(pair)
+                    frames: Mapping[str, int] | None = None, directories: Mapping | None = None,
+                    scene: str = "") -> dict[tuple[int, int], dict[str, PairStore]]:
+    """``build_stores`` at several resolutions ``(width, height)`` from the same one pass.
+
+    ``directories``: ``{size: folder}``; the stores of that size are then written as shards
+    ``folder/<name>`` while the pairs come (one frame in memory) and returned opened.
+    ``scene``: the scene of pairs that name none."""
+    directories = directories or {}
+    builders = {}
+    try:
+        for size in sizes:
+            folder = directories.get(size)
+            builders[size] = {n: _StoreBuilder(width=size[0], height=size[1], scene=scene,
+                                               frames=None if frames is None else frames[n],
+                                               directory=None if folder is None else Path(folder) / n)
+                              for n in names}
+        for name, pair in named_pairs:
+            if name is not None:
+                for by_name in builders.values():
+                    by_name[name].add(pair)
+    except BaseException:
+        for by_name in builders.values():
+            for b in by_name.values():
+                b.abandon()
+        raise
     return {size: {n: b.build() for n, b in by_name.items()} for size, by_name in builders.items()}
 
 
@@ -332,9 +502,12 @@ def load_apartment(dataset, apartment_id: str, *, width: int, height: int,
     return load_apartment_at(dataset, apartment_id, sizes=[(width, height)], progress=progress)[(width, height)]
 
 
-def load_apartment_at(dataset, apartment_id: str, *, sizes,
-                      progress: bool = False) -> dict[tuple[int, int], dict[str, PairStore]]:
-    """``load_apartment`` at several resolutions ``(width, height)``, still reading the bag once."""
+def load_apartment_at(dataset, apartment_id: str, *, sizes, progress: bool = False,
+                      directories: Mapping | None = None) -> dict[tuple[int, int], dict[str, PairStore]]:
+    """``load_apartment`` at several resolutions ``(width, height)``, still reading the bag once.
+
+    ``directories``: ``{size: folder}`` to write that size's stores as shards ``folder/<split>``
+    (streamed from then on) instead of holding them in memory."""
     from ..bagio import iter_pairs, read_frames
     from ..dataset import Dataset, load_dataset
 
@@ -347,20 +520,28 @@ def load_apartment_at(dataset, apartment_id: str, *, sizes,
         from tqdm import tqdm
 
         pairs = tqdm(pairs, desc=apartment_id, unit="pair", leave=False)
-    out = build_stores_at(((info.split.of(pair.episode), pair) for pair in pairs), ("train", "val", "test"),
-                          sizes=list(dict.fromkeys(sizes)))
-    for stores in out.values():
-        for store in stores.values():
-            # A bag without a scene_change message carries no scene: the apartment id is it.
-            store.scene = np.where(store.scene == "", apartment_id, store.scene)
-    return out
+    # A bag without a scene_change message carries no scene: the apartment id is it.
+    return build_stores_at(((info.split.of(pair.episode), pair) for pair in pairs), SPLITS,
+                           sizes=list(dict.fromkeys(sizes)), directories=directories, scene=apartment_id)
+
+
+SPLITS = ("train", "val", "test")
+
+
+def shard_folder(cache_dir, apartment_id: str, *, width: int, height: int) -> Path:
+    """Where ``load_apartments`` keeps an apartment's shards (one folder per split inside)."""
+    return Path(cache_dir) / f"{apartment_id}_{width}x{height}"
 
 
 def load_apartments(dataset, apartment_ids, *, width: int, height: int, cache_dir=None,
-                    progress: bool = False) -> dict[str, dict[str, PairStore]]:
-    """``load_apartment`` for several apartments, optionally cached as .npz in ``cache_dir``.
+                    progress: bool = False, in_memory: bool = False) -> dict[str, dict[str, PairStore]]:
+    """``load_apartment`` for several apartments; with ``cache_dir``, streamed from shards.
 
-    A cached store is reused only when it is newer than the apartment's bag and dataset.yaml.
+    With ``cache_dir`` each apartment's splits are written once as shards under
+    ``shard_folder(cache_dir, apt, ...)`` (straight from the bag, a frame at a time) and
+    opened: the stores returned hold their pair index, not their frames. A shard is reused
+    only when it is newer than the apartment's bag and dataset.yaml. ``in_memory`` reads the
+    shards' frames into memory (small runs that want the fastest random access).
     """
     from ..dataset import DATASET_FILE, Dataset, load_dataset
 
@@ -368,20 +549,22 @@ def load_apartments(dataset, apartment_ids, *, width: int, height: int, cache_di
         dataset = load_dataset(dataset)
     out = {}
     for apt in apartment_ids:
-        files = {}
-        if cache_dir is not None:
-            cache = Path(cache_dir)
-            files = {n: cache / f"{apt}_{width}x{height}_{n}.npz" for n in ("train", "val", "test")}
-            bag = dataset.bag_path(apt)
-            sources = [dataset.root / DATASET_FILE, *(bag.rglob("*") if bag.is_dir() else [bag])]
-            newest = max((p.stat().st_mtime for p in sources if p.exists()), default=0.0)
-            if all(f.is_file() and f.stat().st_mtime > newest for f in files.values()):
-                try:
-                    out[apt] = {n: PairStore.load(f) for n, f in files.items()}
-                    continue
-                except DatasetError:
-                    pass  # unreadable cache: rebuild it
-        out[apt] = load_apartment(dataset, apt, width=width, height=height, progress=progress)
-        for name, f in files.items():
-            out[apt][name].save(f)
+        if cache_dir is None:
+            out[apt] = load_apartment(dataset, apt, width=width, height=height, progress=progress)
+            continue
+        folder = shard_folder(cache_dir, apt, width=width, height=height)
+        bag = dataset.bag_path(apt)
+        sources = [dataset.root / DATASET_FILE, *(bag.rglob("*") if bag.is_dir() else [bag])]
+        newest = max((p.stat().st_mtime for p in sources if p.exists()), default=0.0)
+        index = [folder / n / PAIRS_FILE for n in SPLITS]
+        stores = None
+        if all(f.is_file() and f.stat().st_mtime > newest for f in index):
+            try:
+                stores = {n: PairStore.open(folder / n) for n in SPLITS}
+            except DatasetError:
+                stores = None  # unreadable shard: rebuild it
+        if stores is None:
+            stores = load_apartment_at(dataset, apt, sizes=[(width, height)], progress=progress,
+                                       directories={(width, height): folder})[(width, height)]
+        out[apt] = {n: s.in_memory() for n, s in stores.items()} if in_memory else stores
     return out

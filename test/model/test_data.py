@@ -100,3 +100,75 @@ def test_batch_cat_fills_optional_fields(pairs):
 def test_empty_store():
     store = PairStore.empty(width=8, height=4)
     assert len(store) == 0 and store.rgb.shape == (0, 4, 8, 3)
+
+
+# -- shards: the same store with its frames on disk --------------------------------------------
+def _same_batch(a, b) -> bool:
+    return all(torch.equal(getattr(a, n), getattr(b, n)) for n in ("x", "action", "target"))
+
+
+def test_a_shard_streams_the_batches_the_store_in_memory_makes(tmp_path, pairs):
+    from cvo_ros.model.shards import Frames
+
+    store = PairStore.from_pairs(pairs, width=20, height=10)
+    shard = PairStore.open(store.save_shard(tmp_path / "s"))
+    assert shard.streamed and isinstance(shard.rgb, Frames) and not store.streamed
+    assert shard.resident_bytes < store.resident_bytes / 5            # the frames stay on disk
+    assert shard.nbytes == store.nbytes and shard.intrinsics == store.intrinsics
+    idx = np.random.default_rng(0).permutation(len(store))[:12]
+    assert _same_batch(shard.batch(idx, augment=np.random.default_rng(3)),
+                       store.batch(idx, augment=np.random.default_rng(3)))
+    np.testing.assert_array_equal(np.asarray(shard.rgb), store.rgb)
+    np.testing.assert_array_equal(shard.in_memory().depth, store.depth)
+    sub = shard.subset([4, 2])                                          # a subset is read into memory
+    assert not sub.streamed and _same_batch(sub.batch([0, 1]), store.subset([4, 2]).batch([0, 1]))
+
+
+def test_concatenated_shards_read_across_pieces_without_a_copy(tmp_path, pairs):
+    a = PairStore.from_pairs(pairs[:10], width=20, height=10)
+    b = PairStore.from_pairs(pairs[10:], width=20, height=10)
+    sa, sb = PairStore.open(a.save_shard(tmp_path / "a")), PairStore.open(b.save_shard(tmp_path / "b"))
+    streamed = PairStore.concat([sa, b, sb])                           # shards and memory mixed
+    memory = PairStore.concat([a, b, b])
+    assert streamed.streamed and len(streamed.rgb.parts) == 3 and streamed.resident_bytes < memory.resident_bytes
+    idx = np.random.default_rng(1).permutation(len(memory))
+    assert _same_batch(streamed.batch(idx), memory.batch(idx))
+    view = streamed.take(idx[:5])                                     # pairs only: frames shared
+    assert view.rgb is streamed.rgb and _same_batch(view.batch(range(5)), memory.batch(idx[:5]))
+    assert streamed.rgb[-1].shape == (10, 20, 3) and streamed.rgb[2:4].shape == (2, 10, 20, 3)
+    with pytest.raises(IndexError):
+        streamed.rgb[np.array([len(streamed.rgb)])]
+
+
+def test_a_truncated_shard_is_refused(tmp_path, pairs):
+    from cvo_ros.model.shards import RGB_FILE
+
+    folder = PairStore.from_pairs(pairs, width=20, height=10).save_shard(tmp_path / "s")
+    with open(folder / RGB_FILE, "r+b") as f:
+        f.truncate(100)
+    with pytest.raises(DatasetError, match="bytes"):
+        PairStore.open(folder)
+
+
+def test_load_apartments_builds_shards_once_and_streams_them(tmp_path):
+    import os
+
+    from cvo_ros.model.data import load_apartments, shard_folder
+    from cvo_ros.model.synthetic import write_synthetic_dataset
+
+    dataset = write_synthetic_dataset(tmp_path / "data", apartments=1, pairs=40, width=32, height=16, seed=4)
+    plain = load_apartments(dataset, ["apt_000"], width=32, height=16)["apt_000"]
+    cached = load_apartments(dataset, ["apt_000"], width=32, height=16, cache_dir=tmp_path / "cache")["apt_000"]
+    folder = shard_folder(tmp_path / "cache", "apt_000", width=32, height=16)
+    stamp = os.stat(folder / "train" / "pairs.npz").st_mtime_ns
+    again = load_apartments(dataset, ["apt_000"], width=32, height=16, cache_dir=tmp_path / "cache")["apt_000"]
+    assert os.stat(folder / "train" / "pairs.npz").st_mtime_ns == stamp   # built once
+    for split in ("train", "val", "test"):
+        assert cached[split].streamed and again[split].streamed and not plain[split].streamed
+        assert len(cached[split]) == len(plain[split]) > 0
+        assert (cached[split].scene == "apt_000").all()
+        idx = np.arange(len(plain[split]))
+        assert _same_batch(again[split].batch(idx), plain[split].batch(idx))
+    memory = load_apartments(dataset, ["apt_000"], width=32, height=16, cache_dir=tmp_path / "cache",
+                             in_memory=True)["apt_000"]
+    assert not memory["train"].streamed
