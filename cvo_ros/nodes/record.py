@@ -2,9 +2,10 @@
 
 The VO node writes what it publishes (``cvo/displacement``, ``odom``, ``/diagnostics``) and the
 model updates it hears (``cvo/model_updated``), and the stream's ground truth when there is
-one (``ground_truth/pose``, so that ``evo_ape bag2 BAG ground_truth/pose odom`` compares
-within one bag), to a rosbag2 folder (mcap, zstd) through ``bagio.BagWriter``. Foxglove opens
-it beside the input bag; evo's ``bag2`` / ``mcap`` commands and ``cvo_ros.bagio`` read it.
+one (``ground_truth/pose``, so that ``evo_ape bag2 BAG /ground_truth/pose /odom`` compares
+within one bag), to rosbag2 bags (mcap, zstd) through ``bagio.BagWriter``, one per apartment
+(scene change) in the folder ``record`` names. Foxglove opens each beside its input bag; evo's
+``bag2`` / ``mcap`` commands and ``cvo_ros.bagio`` read them.
 
 Log times are the stream's: a stamped output is logged at its header stamp (the frame's), and
 diagnostics and model updates at the newest frame stamp recorded so far (the node's clock
@@ -32,64 +33,100 @@ class NullRecorder:
 
     path = None
 
-    def write(self, topic: str, msg, stamp_ns: int | None = None) -> None:
+    def scene(self, name: str) -> None:
+        pass
+
+    def write(self, topic: str, msg, stamp_ns: int | None = None, *, scene: str | None = None) -> None:
         pass
 
     def close(self) -> None:
         pass
 
 
+class _Bag:
+    def __init__(self, writer, path: Path):
+        self.writer, self.path = writer, path
+        self.newest_ns: int | None = None
+
+
 class OutputRecorder:
-    """Writes rclpy messages to a new mcap bag at ``path``; thread-safe (the VO node publishes
-    from its inference thread and its executor thread). ``clock_ns`` gives the log time of
-    messages written without a stamp before any stamped one."""
+    """Writes rclpy messages to mcap bags in a new folder ``path``, one bag per apartment:
+    ``path/000_<scene>``, ``001_<scene>``, ... (``stream`` for messages before any scene), each
+    opened at its first message. Apartments replayed one after another share stamps (each bag
+    starts its own clock): a bag per apartment keeps each output bag on its input bag's time line.
+
+    A message goes to the bag of its ``scene`` (an estimate: its pair's; by default the scene in
+    force, ``scene()``), so the estimates of an apartment's last pairs, published after the next
+    apartment began, still land in their own bag; the two newest bags stay open. Thread-safe (the
+    VO node publishes from its inference thread and its executor thread). ``clock_ns`` gives the
+    log time of unstamped messages in a bag that has no stamped one yet."""
+
+    OPEN = 2
 
     def __init__(self, path, *, clock_ns, log=print):
-        from ..bagio import BagWriter
-
         self.path = Path(path)
         if self.path.exists():
-            raise ConfigError(f"record: {self.path} exists; name a new bag (nothing is overwritten)")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        # The model updates' connection notes transient local QoS, as the topic is offered live.
-        self._writer = BagWriter(self.path, storage="mcap", compression="zstd").open()
+            raise ConfigError(f"record: {self.path} exists; name a new folder (nothing is overwritten)")
+        self.path.mkdir(parents=True)
         self._clock_ns = clock_ns
         self._log = log
         self.error: str | None = None
+        self.bags: list[Path] = []
         self._lock = threading.Lock()
-        self._stream_ns: int | None = None
+        self._open: dict[str, _Bag] = {}   # scene -> its bag, oldest first
+        self._scene = ""
         self._closed = False
 
-    @property
-    def counts(self) -> dict[str, int]:
+    def scene(self, name: str) -> None:
+        """The scene in force changed (``cvo/scene_change``). The end of a stream ("") changes
+        nothing: what follows it (the last apartment's model update) stays with that apartment."""
         with self._lock:
-            return dict(self._writer.counts)
+            if name:
+                self._scene = name
 
-    def write(self, topic: str, msg, stamp_ns: int | None = None) -> None:
-        """Record ``msg`` on ``topic`` at ``stamp_ns`` (default: the newest stream stamp)."""
+    def _bag(self, scene: str) -> _Bag:
+        from ..bagio import BagWriter
+
+        bag = self._open.get(scene)
+        if bag is None:
+            path = self.path / f"{len(self.bags):03d}_{scene or 'stream'}"
+            # The model updates' connection notes transient local QoS, as the topic is offered live.
+            bag = self._open[scene] = _Bag(BagWriter(path, storage="mcap", compression="zstd").open(), path)
+            self.bags.append(path)
+            while len(self._open) > self.OPEN:
+                self._open.pop(next(iter(self._open))).writer.close()
+        return bag
+
+    def write(self, topic: str, msg, stamp_ns: int | None = None, *, scene: str | None = None) -> None:
+        """Record ``msg`` on ``topic`` at ``stamp_ns`` (default: the newest stamp of its bag)."""
         from rclpy.serialization import serialize_message
 
         data = serialize_message(msg)
         with self._lock:
             if self._closed:
                 return
-            if stamp_ns is None:
-                stamp_ns = self._stream_ns if self._stream_ns is not None else int(self._clock_ns())
-            else:
-                self._stream_ns = max(int(stamp_ns), self._stream_ns or 0)
             try:
-                self._writer.write_raw(topic, _typename(msg), data, int(stamp_ns))
+                bag = self._bag(self._scene if scene is None else scene)
+                if stamp_ns is None:
+                    stamp_ns = bag.newest_ns if bag.newest_ns is not None else int(self._clock_ns())
+                else:
+                    bag.newest_ns = max(int(stamp_ns), bag.newest_ns or 0)
+                bag.writer.write_raw(topic, _typename(msg), data, int(stamp_ns))
             except Exception as err:  # noqa: BLE001 - a full disk must not stop the odometry: recording stops
                 self.error = f"{type(err).__name__}: {err}"
                 self._closed = True
-                self._writer.abort()
+                for b in self._open.values():
+                    b.writer.abort()
+                self._open.clear()
                 self._log(f"recording to {self.path} stopped: {self.error}")
 
     def close(self) -> None:
         with self._lock:
             if not self._closed:
                 self._closed = True
-                self._writer.close()
+                for b in self._open.values():
+                    b.writer.close()
+                self._open.clear()
 
 
 def open_recorder(path: str, node):

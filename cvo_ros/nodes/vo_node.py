@@ -152,6 +152,7 @@ class VoNode(Node):
         self._frames(self.ingest.on_scene(msg, topic=self.params.topics.scene))
         self.health.count("scene_changes")
         self.health.set("scene", self.ingest.scene or "")
+        self.recorder.scene(self.ingest.scene or "")
 
     def on_model_updated(self, msg):
         self.recorder.write(self.resolve_topic_name(self.params.topics.model_updated), msg)
@@ -233,7 +234,7 @@ class VoNode(Node):
         o.x, o.y, o.z, o.w = (float(v) for v in q)
         msg.pose.covariance = geometry.planar_covariance(covariance).ravel().tolist()
         self.pub_disp.publish(msg)
-        self.recorder.write(self.pub_disp.topic_name, msg, pair.curr.stamp)
+        self.recorder.write(self.pub_disp.topic_name, msg, pair.curr.stamp, scene=pair.scene or "")
 
         # Unknown components (an uninformed fallback) make the pose's uncertainty unknown too.
         known = np.where(np.isfinite(covariance), covariance, geometry.UNKNOWN_VARIANCE)
@@ -254,7 +255,7 @@ class VoNode(Node):
             odom.twist.twist.angular.z = float(d[2] / dt)
             odom.twist.covariance = geometry.planar_covariance(covariance / dt**2).ravel().tolist()
         self.pub_odom.publish(odom)
-        self.recorder.write(self.pub_odom.topic_name, odom, pair.curr.stamp)
+        self.recorder.write(self.pub_odom.topic_name, odom, pair.curr.stamp, scene=pair.scene or "")
 
     # -- diagnostics -----------------------------------------------------------------------------
     def publish_diagnostics(self):

@@ -34,14 +34,25 @@ def test_a_replayed_bag_is_recorded_with_every_output(tmp_path, ros_env):
         listener.close()
     assert rc == 0, (tmp_path / "vo.log").read_text()
 
-    with BagReader(out) as reader:
-        topics = {t.lstrip("/"): (i.typename, i.count) for t, i in reader.topics.items()}
+    # One bag per apartment: what came before the first scene change (diagnostics, the
+    # announcement) in 000_stream, the apartment's outputs in 001_apt_a.
+    bags = sorted(p.name for p in out.iterdir())
+    assert bags == ["000_stream", "001_apt_a"]
+    topics, counts = {}, {}
+    for name in bags:
+        with BagReader(out / name) as reader:
+            topics[name] = {t.lstrip("/"): (i.typename, i.count) for t, i in reader.topics.items()}
+            for t, info in topics[name].items():
+                counts[t] = counts.get(t, 0) + info[1]
+    apt = topics["001_apt_a"]
+    assert apt["odom"] == ("nav_msgs/msg/Odometry", 10)
+    assert apt["cvo/displacement"] == ("geometry_msgs/msg/PoseWithCovarianceStamped", 10)
+    assert apt["ground_truth/pose"] == ("geometry_msgs/msg/PoseStamped", 13)   # one per frame
+    assert topics["000_stream"]["cvo/model_updated"] == ("std_msgs/msg/String", 1)
+    assert apt["diagnostics"][0] == "diagnostic_msgs/msg/DiagnosticArray" and apt["diagnostics"][1] >= 1
+    assert set(counts) == {"odom", "cvo/displacement", "ground_truth/pose", "cvo/model_updated", "diagnostics"}
+    with BagReader(out / "001_apt_a") as reader:
         messages = list(reader.messages())
-    assert topics["odom"] == ("nav_msgs/msg/Odometry", 10)
-    assert topics["cvo/displacement"] == ("geometry_msgs/msg/PoseWithCovarianceStamped", 10)
-    assert topics["ground_truth/pose"] == ("geometry_msgs/msg/PoseStamped", 13)   # one per frame
-    assert topics["cvo/model_updated"] == ("std_msgs/msg/String", 1)
-    assert topics["diagnostics"][0] == "diagnostic_msgs/msg/DiagnosticArray" and topics["diagnostics"][1] >= 1
     # The recorded estimates are the published ones, logged at their frame's stamp.
     published = {s: d for s, d, _ in listener.displacements}
     recorded = [(t, m) for topic, t, m in messages if topic.lstrip("/") == "cvo/displacement"]
@@ -53,7 +64,7 @@ def test_a_replayed_bag_is_recorded_with_every_output(tmp_path, ros_env):
     from evo.tools.file_interface import read_bag_trajectory
     from rosbags.rosbag2 import Reader
 
-    with Reader(out) as r:
+    with Reader(out / "001_apt_a") as r:
         odom = read_bag_trajectory(r, "/odom")
     assert odom.num_poses == 10
     np.testing.assert_allclose(odom.positions_xyz[-1, :2], [listener.odom[-1].pose.pose.position.x,
