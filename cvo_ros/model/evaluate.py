@@ -358,7 +358,9 @@ def evaluate_checkpoint(checkpoint, data, *, split: str = "test", apartments=Non
         episodes = trajectory_report([(r, s[model_size]) for r, (_, _, s) in zip(reports, tests)], tracks,
                                      folder=trajectories, maps=[map_of(data, r.apartment) for r in reports],
                                      plots=plots)
-        summary = trajectory_summary(episodes)
+        from .trajectory import summary_by_apartment
+
+        summary = summary_by_apartment(episodes)
         for apt, figures in summary.items():
             (doc["overall"] if apt == "all" else doc["apartments"][apt])["trajectories"] = figures
         doc["trajectories"] = {"folder": str(trajectories), "episodes": [episode_json(t) for t in episodes]}
@@ -413,18 +415,6 @@ def trajectory_report(parts, tracks, *, folder, maps=None, plots: bool = True) -
 
         plot_methods(out, folder / "plots", maps=dict(zip((r.apartment for r, _ in parts), maps)))
     return out
-
-
-def trajectory_summary(items) -> dict:
-    """apartment (and ``all``) -> method -> metric -> pooled statistics, plus episode and pose counts."""
-    from . import trajectory as tr
-
-    groups: dict[str, list] = {}
-    for t in items:
-        groups.setdefault(t.episode.apartment, []).append(t)
-    groups["all"] = list(items)
-    return {apt: {"episodes": len(ts), "poses": int(sum(len(t.episode.stamps) for t in ts)),
-                  "methods": tr.summary_by_method(ts)} for apt, ts in groups.items()}
 
 
 def episode_json(t) -> dict:

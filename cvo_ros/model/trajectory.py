@@ -202,3 +202,15 @@ def summary_by_method(items: Iterable[EpisodeTrajectories]) -> dict[str, dict[st
     methods = list(dict.fromkeys(m for t in items for m in t.errors))
     return {m: pool(t.errors[m] for t in items if m in t.errors) for m in methods}
 
+
+def summary_by_apartment(items: Iterable[EpisodeTrajectories]) -> dict[str, dict]:
+    """apartment (then ``all``) -> ``{episodes, poses, methods: summary_by_method}``."""
+    items = list(items)
+    groups: dict[str, list] = {}
+    for t in items:
+        groups.setdefault(t.episode.apartment, []).append(t)
+    if items:
+        groups["all"] = items
+    return {apt: {"episodes": len(ts), "poses": int(sum(len(t.episode.stamps) for t in ts)),
+                  "methods": summary_by_method(ts)} for apt, ts in groups.items()}
+

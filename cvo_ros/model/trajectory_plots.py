@@ -16,8 +16,9 @@ STYLE = {GROUND_TRUTH: dict(color="k", lw=2.0, ls="-", label="ground truth"),
          "learned": dict(color="tab:blue", lw=1.2), "hybrid": dict(color="tab:green", lw=1.2),
          "geometric": dict(color="tab:orange", lw=1.2), "prior": dict(color="tab:red", lw=1.0, ls="--"),
          "zero": dict(color="tab:gray", lw=1.0, ls=":"), "live": dict(color="tab:blue", lw=1.2),
-         "dead reckoning": dict(color="tab:red", lw=1.0, ls="--")}
-LABEL = {"prior": "dead reckoning (prior)", "zero": "zero motion"}
+         "dead_reckoning": dict(color="tab:red", lw=1.0, ls="--")}
+LABEL = {"prior": "dead reckoning (prior)", "zero": "zero motion", "live": "live odometry (vo_node)",
+         "dead_reckoning": "dead reckoning (commanded steps)"}
 
 
 def _pyplot():
@@ -121,42 +122,52 @@ def plot_episode(item, path, *, map_yaml=None) -> Path:
     return path
 
 
+def draw_episodes(ax, items, methods, *, map_yaml=None, title: str = "") -> None:
+    """Several episodes of one apartment on ``ax``: the ground truth and ``methods`` of each."""
+    _draw_map(ax, map_yaml)
+    xy, labelled = [], set()
+    for t in items:
+        for key in (GROUND_TRUTH, *methods):
+            if key in t.poses:
+                style = dict(STYLE.get(key, {}))
+                style["label"] = None if key in labelled else ("ground truth" if key == GROUND_TRUTH else LABEL.get(key, key))
+                labelled.add(key)
+                ax.plot(t.poses[key][:, 0], t.poses[key][:, 1], **style)
+                xy.append(t.poses[key][:, :2])
+        if GROUND_TRUTH in t.poses:
+            ax.plot(*t.poses[GROUND_TRUTH][0, :2], "ko", ms=4)
+    if xy:
+        xy = np.concatenate(xy)
+        lo, hi = xy.min(0) - 0.5, xy.max(0) + 0.5
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_title(title or f"{len(items)} episodes", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+
+
+def plot_apartments(items, path, methods, *, maps=None, title: str = "") -> Path:
+    """One panel per apartment: every episode's ground truth and ``methods`` over the map."""
+    plt = _pyplot()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    maps = maps or {}
+    apartments = list(dict.fromkeys(t.episode.apartment for t in items))
+    fig, axes = plt.subplots(1, len(apartments), figsize=(max(6.5, 4.5 * len(apartments)), 4.8), squeeze=False)
+    for ax, apt in zip(axes[0], apartments):
+        mine = [t for t in items if t.episode.apartment == apt]
+        draw_episodes(ax, mine, methods, map_yaml=maps.get(apt), title=f"{apt}: {len(mine)} episodes")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def plot_methods(items, folder, *, maps=None) -> list[Path]:
     """One figure per method (``folder/<method>.png``): every episode of every apartment, the
     method against the ground truth over the map, one panel per apartment."""
-    plt = _pyplot()
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    maps = maps or {}
-    apartments = list(dict.fromkeys(t.episode.apartment for t in items))
     methods = list(dict.fromkeys(m for t in items for m in t.poses if m != GROUND_TRUTH))
-    written = []
-    for m in methods:
-        fig, axes = plt.subplots(1, len(apartments), figsize=(4.5 * len(apartments), 4.5), squeeze=False)
-        for ax, apt in zip(axes[0], apartments):
-            mine = [t for t in items if t.episode.apartment == apt]
-            _draw_map(ax, maps.get(apt))
-            xy = []
-            for i, t in enumerate(mine):
-                for key in (GROUND_TRUTH, m):
-                    if key in t.poses:
-                        style = dict(STYLE.get(key, {}), label=None)
-                        if i == 0:
-                            style["label"] = "ground truth" if key == GROUND_TRUTH else LABEL.get(key, key)
-                        ax.plot(t.poses[key][:, 0], t.poses[key][:, 1], **style)
-                        xy.append(t.poses[key][:, :2])
-            if xy:
-                xy = np.concatenate(xy)
-                lo, hi = xy.min(0) - 0.5, xy.max(0) + 0.5
-                ax.set_xlim(lo[0], hi[0])
-                ax.set_ylim(lo[1], hi[1])
-            ax.set_aspect("equal")
-            ax.set_title(f"{apt}: {len(mine)} episodes", fontsize=9)
-            ax.legend(fontsize=7, loc="best")
-        fig.suptitle(f"{LABEL.get(m, m)} against ground truth (each episode from its ground-truth start)")
-        fig.tight_layout()
-        path = folder / f"{m}.png"
-        fig.savefig(path, dpi=90)
-        plt.close(fig)
-        written.append(path)
-    return written
+    return [plot_apartments(items, Path(folder) / f"{m}.png", [m], maps=maps,
+                            title=f"{LABEL.get(m, m)} against ground truth, each episode from its start")
+            for m in methods]

@@ -7,7 +7,11 @@ the player is done it closes the last apartment (an empty scene change), waits u
 has learned every apartment and the VO node runs its last update, stops the nodes, and reports
 per apartment:
 the live VO error (the model in force while the robot drove there), the held-out test loss
-before and after its lifelong update, and the forgetting on the earlier apartments (BWT, FR).
+before and after its lifelong update, the forgetting on the earlier apartments (BWT, FR), and
+the live odometry's trajectories (each episode from its ground-truth start) against ground truth
+and dead reckoning, with their APE / RPE (evo), as TUM files and a plot over each apartment's map.
+The VO node records its outputs to ``OUT/record/NNN_<apartment>`` (mcap, one bag per
+apartment): open one beside its input bag in Foxglove, or with evo (``evo_traj bag2 BAG /odom``).
 A run that does not get there (an apartment not learned, an update the VO node refused, a
 malformed announcement) still writes its report, then fails with the reason.
 """
@@ -63,6 +67,8 @@ class Live:
     vo_version: int = 0
     diagnostics: dict = field(default_factory=dict)
     order: list = field(default_factory=list)        # scenes in playing order
+    steps: dict = field(default_factory=dict)        # scene -> [(previous frame's stamp, stamp, estimate (3,))]
+    actions: dict = field(default_factory=dict)      # scene -> {stamp: commanded (linear.x, angular.z)}
     bad_updates: list = field(default_factory=list)  # announcements that do not parse, why
     errors_seen: list = field(default_factory=list)  # recorder callbacks that raised, why
 
@@ -71,7 +77,7 @@ class Recorder:
     def __init__(self, live: Live):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+        from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped, TwistStamped
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import String
 
@@ -86,6 +92,7 @@ class Recorder:
         n.create_subscription(String, "cvo/scene_change", self._scene, STREAM)
         n.create_subscription(PoseStamped, "ground_truth/pose", self._pose, STREAM)
         n.create_subscription(PoseWithCovarianceStamped, "cvo/displacement", self._disp, STREAM)
+        n.create_subscription(TwistStamped, "action", self._action, STREAM)
         n.create_subscription(String, "cvo/model_updated", self._update, LATCHED)
         n.create_subscription(DiagnosticArray, "/diagnostics", self._diag, DIAGNOSTICS)
         self.scene_pub = n.create_publisher(String, "cvo/scene_change", STREAM)
@@ -132,10 +139,17 @@ class Recorder:
             if stamp not in poses or not earlier:
                 return
             target = relative(poses[max(earlier)], poses[stamp])
+            self.live.steps.setdefault(self.live.scene, []).append((max(earlier), stamp, d))
             err = d - target
             err[2] = wrap_angle(err[2])
             self.live.errors.setdefault(self.live.scene, []).append((time.monotonic(), float(np.sum(err**2)),
                                                                      self.live.vo_version))
+
+    def _action(self, msg):
+        with self.lock:
+            if self.live.scene is not None:
+                self.live.actions.setdefault(self.live.scene, {})[convert.stamp_to_ns(msg.header.stamp)] = (
+                    msg.twist.linear.x, msg.twist.angular.z)
 
     def _update(self, msg):
         try:
@@ -253,8 +267,11 @@ def run_demo(args, *, say=lambda line: None) -> int:
     if args.publish_all:
         learner_args += ["-p", "train.keep_initial:=false"]
     # The VO node takes updates from the learner's checkpoint folder only.
+    record = out / "record"
+    shutil.rmtree(record, ignore_errors=True)  # the VO node writes a new bag of its outputs there
     vo_args = ["cvo_ros.nodes.vo_node", "--ros-args", "--params-file", str(_config("vo.yaml")),
-               "-p", f"checkpoint:={checkpoint}", "-p", f"model_dir:={(state / CHECKPOINT_DIR).resolve()}"]
+               "-p", f"checkpoint:={checkpoint}", "-p", f"model_dir:={(state / CHECKPOINT_DIR).resolve()}",
+               "-p", f"record:={record.resolve()}"]
     live = Live()
     procs: dict[str, subprocess.Popen] = {}
     recorder = Recorder(live)
@@ -295,6 +312,8 @@ def run_demo(args, *, say=lambda line: None) -> int:
         recorder.close()
     report = build_report(live, scenes, diagnostics, seconds=time.monotonic() - started,
                           records=learner_records(state))
+    report["trajectories"] = live_trajectories(live, out / "trajectories", maps=Path(dataset.root) / "maps")
+    report["record"] = str(record) if record.exists() else None
     write_outputs(report, live, out)
     for line in report_lines(report):
         say(line)
@@ -428,6 +447,11 @@ def report_lines(report: dict) -> list[str]:
                      f"{vo.get('pairs_dropped', '0')} dropped, {vo.get('bad.total', '0')} bad messages, "
                      f"latency p95 {vo.get('latency_p95_ms', '?')} ms, model version {vo.get('model_version', '?')}; "
                      f"mode {vo.get('mode', '?')}, {float(vo.get('verified_share', 0.0)):.1%} verified by the frames")
+    lines += trajectory_lines(report.get("trajectories") or {})
+    if report.get("record"):
+        lines.append(f"VO node outputs recorded in {report['record']}/NNN_<apartment> (mcap, one bag per apartment): "
+                     f"open one beside its input bag in Foxglove, or `evo_traj bag2 BAG /odom /ground_truth/pose`; "
+                     f"per episode: `evo_ape tum trajectories/<apartment>/epNNN/ground_truth.tum .../live.tum`")
     le = report["learner_node"]
     if le:
         lines.append(f"learner node: {le.get('frames_stored', '0')} frames stored, {le.get('model_updates', '0')} "
@@ -437,6 +461,73 @@ def report_lines(report: dict) -> list[str]:
 
 
 SCENE_KEY = "scene_change_during_training"
+TRAJECTORY_METHODS = ("live", "dead_reckoning")
+
+
+def live_trajectories(live: Live, folder: Path, *, maps=None, plots: bool = True) -> dict:
+    """The live odometry per apartment as trajectories: each episode (a chain of the VO node's
+    estimates) and its dead reckoning (the commanded steps) integrated from the episode's
+    ground-truth start; TUM files in ``folder/<apartment>/ep<NNN>/``, a plot of every apartment
+    over its map in ``folder/../trajectories.png``. Returns, per apartment and ``all``, the
+    pooled APE / RPE (evo) of both and the episode and pose counts."""
+    from ..model import trajectory as tr
+
+    folder = Path(folder)
+    shutil.rmtree(folder, ignore_errors=True)
+    items = []
+    for scene in dict.fromkeys(live.order):
+        steps = sorted(live.steps.get(scene, []), key=lambda s: s[1])
+        if not steps:
+            continue
+        poses, commands = live.poses.get(scene, {}), live.actions.get(scene, {})
+        prev = np.array([s[0] for s in steps], np.int64)
+        curr = np.array([s[1] for s in steps], np.int64)
+        dead = np.array([_commanded(commands, a, b) for a, b in zip(prev, curr)]).reshape(-1, 3)
+        predictions = {"live": np.stack([s[2] for s in steps]), "dead_reckoning": dead}
+        for k, ep in enumerate(tr.episodes(prev, curr, np.zeros(len(steps), np.int64), apartment=scene,
+                                           prev_poses=np.stack([poses[s] for s in prev]),
+                                           curr_poses=np.stack([poses[s] for s in curr]))):
+            ep = tr.Episode(scene, k, ep.rows, ep.stamps, ep.ground_truth)  # numbered in playing order
+            items.append(tr.episode_trajectories(ep, predictions, folder=folder / scene / f"ep{k:03d}"))
+    if plots and items:
+        from ..model.trajectory_plots import plot_apartments
+
+        maps = {apt: Path(maps) / f"{apt}.yaml" for apt in live.order} if maps is not None else {}
+        plot_apartments(items, folder.parent / "trajectories.png", TRAJECTORY_METHODS,
+                        maps={a: m for a, m in maps.items() if m.is_file()},
+                        title="live odometry and dead reckoning against ground truth, each episode from its start")
+    return tr.summary_by_apartment(items)
+
+
+def _commanded(commands: dict, after: int, until: int) -> np.ndarray:
+    """The step commanded in (after, until] as a displacement (linear.x, 0, angular.z); 0 if none."""
+    inside = [s for s in commands if after < s <= until]
+    if not inside:
+        return np.zeros(3)
+    lin, ang = commands[max(inside)]
+    return np.array([lin, 0.0, ang])
+
+
+def trajectory_lines(summary: dict) -> list[str]:
+    """The live trajectories' table: APE and RPE per metre (RMSE) per apartment."""
+    if not summary:
+        return []
+    lines = ["", "Live odometry trajectories (each episode from its ground-truth start; evo, no alignment):",
+             f"{'apartment':<14}{'episodes':>9}{'poses':>7}  " + "  ".join(
+                 f"{m + ' APE m / deg':>26}{'RPE/m % / deg/m':>18}" for m in TRAJECTORY_METHODS)]
+    for apt, s in summary.items():
+        cells = []
+        for m in TRAJECTORY_METHODS:
+            f = s["methods"].get(m, {})
+            at, ar = (f.get(k, {}).get("rmse") for k in ("ape_translation", "ape_rotation"))
+            rt, rr = (f.get(k, {}).get("rmse") for k in ("rpe_metre_translation", "rpe_metre_rotation"))
+            ape = "-" if at is None else f"{at:.3f} / {ar:.2f}"
+            rpe = "-" if rt is None else f"{100 * rt:.1f} / {rr:.2f}"
+            cells.append(f"{ape:>26}{rpe:>18}")
+        lines.append(f"{apt:<14}{s['episodes']:>9}{s['poses']:>7}  " + "  ".join(cells))
+    lines.append("live: the VO node's estimates as it published them; dead_reckoning: the commanded steps "
+                 "(0.25 m, 30 degrees); TUM files under trajectories/, plot trajectories.png")
+    return lines
 
 
 def write_outputs(report: dict, live: Live, out: Path) -> None:
@@ -447,7 +538,10 @@ def write_outputs(report: dict, live: Live, out: Path) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(report, indent=1, default=str))
-    (out / "report.md").write_text("```\n" + "\n".join(report_lines(report)) + "\n```\n")
+    md = "```\n" + "\n".join(report_lines(report)) + "\n```\n"
+    if (out / "trajectories.png").is_file() and report.get("trajectories"):
+        md += "\n![live odometry, dead reckoning and ground truth per apartment](trajectories.png)\n"
+    (out / "report.md").write_text(md)
     per = report["per_apartment"]
     if per:
         names = [r["apartment"] for r in per]
