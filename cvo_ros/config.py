@@ -63,6 +63,7 @@ class TrainConfig:
     lr_schedule: Literal["constant", "cosine"] = "constant"  # cosine: lr decays to 0 over `epochs`, within each fit
     keep_initial: bool = False        # the starting weights compete as epoch 0: an update that does not
                                       # beat them on validation leaves the model as it was
+    max_steps: int | None = None      # stop each fit after this many optimiser steps (smoke runs, benchmarks)
     # What the targets are: ground_truth poses; geometric labels (the pairs' verified alignments,
     # started from the network in force; unverified pairs carry none); auto: ground truth where
     # the pair has it, geometric otherwise.

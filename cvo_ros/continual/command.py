@@ -1,5 +1,10 @@
 """``cvo continual`` (the continual-learning experiment, ``cvo continual compare``) and ``cvo train``
-(the joint model); argparse only at import, the work happens in run."""
+(the joint model); argparse only at import, the work happens in run.
+
+Both run on several processes when ``torchrun`` launches them
+(``torchrun --nproc-per-node N -m cvo_ros.cli train CONFIG --out DIR``): they join the process
+group first (``distributed.init_from_env``) and leave it last; only rank 0 prints and writes.
+"""
 
 from __future__ import annotations
 
@@ -87,21 +92,40 @@ def run(args) -> int:
         raise ConfigError(f"strategy {config.strategy.name} needs a memory size (strategy.memory or --memory)")
 
     from ..sim import ensure_dataset
+    from . import distributed
     from .experiment import run_experiment, run_suite
     from .report import compare_report, performance_table
 
-    ensure_dataset(config.data, progress=not args.quiet)
+    world = distributed.init_from_env()
+    try:
+        with distributed.main_first(world):
+            ensure_dataset(config.data, progress=not args.quiet and world.is_main)
+        return _continual(args, config, world)
+    finally:
+        distributed.shutdown()
 
+
+def _continual(args, config, world) -> int:
+    from pathlib import Path
+
+    from .experiment import run_experiment, run_suite
+    from .report import compare_report, performance_table
+
+    progress = not args.quiet and world.is_main
     if args.suite:
         actions = (args.action,) if args.action else ("none", "embedding")
-        runs = run_suite(config, args.out, actions=actions, cache_dir=args.cache, progress=not args.quiet,
+        runs = run_suite(config, args.out, actions=actions, cache_dir=args.cache, progress=progress,
                          plots=not args.no_plots)
+        if not world.is_main:
+            return 0
         print(compare_report(runs))
         print(f"wrote {Path(args.out) / 'compare.md'}")
         return 0
 
-    results = run_experiment(config, args.out, cache_dir=args.cache, progress=not args.quiet,
+    results = run_experiment(config, args.out, cache_dir=args.cache, progress=progress,
                              plots=not args.no_plots)
+    if not world.is_main:
+        return 0
     print(performance_table([results]))
     print(f"wrote {Path(args.out) / 'results.json'}")
     return 0
@@ -113,11 +137,14 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--action", choices=("none", "channel", "embedding"), help="override model.action")
     p.add_argument("--epochs", type=int, help="override train.epochs")
     p.add_argument("--threads", type=int, help="override train.threads")
+    p.add_argument("--max-steps", type=int, help="override train.max_steps (stop after this many optimiser steps)")
     p.add_argument("--init", help="start from this checkpoint's weights instead of a random initialisation")
     p.add_argument("--drop-action-plane", action="store_true",
                    help="with --init and --action none: start from an action=channel checkpoint, its action "
                         "plane's input weights dropped")
     p.add_argument("--half", action="store_true", help="store the weights as float16 (half the file size)")
+    p.add_argument("--in-memory", action="store_true",
+                   help="read the data set's shards into memory instead of streaming them (small data sets)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -125,9 +152,14 @@ def _setup_logging(log_file=None):
     import logging
     import sys
 
+    from .distributed import current
+
+    main = current().is_main
     handlers = [logging.StreamHandler(sys.stderr)]
-    if log_file is not None:
-        handlers.append(logging.FileHandler(log_file, mode="w"))
+    if not main:
+        handlers[0].setLevel(logging.WARNING)   # the other ranks only say what went wrong
+    if log_file is not None and main:
+        handlers.append(logging.FileHandler(log_file, mode="a"))
     fmt = logging.Formatter("%(asctime)s %(name)s: %(message)s", "%H:%M:%S")
     root = logging.getLogger("cvo_ros")
     root.setLevel(logging.INFO)
@@ -142,30 +174,49 @@ def run_train(args) -> int:
 
     Makes the data set first (cvo sim) when data.path does not exist. Writes OUT/model.pt
     (checkpoint with validation errors and the action prior), OUT/config.yaml, OUT/summary.json,
-    OUT/test_table.txt and OUT/train.log.
+    OUT/test_table.txt and OUT/train.log. The training streams from shards built once in the data
+    set's .cache. OUT/train-state.pt holds the state after each epoch: run the same command again
+    after a killed job and it resumes. On several processes or GPUs:
+    torchrun --nproc-per-node N -m cvo_ros.cli train CONFIG --out OUT (train.batch_size is the
+    global batch, split over the processes).
     """
+    from . import distributed
+
+    world = distributed.init_from_env()
+    try:
+        return _train(args, world)
+    finally:
+        distributed.shutdown()
+
+
+def _train(args, world) -> int:
     from pathlib import Path
 
     from ..config import load_config, with_overrides
     from ..sim import ensure_dataset
+    from . import distributed
     from .joint import train_joint
 
     config = load_config(args.config)
     config = with_overrides(config, model={"action": args.action} if args.action else None,
-                            train={k: v for k, v in (("epochs", args.epochs), ("threads", args.threads)) if v})
+                            train={k: v for k, v in (("epochs", args.epochs), ("threads", args.threads),
+                                                     ("max_steps", args.max_steps)) if v})
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     import logging
 
     handlers = _setup_logging(out / "train.log")
     try:
-        ensure_dataset(config.data, progress=not args.no_progress)
+        with distributed.main_first(world):
+            ensure_dataset(config.data, progress=not args.no_progress and world.is_main)
         result = train_joint(config, out, progress=not args.no_progress, half=args.half, init=args.init,
-                             drop_action_plane=args.drop_action_plane)
+                             drop_action_plane=args.drop_action_plane, in_memory=args.in_memory)
     finally:
         for h in handlers:
             logging.getLogger("cvo_ros").removeHandler(h)
             h.close()
+    if not world.is_main:
+        return 0
     s = result.summary
     print(f"trained {s['epochs']} epochs (best {s['best_epoch']}, val loss {s['best_val']:.4e}) "
           f"in {s['seconds']:.0f} s -> {result.checkpoint}")

@@ -63,6 +63,7 @@ class LearnResult:
     history: list = field(default_factory=list)   # [{"epoch", "train_loss", "val_loss", "seconds", "samples"}]
     val_mae: list | None = None   # (3,) on the experience's val split after learning
     val_rmse: list | None = None
+    training: dict = field(default_factory=dict)  # world_size, backend, global_batch, steps
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -101,15 +102,18 @@ class ContinualLearner:
         config = dataclasses.replace(self.train_config, seed=self.train_config.seed + index)
         return Trainer(self.model, config=config, strategy=self.strategy, progress=self.progress)
 
-    def learn(self, exp: Experience) -> LearnResult:
-        """Train on ``exp.train`` with early stopping on ``exp.val``, through the strategy."""
+    def learn(self, exp: Experience, *, state=None) -> LearnResult:
+        """Train on ``exp.train`` with early stopping on ``exp.val``, through the strategy.
+
+        ``state``: the fit's state file (``Trainer.fit``): a learn killed half way resumes
+        from its last epoch when called again on the learner state saved before it."""
         from ..model.metrics import evaluate
 
         trainer = self._trainer(exp.index)
         t0 = time.perf_counter()
         self.strategy.before_experience(exp, trainer)
         t1 = time.perf_counter()
-        fit = trainer.fit(exp.train, exp.val)
+        fit = trainer.fit(exp.train, exp.val, state=state, key=f"{exp.index}:{exp.id}")
         t2 = time.perf_counter()
         self.strategy.after_experience(exp, trainer)
         t3 = time.perf_counter()
@@ -121,7 +125,7 @@ class ContinualLearner:
         result = LearnResult(
             experience=exp.id, index=exp.index, epochs=fit.epochs, best_epoch=fit.best_epoch,
             best_val=float(fit.best_val), seconds=float(fit.seconds), samples_seen=int(fit.samples_seen),
-            strategy_seconds=float((t1 - t0) + (t3 - t2)),
+            strategy_seconds=float((t1 - t0) + (t3 - t2)), training=fit.describe(),
             history=[dataclasses.asdict(h) for h in fit.history], val_mae=val_mae, val_rmse=val_rmse)
         self.seen.append(exp.id)
         self.results.append(result)

@@ -4,7 +4,8 @@
 
 1. data: the configuration's data set folder (``cvo continual`` makes it from the configured
    seed when it is missing); each apartment's bag is read once into
-   ``PairStore``s at the model resolution (and cached as .npz in the cache folder);
+   ``PairStore``s at the model resolution, written once as shards in the cache folder and
+   streamed from them (a batch in memory at a time);
 2. the sequence: a ``ContinualLearner`` learns the apartments in order; after each
    experience every test split is evaluated (the K x K loss matrix, including the future
    apartments, for past / current / future curves); strategy "joint" instead trains one
@@ -27,6 +28,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -38,49 +40,26 @@ from ..config import ExperimentConfig, save_config, to_dict
 from ..errors import ConfigError, DatasetError
 from ..model.metrics import COMPONENTS
 from . import metrics as M
-from .engine import ContinualLearner, Experience
+from .engine import STATE_POINTER, ContinualLearner, Experience
 
 log = logging.getLogger(__name__)
 
 SPLITS = ("train", "val", "test")
-RESIDENT_BYTES = 8 * 2**30      # larger sequences keep only their test splits in memory
 CACHE_VERSION = 1
 RESULTS_FILE = "results.json"
+PROGRESS_DIR = "progress"       # a run's resumable state until its results.json is written
 
 
 @dataclass(frozen=True)
 class SequenceData:
-    """The apartments of a run, in order, each as ``{"train", "val", "test"}`` PairStores."""
+    """The apartments of a run, in order, each as ``{"train", "val", "test"}`` PairStores
+    (streamed from the store cache's shards, or in memory when no cache is given)."""
 
     ids: tuple[str, ...]
     stores: Mapping
 
     def split(self, name: str) -> dict:
-        if name == "test" and isinstance(self.stores, LazyStores):
-            return dict(self.stores.tests)
         return {a: self.stores[a][name] for a in self.ids}
-
-
-class LazyStores(Mapping):
-    """Apartments whose training and validation stores are read from the store cache each
-    time they are asked for, while the test stores stay in memory: a sequence too large to
-    hold at once (the paper's 72 x 17,000 frames at 341 x 192 are ~400 GB) then needs one
-    apartment's training data, the test sets and the replay memory in memory."""
-
-    def __init__(self, ids, load, tests: dict):
-        self.ids, self._load, self.tests = tuple(ids), load, tests
-
-    def __getitem__(self, apt: str) -> dict:
-        if apt not in self.tests:
-            raise KeyError(apt)
-        stores = self._load(apt)
-        return {"train": stores["train"], "val": stores["val"], "test": self.tests[apt]}
-
-    def __iter__(self):
-        return iter(self.ids)
-
-    def __len__(self) -> int:
-        return len(self.ids)
 
 
 def label_of(config: ExperimentConfig) -> str:
@@ -136,12 +115,13 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
                                f"more frames per apartment?)")
         return stores
 
-    # Stored frames: uint8 RGB + uint16 depth at the model resolution.
-    estimate = len(ids) * d.frames_per_apartment * w * h * 5
-    if cache is None or estimate <= RESIDENT_BYTES:
-        return SequenceData(ids=tuple(ids), stores={apt: load(apt) for apt in ids})
-    log.info("%s: ~%.0f GB of frames: training splits are read from %s when needed", root, estimate / 1e9, cache)
-    return SequenceData(ids=tuple(ids), stores=LazyStores(ids, load, {apt: load(apt)["test"] for apt in ids}))
+    # With a cache the stores stream their frames from its shards (built once, by one rank
+    # of a distributed run while the others wait): memory holds pair indices and batches.
+    from .distributed import main_first
+
+    with main_first():
+        stores = {apt: load(apt) for apt in ids}
+    return SequenceData(ids=tuple(ids), stores=stores)
 
 
 # -- models -------------------------------------------------------------------------------
@@ -175,6 +155,7 @@ def scratch_losses(config: ExperimentConfig, data: SequenceData, *, cache_dir=No
     """``{apartment: {"loss", "mae", "seconds"}}`` of a model trained from scratch on each
     apartment alone, evaluated on its test split; cached per configuration in ``cache_dir``."""
     from ..model.metrics import evaluate
+    from . import distributed
     from .trainer import Trainer
 
     key = _digest(to_dict(config.data), to_dict(config.model), to_dict(config.train), CACHE_VERSION)
@@ -191,7 +172,7 @@ def scratch_losses(config: ExperimentConfig, data: SequenceData, *, cache_dir=No
         done[apt] = {"loss": float(ev.loss), "mae": [float(v) for v in ev.mae], "seconds": float(fit.seconds),
                      "epochs": fit.epochs}
         log.info("scratch %s: test loss %.4e", apt, ev.loss)
-        if file is not None:
+        if file is not None and distributed.current().is_main:
             file.parent.mkdir(parents=True, exist_ok=True)
             _atomic_json(file, done)
     return {a: done[a] for a in data.ids}
@@ -216,26 +197,60 @@ def baselines(data: SequenceData) -> dict:
 
 
 def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool = True,
-                 state_dir=None) -> dict:
-    """Learn ``data``'s apartments in order with ``config.strategy``; the K x K matrices."""
+                 state_dir=None, progress_dir=None) -> dict:
+    """Learn ``data``'s apartments in order with ``config.strategy``; the K x K matrices.
+
+    ``progress_dir``: after each experience the learner's state and the rows so far are saved
+    there (rank 0, atomically), and each fit saves its epochs; a run started again on the same
+    folder resumes where the killed one stopped (at the epoch, for naive, EWC and LwF; replay
+    and DER++ go on from the last epoch with fresh memory draws)."""
+    from . import distributed
+
+    world = distributed.current()
     model, meta = fresh_model(config)
     learner = ContinualLearner(model, meta, train=config.train, strategy=config.strategy, progress=progress)
     tests = data.split("test")
     loss_matrix, mae = [], {c: [] for c in COMPONENTS}
     learned, eval_seconds = [], []
+    progress_dir = None if progress_dir is None else Path(progress_dir)
+    key = _digest(to_dict(config), list(data.ids))
+    rows_file = None if progress_dir is None else progress_dir / "rows.json"
+    if rows_file is not None and rows_file.exists():
+        saved = json.loads(rows_file.read_text())
+        if saved.get("key") == key and (progress_dir / "learner" / STATE_POINTER).exists():
+            learner = ContinualLearner.load_state(progress_dir / "learner", progress=progress)
+            done = len(learner.seen)
+            loss_matrix, mae, eval_seconds = saved["loss_matrix"][:done], saved["mae"], saved["eval_seconds"][:done]
+            mae = {c: v[:done] for c, v in mae.items()}
+            learned = list(learner.results)
+            log.info("resuming after experience %d (%s) from %s", done, learner.seen[-1] if done else "-", progress_dir)
+        else:
+            log.info("%s holds the progress of another run: starting afresh", progress_dir)
     for index, apt in enumerate(data.ids):
-        s = data.stores[apt]
-        result = learner.learn(Experience(apt, index, s["train"], s["val"], s["test"]))
+        if index < len(learned) and index < len(loss_matrix):
+            continue
+        if index >= len(learned):
+            s = data.stores[apt]
+            fit_state = None if progress_dir is None else progress_dir / f"fit-{index:03d}.pt"
+            result = learner.learn(Experience(apt, index, s["train"], s["val"], s["test"]), state=fit_state)
+            learned.append(result)
+        else:
+            result = learned[index]   # learned before a kill that came before its row was saved
         t0 = time.perf_counter()
         row, row_mae = _row(learner.evaluate(tests), data.ids)
         eval_seconds.append(time.perf_counter() - t0)
         loss_matrix.append(row)
         for c in COMPONENTS:
             mae[c].append(row_mae[c])
-        learned.append(result)
-        log.info("%s %d/%d %s: %d epochs, %.1f s, current test loss %.4e, mean %.4e", config.strategy.name,
-                 index + 1, len(data.ids), apt, result.epochs, result.seconds, row[index], np.mean(row))
-    if state_dir is not None:
+        if progress_dir is not None and world.is_main:
+            learner.save_state(progress_dir / "learner")
+            _atomic_json(rows_file, {"key": key, "loss_matrix": loss_matrix, "mae": mae, "eval_seconds": eval_seconds})
+            for old in progress_dir.glob("fit-*.pt"):
+                old.unlink(missing_ok=True)
+        if world.is_main:
+            log.info("%s %d/%d %s: %d epochs, %.1f s, current test loss %.4e, mean %.4e", config.strategy.name,
+                     index + 1, len(data.ids), apt, result.epochs, result.seconds, row[index], np.mean(row))
+    if state_dir is not None and world.is_main:
         learner.save_state(state_dir)
     return {
         "experiences": list(data.ids),
@@ -251,7 +266,7 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
     }
 
 
-def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = True) -> dict:
+def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = True, progress_dir=None) -> dict:
     """One model on all training splits shuffled together (the upper bound), evaluated once.
 
     ``strategy.options`` may set ``batch_size``, ``epochs`` and ``patience`` for it (the
@@ -267,7 +282,8 @@ def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = 
                                strategy=dataclasses.replace(config.strategy, name="naive"), progress=progress)
     train = PairStore.concat([data.stores[a]["train"] for a in data.ids])
     val = PairStore.concat([data.stores[a]["val"] for a in data.ids])
-    result = learner.learn(Experience("joint", 0, train, val))
+    result = learner.learn(Experience("joint", 0, train, val),
+                           state=None if progress_dir is None else Path(progress_dir) / "fit-joint.pt")
     row, row_mae = _row(learner.evaluate(data.split("test")), data.ids)
     return {
         "experiences": list(data.ids),
@@ -296,18 +312,23 @@ def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progres
     and the scratch losses shared by the runs of one configuration. ``data`` replaces the
     configured data set with stores already in memory (tests, notebooks).
     """
+    from . import distributed
+
+    world = distributed.current()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cache_dir = Path(cache_dir) if cache_dir is not None else out_dir.resolve().parent / ".cache"
-    save_config(config, out_dir / "config.yaml")
+    if world.is_main:
+        save_config(config, out_dir / "config.yaml")
     started = time.perf_counter()
     if data is None:
         data = prepare_data(config, cache_dir=cache_dir, progress=progress)
     name = config.strategy.name
+    progress_dir = out_dir / PROGRESS_DIR
     if name == "joint":
-        body = run_joint(config, data, progress=progress)
+        body = run_joint(config, data, progress=progress, progress_dir=progress_dir)
     else:
-        body = run_sequence(config, data, progress=progress,
+        body = run_sequence(config, data, progress=progress, progress_dir=progress_dir,
                             state_dir=out_dir / "state" if config.strategy.options.get("save_state") else None)
     scratch = scratch_losses(config, data, cache_dir=cache_dir, progress=progress) if config.scratch else {}
     scratch_loss = [scratch[a]["loss"] if a in scratch else None for a in data.ids]
@@ -331,9 +352,14 @@ def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progres
         **{k: v for k, v in body.items() if k not in ("experiences", "loss_matrix", "component_mae",
                                                        "train_seconds", "samples_seen")},
         "total_seconds": time.perf_counter() - started,
+        "training": {**world.describe(), "global_batch": config.train.batch_size if name != "joint" else
+                     config.strategy.options.get("batch_size", config.train.batch_size)},
     }
     results = _finite(results)
+    if not world.is_main:
+        return results
     _atomic_json(out_dir / RESULTS_FILE, results)
+    shutil.rmtree(progress_dir, ignore_errors=True)   # the run is complete: nothing to resume
     from .report import run_table
 
     (out_dir / "table.md").write_text(run_table(results))
@@ -407,6 +433,7 @@ def run_suite(config: ExperimentConfig, out_dir, *, actions=("none", "embedding"
     """Every run of ``suite_runs`` into ``out_dir/<run>``, the data loaded once; runs whose
     results.json exists are kept (a suite resumes). Writes ``out_dir/compare.md`` and the
     comparison plots; returns every run's results."""
+    from . import distributed
     from .plots import plot_compare
     from .report import compare_report
 
@@ -424,8 +451,10 @@ def run_suite(config: ExperimentConfig, out_dir, *, actions=("none", "embedding"
             data = prepare_data(config, cache_dir=cache_dir, progress=progress)
         log.info("suite: %s", folder)
         results.append(run_experiment(cfg, run_dir, cache_dir=cache_dir, progress=progress, plots=plots, data=data))
+        if distributed.current().is_main:
+            (out_dir / "compare.md").write_text(compare_report(results))
+    if distributed.current().is_main:
         (out_dir / "compare.md").write_text(compare_report(results))
-    (out_dir / "compare.md").write_text(compare_report(results))
-    if plots:
-        plot_compare(results, out_dir)
+        if plots:
+            plot_compare(results, out_dir)
     return results

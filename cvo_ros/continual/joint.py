@@ -4,6 +4,12 @@
 apartments from the data set at ``config.data.path`` (the command makes it first when it is
 missing), trains with the shared ``Trainer``, evaluates on each apartment's test split beside
 the baselines, and writes ``model.pt``, ``config.yaml`` and ``summary.json``.
+
+The apartments stream from shards in the data set's ``.cache`` (built on first use), so memory
+holds the pair index and a batch whatever the data set's size. Under ``torchrun`` every rank
+trains (``distributed``); rank 0 builds the shards first, and alone evaluates and writes.
+``OUT/train-state.pt`` holds the fit's state after each epoch: the same command, run again
+after a killed job, resumes from it.
 """
 
 from __future__ import annotations
@@ -22,45 +28,56 @@ from ..errors import DatasetError
 from ..model.data import PairStore, load_apartments
 from ..model.evaluate import action_prior, combine, evaluate_store, format_table, prior_to_meta, report_json
 from ..model.metrics import COMPONENTS, predict
+from . import distributed
 from .trainer import FitResult, Trainer
+
+STATE_FILE = "train-state.pt"
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class JointResult:
-    checkpoint: Path
+    checkpoint: Path | None      # None on the ranks other than 0 of a distributed run
     fit: FitResult
     summary: dict
 
 
 def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, half: bool = False,
-                init=None, drop_action_plane: bool = False) -> JointResult:
+                init=None, drop_action_plane: bool = False, in_memory: bool = False) -> JointResult:
     """``init``: a checkpoint to start from (its resolution and action mode must match the config's).
 
     ``drop_action_plane``: also accept an ``action="channel"`` checkpoint for an
     ``action="none"`` model: every weight is taken but the stem's input weights for the action
     plane (``network.drop_action_plane``). The encoder and head then start from what the
     action model learnt about motion, and only have to learn to tell the action from the frames.
+
+    ``in_memory``: read the shards' frames into memory instead of streaming them (the same
+    batches; faster random reads for a small data set, memory growing with it).
     """
     from ..model.checkpoint import save_checkpoint
     from ..model.network import build_model
 
+    world = distributed.current()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    save_config(config, out / "config.yaml")
+    if world.is_main:
+        save_config(config, out / "config.yaml")
     dataset = load_dataset(config.data.path)
     ids = dataset.first(config.data.limit)
     if not ids:
         raise DatasetError(f"{dataset.root}: no apartments to train on")
     m = config.model
     t0 = time.perf_counter()
-    stores = load_apartments(dataset, ids, width=m.width, height=m.height,
-                             cache_dir=dataset.root / ".cache", progress=progress)
+    with distributed.main_first(world):
+        stores = load_apartments(dataset, ids, width=m.width, height=m.height,
+                                 cache_dir=dataset.root / ".cache", progress=progress and world.is_main,
+                                 in_memory=in_memory)
     train = PairStore.concat([stores[a]["train"] for a in ids])
     val = PairStore.concat([stores[a]["val"] for a in ids])
-    log.info("loaded %d apartments in %.1f s: %d train, %d val pairs (%.0f MB)", len(ids),
-             time.perf_counter() - t0, len(train), len(val), (train.nbytes + val.nbytes) / 1e6)
+    log.info("loaded %d apartments in %.1f s: %d train, %d val pairs (%.0f MB of frames, %.0f MB in memory)",
+             len(ids), time.perf_counter() - t0, len(train), len(val), (train.nbytes + val.nbytes) / 1e6,
+             (train.resident_bytes + val.resident_bytes) / 1e6)
 
     # The Trainer sets train.threads; the weights start where every run of this seed starts.
     model = build_model(m.width, m.height, m.action, m.backbone, seed=config.train.seed)
@@ -78,7 +95,12 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
         model.load_state_dict(state)
         started_from = str(init) + (" (action plane dropped)" if dropping else "")
         log.info("starting from %s", started_from)
-    fit = Trainer(model, config=config.train, progress=progress).fit(train, val)
+    # What the fit's state belongs to: a state of another data set or model is not resumed.
+    key = json.dumps({"data": str(dataset.root), "apartments": list(ids), "pairs": len(train),
+                      "model": to_dict(m), "init": started_from}, sort_keys=True)
+    fit = Trainer(model, config=config.train, progress=progress).fit(train, val, state=out / STATE_FILE, key=key)
+    if not world.is_main:
+        return JointResult(None, fit, {})
 
     prior = action_prior(train)
     val_pred = predict(model, val, batch_size=config.train.eval_batch_size)
@@ -102,12 +124,14 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
         "action_prior": prior_to_meta(prior),
         "strategy": "joint",
         "started_from": started_from,
+        "training": fit.describe(),
         "config": to_dict(config),
     }
     checkpoint = save_checkpoint(out / "model.pt", model, meta=meta, half=half)
     summary = {
         "checkpoint": str(checkpoint), "epochs": fit.epochs, "best_epoch": fit.best_epoch,
         "best_val": fit.best_val, "seconds": fit.seconds, "samples_seen": fit.samples_seen,
+        **fit.describe(), "resumed_from_epoch": fit.resumed_from,
         "history": [vars(h) for h in fit.history], "val_mae": meta["val_mae"], "val_rmse": meta["val_rmse"],
         **report_json(reports, overall=overall),
     }

@@ -185,15 +185,18 @@ def test_suite_resumes_and_compares(tiny_runs, tmp_path):
     assert sorted(p.name for p in out.iterdir() if (p / "results.json").exists()) == sorted(plan)
 
 
-def test_large_sequences_read_training_splits_lazily(tiny_runs, tmp_path, monkeypatch):
+def test_the_sequence_streams_from_shards_and_learns_as_from_memory(tiny_runs, tmp_path):
     from cvo_ros.continual import experiment
 
     base, runs = tiny_runs
-    monkeypatch.setattr(experiment, "RESIDENT_BYTES", 0)
     cfg = with_overrides(load_config(TINY), data={"path": str(base / "data")})
     data = experiment.prepare_data(cfg, cache_dir=base / "runs" / ".cache", progress=False)
-    assert isinstance(data.stores, experiment.LazyStores)
-    r = run_experiment(cfg, tmp_path / "lazy", cache_dir=base / "runs" / ".cache", progress=False, plots=False)
-    resident = json.loads((runs[("naive", ())] / "results.json").read_text())
-    for row, want in zip(r["loss_matrix"], resident["loss_matrix"], strict=True):
-        assert row == pytest.approx(want, rel=1e-6)
+    stores = [data.stores[a][split] for a in data.ids for split in experiment.SPLITS]
+    assert all(s.streamed for s in stores)
+    assert sum(s.resident_bytes for s in stores) < sum(s.nbytes for s in stores) / 10   # frames stay on disk
+    memory = experiment.SequenceData(data.ids, {a: {k: s.in_memory() for k, s in data.stores[a].items()}
+                                                for a in data.ids})
+    r = run_experiment(cfg, tmp_path / "memory", cache_dir=base / "runs" / ".cache", progress=False, plots=False,
+                       data=memory)
+    streamed = json.loads((runs[("naive", ())] / "results.json").read_text())
+    assert r["loss_matrix"] == streamed["loss_matrix"]      # the same batches, bit for bit
