@@ -38,6 +38,8 @@ class DataConfig:
     held_out: int = 0                 # apartments kept out of the sequence entirely
     noise: bool = True
     compressed: bool = False          # simulator: JPEG colour and PNG depth in the bags (7x smaller)
+    styles: str = ""                  # simulator: visual styles in blocks ("scandi,classic"); "" drawn per apartment
+    motion: Literal["discrete", "continuous"] = "discrete"  # simulator: steps, or velocity commands per frame
     limit: int | None = None          # use only the first N apartments of the sequence
 
 

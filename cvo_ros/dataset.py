@@ -1,8 +1,8 @@
 """Data set folders: one rosbag2 per apartment plus ``dataset.yaml``.
 
 ``dataset.yaml`` holds the generator, seed and resolution, every apartment with its bag
-folder, episode count and split (by episode), the held-out apartments, and a statistics
-table (frames and collisions per action). Episode ids count from 0 in bag order, as
+folder, visual style (simulated data sets), episode count and split (by episode), the
+held-out apartments, and a statistics table (frames and collisions per action). Episode ids count from 0 in bag order, as
 ``cvo_ros.bagio`` numbers them when it streams frames.
 """
 
@@ -99,6 +99,7 @@ def load_dataset(path) -> Dataset:
                 episodes=int(a.get("episodes", 0)),
                 frames=int(a.get("frames", 0)),
                 stats=dict(a.get("stats") or {}),
+                style=str(a.get("style") or ""),
             )
             for a in raw["apartments"]
         )
@@ -130,6 +131,7 @@ def save_dataset(dataset: Dataset) -> Path:
                 "bag": a.bag,
                 "episodes": a.episodes,
                 "frames": a.frames,
+                **({"style": a.style} if a.style else {}),
                 "split": {k: list(v) for k, v in asdict(a.split).items()},
                 "stats": a.stats,
             }

@@ -37,13 +37,24 @@ class Action(enum.IntEnum):
         }[self]
 
     @classmethod
-    def from_command(cls, linear_x: float, angular_z: float, *, eps: float = 1e-6) -> Action:
-        """Classify a commanded step; a turn wins over a translation when both are given."""
-        if angular_z > eps:
-            return cls.LEFT
-        if angular_z < -eps:
-            return cls.RIGHT
-        if linear_x > eps:
+    def from_command(cls, linear_x: float, angular_z: float, *, eps: float = 1e-6,
+                     tolerance: float = 0.2) -> Action:
+        """The discrete step a command (linear.x metres, angular.z radians) is, or STOP.
+
+        A command within ``tolerance`` (relative) of a step's size on its axis, and within
+        ``eps`` of zero on the other, is that step: forward 0.25 m, a turn of 30 degrees
+        left or right; (0, 0) is STOP. Any other command, such as the step per frame of a
+        velocity command (``cvo sim --motion continuous``), is no discrete step: it maps to
+        STOP, which is 'no action' for the network's action input (the plane's 0, the
+        embedding's id 0) and for the per-action dead reckoning. The pair is still formed: a
+        command came, so the frames are one episode.
+        """
+        def near(value: float, step: float) -> bool:
+            return abs(abs(value) - step) <= tolerance * step
+
+        if abs(linear_x) <= eps and near(angular_z, TURN_STEP_RAD):
+            return cls.LEFT if angular_z > 0 else cls.RIGHT
+        if abs(angular_z) <= eps and linear_x > 0 and near(linear_x, FORWARD_STEP_M):
             return cls.FORWARD
         return cls.STOP
 
@@ -165,3 +176,4 @@ class ApartmentInfo:
     episodes: int = 0
     frames: int = 0
     stats: dict = field(default_factory=dict)
+    style: str = ""  # the simulator's visual style of the apartment ("" when unknown)

@@ -392,8 +392,10 @@ class Pairer:
 
     ``push(frame)`` returns the pair (previous frame, this frame) or None; a frame that is not
     after the previous one of its episode raises MessageError. The pair's action is
-    the frame's action (STOP for an action-free stream), its target the previous pose's
-    displacement to this one when both poses are known, its collision flag this frame's.
+    the frame's action (STOP for an action-free stream, and for a command that is no discrete
+    step, such as a velocity command's step per frame: ``Action.from_command``), its target
+    the previous pose's displacement to this one when both poses are known, its collision
+    flag this frame's.
     """
 
     def __init__(self):

@@ -4,10 +4,11 @@ Public API::
 
     from cvo_ros.sim import generate_dataset, ensure_dataset, build_apartment, simulate_apartment
 
-Modules: ``scenes`` (floor plans, furniture, materials, lights, MJCF), ``render`` (MuJoCo
-offscreen colour + depth), ``motion`` (actuation noise, collisions), ``planner`` (grid
-shortest paths, oracle follower), ``episodes`` (walks), ``noise`` (sensor noise), ``record``
-(episodes -> bag), ``generate`` (the engine), ``command`` (``cvo sim``).
+Modules: ``scenes`` (floor plans, furniture, materials, lights, MJCF), ``textures``
+(procedural surface images), ``styles`` (named looks), ``render`` (MuJoCo offscreen colour +
+depth), ``motion`` (actuation noise, velocity commands, collisions), ``planner`` (grid
+shortest paths, oracle follower), ``episodes`` (walks and drives), ``noise`` (sensor noise),
+``record`` (episodes -> bag), ``generate`` (the engine), ``command`` (``cvo sim``).
 """
 
 from .generate import (ApartmentJob, apartment_id, build_apartment, ensure_dataset, generate_dataset,

@@ -21,15 +21,25 @@ def add_arguments(parser) -> None:
     parser.add_argument("--compressed", action="store_true",
                         help="write rgb/image/compressed (jpeg) and depth/image/compressedDepth (png)")
     parser.add_argument("--jpeg-quality", type=int, default=75, help="jpeg quality with --compressed (default 75)")
+    from .styles import STYLE_NAMES
+
+    parser.add_argument("--styles", default="",
+                        help="visual styles in blocks over the sequence, e.g. scandi,classic (held-out apartments "
+                             "cycle through them); default: each apartment draws one. Known: "
+                             + ", ".join(STYLE_NAMES))
+    parser.add_argument("--motion", choices=("discrete", "continuous"), default="discrete",
+                        help="discrete 0.25 m / 30 degree steps (default), or velocity commands at the frame rate "
+                             "(their step per frame on `action`)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args) -> int:
     """Generate a data set: one mcap bag per procedural apartment plus dataset.yaml.
 
-    Each apartment has its own floor plan, furniture, materials and lighting (from the seed);
-    an oracle follower walks shortest paths between random points with LoCoBot actuation
-    noise, collisions stop the agent, and MuJoCo renders RGB and depth at every step.
+    Each apartment has its own floor plan, furniture, procedural textures and lighting (from
+    the seed), in a named visual style; an oracle follower walks shortest paths between random
+    points with LoCoBot actuation noise (or drives them with velocity commands), collisions stop
+    the agent, and MuJoCo renders RGB and depth at every step.
     """
     import time
 
@@ -42,11 +52,13 @@ def run(args) -> int:
                             seed=args.seed, width=args.width, height=args.height, workers=args.workers,
                             noise=args.noise, compressed=args.compressed, held_out=args.held_out,
                             progress=not args.quiet, jpeg_quality=args.jpeg_quality,
-                            actuation_noise=args.actuation_noise, timings=timings)
+                            actuation_noise=args.actuation_noise, timings=timings, styles=args.styles,
+                            motion=args.motion)
     seconds = time.perf_counter() - t0
     st = data.statistics
     print(f"wrote {data.root}: {len(data.apartments)} apartments, {st['frames']} frames, {st['episodes']} episodes "
           f"in {seconds:.1f} s ({st['frames'] / seconds:.0f} frames/s)")
+    print("styles: " + ", ".join(f"{a.id} {a.style}" for a in data.apartments))
     print(f"{'action':<8} {'steps':>7} {'share':>7} {'collisions':>10} {'rate':>6}")
     for name in ("forward", "left", "right", "total"):
         row = st[name]

@@ -25,8 +25,9 @@ from .record import JPEG_QUALITY, Recording, Timings, record_bag
 
 log = logging.getLogger(__name__)
 
-GENERATOR = "cvo_ros.sim 1 (procedural apartments, MuJoCo)"
+GENERATOR = "cvo_ros.sim 2 (procedural apartments and textures, styles, MuJoCo)"
 SPLIT_STREAM = 7
+LOOK_STREAM = 11  # materials, textures, pictures, clutter, lights: apart from the layout
 MAPS_FOLDER = "maps"  # floor plans for RViz / nav2 (maps.py), beside the bags
 
 
@@ -42,6 +43,8 @@ class ApartmentJob:
     out: str
     jpeg_quality: int = JPEG_QUALITY
     actuation_noise: bool | None = None  # None: as ``noise``
+    style: str | None = None  # None: the style the apartment draws (styles.drawn_style)
+    motion: str = "discrete"  # or "continuous": velocity commands at the frame rate
 
     @property
     def noisy_motion(self) -> bool:
@@ -70,12 +73,19 @@ def apartment_streams(seed: int, index: int) -> tuple[np.random.Generator, np.ra
     return tuple(np.random.default_rng(c) for c in children)
 
 
-def build_apartment(seed: int, index: int, *, name: str | None = None):
-    """The apartment ``index`` of data set ``seed`` (layout only; cheap, no rendering)."""
+def build_apartment(seed: int, index: int, *, name: str | None = None, style: str | None = None):
+    """The apartment ``index`` of data set ``seed`` in ``style`` (default: the style it draws,
+    ``styles.drawn_style``); cheap: textures are made when the scene is (``scenes.to_mjcf``).
+
+    The layout depends on (seed, index) alone; the look on the style too, from a stream of its own.
+    """
     from .scenes import generate_apartment
+    from .styles import drawn_style
 
     layout, _, _ = apartment_streams(seed, index)
-    return generate_apartment(layout, apartment_id=name or apartment_id(seed, index))
+    look = np.random.default_rng([int(seed), int(index), LOOK_STREAM])
+    return generate_apartment(layout, apartment_id=name or apartment_id(seed, index),
+                              style=style or drawn_style(seed, index), look=look)
 
 
 def _stats_dict(rec: Recording) -> dict:
@@ -96,10 +106,10 @@ def simulate_apartment(job: ApartmentJob, *, progress=None) -> ApartmentResult:
     from .render import Renderer, camera_intrinsics
     from .scenes import to_mjcf
 
-    apt = build_apartment(job.seed, job.index, name=job.apartment_id)
+    apt = build_apartment(job.seed, job.index, name=job.apartment_id, style=job.style)
     write_map(apt, Path(job.out) / MAPS_FOLDER)
     _, motion_rng, sensor_rng = apartment_streams(job.seed, job.index)
-    episodes = plan_episodes(apt, motion_rng, frames=job.frames, noise=job.noisy_motion)
+    episodes = plan_episodes(apt, motion_rng, frames=job.frames, noise=job.noisy_motion, motion=job.motion)
     intr = camera_intrinsics(job.width, job.height)
     bag = Path(job.out) / job.apartment_id
     if bag.exists():
@@ -115,7 +125,7 @@ def simulate_apartment(job: ApartmentJob, *, progress=None) -> ApartmentResult:
     split_rng = np.random.default_rng([int(job.seed), int(job.index), SPLIT_STREAM])
     split = ds.split_episodes(rec.pairs_per_episode, split_rng)
     info = ApartmentInfo(id=job.apartment_id, bag=job.apartment_id, split=split, episodes=len(episodes),
-                         frames=rec.frames, stats=_stats_dict(rec))
+                         frames=rec.frames, stats=_stats_dict(rec), style=apt.style)
     return ApartmentResult(info, rec.timings)
 
 
@@ -232,13 +242,17 @@ def statistics_table(apartments: list[ApartmentInfo]) -> dict:
 def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: int, width: int = 341,
                      height: int = 192, workers: int = 1, noise: bool = True, compressed: bool = False,
                      held_out: int = 0, progress: bool = True, jpeg_quality: int = JPEG_QUALITY,
-                     actuation_noise: bool | None = None, timings: Timings | None = None) -> ds.Dataset:
+                     actuation_noise: bool | None = None, timings: Timings | None = None, styles=(),
+                     motion: str = "discrete") -> ds.Dataset:
     """Write a data set folder at ``out``: one mcap bag per apartment plus dataset.yaml, and each
     apartment's floor plan in ``maps/`` (nav2 map_server format).
 
     ``held_out`` apartments (the last ones) are listed as held out: kept out of the continual
     sequence. ``noise`` False turns off sensor noise (RGB and depth) and, unless
-    ``actuation_noise`` says otherwise, actuation noise too. ``compressed`` writes jpeg colour (``jpeg_quality``) and compressedDepth instead
+    ``actuation_noise`` says otherwise, actuation noise too. ``styles`` (names, or a comma-separated
+    string) lays those visual styles out in blocks over the sequence and cycles them over the
+    held-out apartments (``styles.assign_styles``); empty: each apartment draws its own. ``motion``
+    "continuous" drives with velocity commands at the frame rate instead of discrete steps. ``compressed`` writes jpeg colour (``jpeg_quality``) and compressedDepth instead
     of raw images. ``workers`` > 1 renders apartments in parallel processes. ``timings``, when
     given, accumulates the seconds spent per stage over all apartments.
     """
@@ -248,10 +262,18 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
         raise SimError(f"held_out must be in [0, {apartments - 1}], got {held_out}")
     if width < 8 or height < 8:
         raise SimError(f"image size {width}x{height} is too small")
+    from .episodes import MOTIONS
+    from .styles import assign_styles, parse_styles
+
+    if motion not in MOTIONS:
+        raise SimError(f"unknown motion {motion!r} (known: {', '.join(MOTIONS)})")
+    names = parse_styles(styles) if isinstance(styles, str) else parse_styles(",".join(styles))
+    assigned = assign_styles(names, apartments, held_out=held_out, seed=int(seed))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [ApartmentJob(i, int(seed), int(frames_per_apartment), int(width), int(height), bool(noise),
-                         bool(compressed), str(out), int(jpeg_quality), actuation_noise) for i in range(apartments)]
+                         bool(compressed), str(out), int(jpeg_quality), actuation_noise, assigned[i], motion)
+            for i in range(apartments)]
     from tqdm import tqdm
 
     bar = tqdm(total=apartments * frames_per_apartment, unit="frame", desc="cvo sim", disable=not progress)
@@ -273,7 +295,7 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     dataset = ds.Dataset(
         root=out, apartments=tuple(infos), held_out=held, seed=int(seed),
         generator=f"{GENERATOR}; sensor noise {'on' if noise else 'off'}, "
-                  f"actuation noise {'on' if jobs[0].noisy_motion else 'off'}", width=int(width), height=int(height), statistics=statistics_table(infos),
+                  f"actuation noise {'on' if jobs[0].noisy_motion else 'off'}, {motion} motion", width=int(width), height=int(height), statistics=statistics_table(infos),
     )
     ds.save_dataset(dataset)
     return dataset
@@ -291,11 +313,12 @@ def ensure_dataset(data: DataConfig, *, progress: bool = True) -> ds.Dataset:
         return ds.load_dataset(root)
     if root.exists() and any(root.iterdir()):
         raise DatasetError(f"{root}: exists but holds no {ds.DATASET_FILE}; refusing to generate into it")
-    log.info("generating data set %s: %d apartments x %d frames, seed %d, %dx%d%s", root, data.apartments,
-             data.frames_per_apartment, data.seed, data.width, data.height, ", compressed" if data.compressed else "")
+    log.info("generating data set %s: %d apartments x %d frames, seed %d, %dx%d%s, styles %s, %s motion", root,
+             data.apartments, data.frames_per_apartment, data.seed, data.width, data.height,
+             ", compressed" if data.compressed else "", data.styles or "drawn", data.motion)
     # Workers change nothing in the output (each apartment has its own seed), only the wall time.
     workers = max(1, min(os.cpu_count() or 1, data.apartments))
     return generate_dataset(root, apartments=data.apartments, frames_per_apartment=data.frames_per_apartment,
                             seed=data.seed, width=data.width, height=data.height, noise=data.noise,
                             compressed=data.compressed, held_out=data.held_out, workers=workers,
-                            progress=progress)
+                            progress=progress, styles=data.styles, motion=data.motion)

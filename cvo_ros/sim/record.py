@@ -5,7 +5,10 @@ t_k minus half a frame period (none before an episode's first frame); then at t_
 ``rgb/camera_info``, ``ground_truth/pose``, ``sim/collision`` (False on an episode's first
 frame), ``depth/image``, ``rgb/image`` (or their compressed variants: jpeg colour,
 compressedDepth depth). ``cvo/scene_change`` (the apartment id) comes once, before the first
-frame. It is the layout of ``cvo_ros.bagio.layout``, written here directly so that the
+frame. Under continuous motion the ``action`` message is the velocity command of the frame
+period that ends at t_k, as the step it commands (linear.x = v * period metres, angular.z =
+w * period radians), and the per-action statistics count it by ``episodes.command_class``.
+It is the layout of ``cvo_ros.bagio.layout``, written here directly so that the
 simulator can time encoding apart and choose the jpeg quality and depth encoding. Frames follow a 10 Hz clock; episodes
 are separated by a gap of ``EPISODE_GAP_NS`` and no action.
 """
@@ -19,10 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..types import Action, Intrinsics
-from .episodes import Episode
+from .episodes import FRAME_PERIOD_S, Episode
 
 START_NS = 1_000_000_000_000_000_000  # an arbitrary, fixed epoch: bags are reproducible
-FRAME_PERIOD_NS = 100_000_000
+FRAME_PERIOD_NS = round(FRAME_PERIOD_S * 1e9)
 EPISODE_GAP_NS = 1_000_000_000
 JPEG_QUALITY = 75
 
@@ -114,7 +117,11 @@ def record_bag(path, *, scene_id: str, episodes: list[Episode], render: Callable
                     stats = rec.actions[action.name.lower()]
                     stats.steps += 1
                     stats.collisions += collided
-                    msgs.append((topics.action, cv.action_msg(action, stamp_ns=t - half), t - half))
+                    if ep.commands is not None:  # a velocity command: its step over one frame period
+                        msg = cv.twist_stamped_msg(*map(float, ep.commands[k - 1]), stamp_ns=t - half)
+                    else:
+                        msg = cv.action_msg(action, stamp_ns=t - half)
+                    msgs.append((topics.action, msg, t - half))
                 msgs.append((topics.camera_info, cv.camera_info_msg(intrinsics, stamp_ns=t), t))
                 msgs.append((topics.pose, cv.pose_stamped_msg(ep.poses[k], stamp_ns=t, frame_id="map"), t))
                 msgs.append((topics.collision, cv.bool_msg(collided), t))

@@ -32,13 +32,31 @@ def camera_intrinsics(width: int, height: int, *, hfov_deg: float = HFOV_DEG, fr
     return Intrinsics(width, height, f, f, (width - 1) / 2.0, (height - 1) / 2.0, frame_id)
 
 
+def _compile_with_images(mujoco, xml: str, images: dict):
+    """Compile ``xml`` with each texture's ``file`` replaced by its image from ``images``
+    (file name -> ``uint8 (H, W, 3)``): the same model as loading PNGs, without encoding and
+    decoding them."""
+    spec = mujoco.MjSpec.from_string(xml)
+    for tex in spec.textures:
+        image = images.get(tex.file)
+        if image is None:
+            continue
+        tex.file = ""
+        tex.height, tex.width = int(image.shape[0]), int(image.shape[1])
+        tex.nchannel = 3
+        tex.data = np.ascontiguousarray(image, dtype=np.uint8).tobytes()
+    return spec.compile()
+
+
 class Renderer:
-    """An offscreen renderer of one MJCF scene at ``width`` x ``height``.
+    """An offscreen renderer of one MJCF scene at ``width`` x ``height``. The texture files the
+    scene names come from ``assets`` (name -> PNG bytes) when given, else from the images the
+    scene carries (``scenes.MjcfScene``).
 
     Owns an OpenGL context: create one per process, ``close()`` it (or use ``with``).
     """
 
-    def __init__(self, mjcf: str, *, width: int, height: int):
+    def __init__(self, mjcf: str, *, width: int, height: int, assets: dict[str, bytes] | None = None):
         # The backend must be chosen before mujoco is imported; the caller may override it.
         os.environ.setdefault("MUJOCO_GL", "egl")
         try:
@@ -48,7 +66,11 @@ class Renderer:
         self._mj = mujoco
         self.width, self.height = int(width), int(height)
         try:
-            self.model = mujoco.MjModel.from_xml_string(mjcf)
+            images = getattr(mjcf, "images", None)
+            if assets is None and images:
+                self.model = _compile_with_images(mujoco, str(mjcf), images)
+            else:
+                self.model = mujoco.MjModel.from_xml_string(str(mjcf), assets or {})
         except ValueError as err:
             raise SimError(f"invalid scene: {err}") from err
         self.data = mujoco.MjData(self.model)

@@ -1,11 +1,17 @@
 """Procedural apartments: floor plans, furniture, materials and lights, and their MJCF.
 
-An apartment is generated from one ``numpy.random.Generator``: the same seed gives the same
-apartment. The floor plan is a binary space partition of a rectangle into rooms (thin ones
-act as corridors); each partition wall gets one door, and later walls keep clear of earlier
-doors, so every room is reachable. Furniture stands against walls or in the middle of rooms,
-never in front of a door. Everything is an axis-aligned box, so the agent's collision test
-is exact and cheap (``footprints``), and the MJCF is plain geoms with builtin textures.
+An apartment is generated from two ``numpy.random.Generator`` streams: the layout (rooms,
+doors, where furniture stands) and the look, drawn from a named visual style (``styles``):
+materials with procedural textures (``textures``), pictures, books on shelves, clutter on
+tables and cabinets, rugs, pillows, lights. The same seeds give the same apartment; another
+style gives the same layout with another look. The floor plan is a binary space partition of
+a rectangle into rooms (thin ones act as corridors); each partition wall gets one door, and
+later walls keep clear of earlier doors, so every room is reachable. Furniture stands against
+walls or in the middle of rooms, never in front of a door. Everything is an axis-aligned box,
+so the agent's collision test is exact and cheap (``footprints``: dressing lies within the
+furniture's footprint and does not block); the MJCF is plain geoms whose materials name texture
+files, which ``to_mjcf`` hands over with it (``MjcfScene``). Textures map in metres: a tiled
+texture repeats every ``Material.tile`` metres whatever the size of the box.
 
 Coordinates: ``map`` frame, metres, z up; the floor is z = 0.
 """
@@ -17,6 +23,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .styles import STYLES, Style, kelvin_to_rgb
 
 WALL_THICKNESS = 0.1
 WALL_HEIGHT = 2.6
@@ -39,24 +47,42 @@ class Box:
     solid: bool = True
 
 
+Color = tuple[float, float, float]
+
+
 @dataclass(frozen=True)
 class Material:
-    """A MuJoCo material with its own builtin texture."""
+    """A MuJoCo material with a procedural texture (``textures.texture_image``).
+
+    ``tile`` is the size in metres of one repeat of a 2d texture on the surface (the scale the
+    texture is drawn for); 0, and every cube texture, maps once over each face (pictures, rugs,
+    book rows, furniture). ``kind`` "2d" textures map onto a
+    box's local x-y faces: ``vertical`` ones (walls, pictures, books) are turned by ``to_mjcf``
+    so that those are the box's largest vertical faces; "cube" maps every face of chunky
+    furniture and clutter.
+    """
 
     name: str
-    builtin: str  # checker | gradient | flat
-    rgb1: tuple[float, float, float]
-    rgb2: tuple[float, float, float]
-    mark: str = "none"  # none | edge | random
-    markrgb: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    random: float = 0.0
-    repeat: tuple[float, float] = (1.0, 1.0)
+    family: str
+    colors: tuple[Color, ...]
+    seed: int
+    tile: float = 1.0
+    kind: str = "2d"
+    vertical: bool = False
+    size: int = 256
     # No specular light and no headlight diffuse: shading is then view-independent, like
     # the baked lighting of Habitat's scanned apartments, so colours agree between frames.
     specular: float = 0.0
-    # "2d" textures map onto a box's local x-y faces (to_mjcf turns walls so that their faces
-    # are those); "cube" maps every face of chunky furniture.
-    kind: str = "cube"
+
+    @property
+    def texture_file(self) -> str:
+        return f"{self.name}.png"
+
+    def image(self):
+        """The texture, ``uint8 (size, size, 3)`` (cached)."""
+        from .textures import texture_image
+
+        return texture_image(self.family, self.colors, self.seed, self.size)
 
 
 @dataclass(frozen=True)
@@ -111,6 +137,7 @@ class Apartment:
     lights: tuple[Light, ...]
     ambient: tuple[float, float, float]
     furniture: tuple[str, ...] = field(default=())
+    style: str = ""
 
     @property
     def footprints(self) -> np.ndarray:
@@ -119,42 +146,124 @@ class Apartment:
         return np.asarray(rows, dtype=np.float64).reshape(-1, 4)
 
 
-def _color(rng: np.random.Generator, hue: float, *, sat=(0.1, 0.6), val=(0.3, 0.95)) -> tuple[float, float, float]:
-    h = (hue + rng.normal(0.0, 0.05)) % 1.0
-    r, g, b = colorsys.hsv_to_rgb(h, rng.uniform(*sat), rng.uniform(*val))
+def _color(rng: np.random.Generator, hues, sat, val) -> Color:
+    """A colour drawn from one of the hue ranges ``hues`` with saturation and value ranges."""
+    lo, hi = hues[int(rng.integers(len(hues)))]
+    r, g, b = colorsys.hsv_to_rgb(float(rng.uniform(lo, hi)) % 1.0, rng.uniform(*sat), rng.uniform(*val))
     return (round(r, 3), round(g, 3), round(b, 3))
 
 
-def _materials(rng: np.random.Generator) -> dict[str, list[Material]]:
-    """A palette per apartment: a few hues from which every surface's texture is drawn."""
-    hues = rng.uniform(0.0, 1.0, size=4)
-    out: dict[str, list[Material]] = {"wall": [], "floor": [], "ceiling": [], "picture": [], "furniture": []}
+def _darker(color: Color, factor: float) -> Color:
+    return tuple(round(c * factor, 3) for c in color)
 
-    def pick(kind, i, builtins, *, sat, val, repeat, mark_p=0.5):
-        hue = hues[rng.integers(len(hues))]
-        builtin = str(rng.choice(builtins))
-        c1 = _color(rng, hue, sat=sat, val=val)
-        c2 = _color(rng, hue + rng.uniform(-0.1, 0.1), sat=sat, val=val)
-        mark = str(rng.choice(["random", "random", "edge"])) if rng.uniform() < mark_p else "none"
-        out[kind].append(Material(
-            name=f"{kind}{i}", builtin=builtin, rgb1=c1, rgb2=c2, mark=mark,
-            markrgb=_color(rng, hue + 0.5, sat=(0.0, 0.5), val=(0.1, 0.9)),
-            random=round(float(rng.uniform(0.03, 0.15)), 3),
-            repeat=(round(float(rng.uniform(*repeat)), 2),) * 2,
-            specular=0.0,
-            kind="cube" if kind == "furniture" else "2d",
-        ))
+
+# Metres per repeat of each tiled family, as (wall, floor, furniture) surfaces use them, and the
+# texture size in pixels: about 250-500 texels per metre, finer than a pixel at 1 m.
+_TILE = {"plaster": 1.6, "concrete": 2.0, "brick": 1.1, "stripes": 1.0, "damask": 0.9, "wood": 0.8,
+         "planks": 1.6, "parquet": 1.2, "tiles": 1.0, "fabric": 1.0, "laminate": 1.2}
+
+
+def _materials(rng: np.random.Generator, look: Style) -> dict[str, list[Material]]:
+    """An apartment's materials, drawn from its style: every surface's texture family, colours
+    and seed."""
+    out: dict[str, list[Material]] = {k: [] for k in (
+        "wall", "floor", "ceiling", "trim", "picture", "furniture", "upholstery", "rug", "books", "clutter")}
+
+    def seed() -> int:
+        return int(rng.integers(2**31))
+
+    def accent() -> Color:
+        return _color(rng, look.accent_hues, look.accent_sat, look.accent_val)
 
     for i in range(3):
-        pick("wall", i, ["gradient", "flat", "checker"], sat=(0.05, 0.45), val=(0.45, 0.95), repeat=(0.3, 1.5), mark_p=0.8)
+        fam = str(rng.choice(look.walls))
+        c = _color(rng, look.wall_hues, look.wall_sat, look.wall_val)
+        if fam in ("stripes", "damask"):
+            colors = (c, _darker(accent(), 0.9))
+        elif fam == "brick":  # brick is brick-coloured whatever the palette; mortar grey
+            colors = (_color(rng, ((0.0, 0.06),), (0.45, 0.7), (0.35, 0.6)), (0.7, 0.68, 0.64))
+        else:
+            colors = (c, _darker(c, 0.8))
+        out["wall"].append(Material(f"wall{i}", fam, colors, seed(), _TILE[fam], "2d", vertical=True, size=256))
     for i in range(3):
-        pick("floor", i, ["checker", "checker", "gradient"], sat=(0.1, 0.6), val=(0.2, 0.8), repeat=(1.0, 4.0), mark_p=0.7)
-    pick("ceiling", 0, ["flat", "gradient"], sat=(0.0, 0.15), val=(0.7, 1.0), repeat=(0.2, 1.0), mark_p=0.5)
-    for i in range(4):
-        pick("picture", i, ["checker", "gradient"], sat=(0.3, 1.0), val=(0.2, 1.0), repeat=(1.0, 2.0), mark_p=0.9)
+        fam = str(rng.choice(look.floors))
+        c = _color(rng, look.floor_hues, look.floor_sat, look.floor_val)
+        colors = (c, _darker(c, 0.55)) if fam in ("planks", "parquet") else (c, accent(), _darker(c, 0.7))
+        tile = _TILE[fam] if fam != "tiles" else float(rng.choice([0.6, 1.0, 1.2]))
+        out["floor"].append(Material(f"floor{i}", fam, colors, seed(), tile, "2d", size=256))
+    white = _color(rng, ((0.08, 0.14),), (0.0, 0.06), (0.85, 0.97))
+    out["ceiling"].append(Material("ceiling0", "plaster", (white,), seed(), 2.0, "2d", size=256))
+    out["trim"].append(Material("trim0", "laminate", (_color(rng, look.wall_hues, (0.0, 0.1), (0.6, 0.95)),),
+                                seed(), 1.2, "2d", vertical=True, size=128))
     for i in range(5):
-        pick("furniture", i, ["checker", "gradient", "flat"], sat=(0.2, 0.9), val=(0.15, 0.9), repeat=(2.0, 8.0), mark_p=0.6)
+        fam = str(rng.choice(look.art))
+        out["picture"].append(Material(f"picture{i}", fam, (accent(), accent(), accent(), _color(
+            rng, ((0.05, 0.1),), (0.3, 0.6), (0.2, 0.5))), seed(), 0.0, "2d", vertical=True, size=128))
+    for i in range(4):
+        fam = str(rng.choice(look.furniture))
+        c = _color(rng, ((0.06, 0.11),), (0.3, 0.6), (0.3, 0.8)) if fam == "wood" else accent()
+        out["furniture"].append(Material(f"furniture{i}", fam, (c, _darker(c, 0.6)), seed(), _TILE[fam], "cube",
+                                         size=256))
+    for i in range(2):
+        fam = str(rng.choice(look.upholstery))
+        c = accent()
+        out["upholstery"].append(Material(f"upholstery{i}", fam, (c, _darker(c, 0.75)), seed(), _TILE[fam], "cube",
+                                          size=256))
+    for i in range(2):
+        out["rug"].append(Material(f"rug{i}", "rug", (accent(), accent(), accent()), seed(), 0.0, "2d", size=256))
+    for i in range(2):
+        out["books"].append(Material(f"books{i}", "books", tuple(accent() for _ in range(5)), seed(), 0.0, "2d",
+                                     vertical=True, size=256))
+    for i in range(3):
+        out["clutter"].append(Material(f"clutter{i}", "clutter", (accent(), accent(), accent()), seed(), 0.0, "cube",
+                                       size=128))
     return out
+
+
+def _generator1_draws(rng: np.random.Generator, walls, doors: list[Door], width: float, depth: float,
+                      rooms: list[Room]) -> None:
+    """Draw from the layout stream what generator 1 drew between the floor plan and the
+    furniture (its builtin materials, wall materials, pictures, floors), and discard it: the
+    layout of every (seed, index) stays generator 1's, so floor plans, furniture, walks,
+    collisions and splits are the same as before; the look now comes from its own stream."""
+    rng.uniform(0.0, 1.0, size=4)
+    for n_builtins, mark_p, count in ((3, 0.8, 3), (3, 0.7, 3), (2, 0.5, 1), (2, 0.9, 4), (3, 0.6, 5)):
+        for _ in range(count):
+            rng.integers(4)
+            rng.choice(n_builtins)
+            for _colour in range(2):
+                if _colour:
+                    rng.uniform(-0.1, 0.1)
+                rng.normal(0.0, 0.05), rng.uniform(), rng.uniform()
+            if rng.uniform() < mark_p:
+                rng.choice(3)
+            rng.normal(0.0, 0.05), rng.uniform(), rng.uniform()
+            rng.uniform(), rng.uniform()
+
+    def pictures(lo, hi, gaps, sides):
+        pieces, cursor = [], lo
+        for d in sorted(gaps, key=lambda d: d.lo):
+            pieces.append((cursor, d.lo))
+            cursor = d.hi
+        pieces.append((cursor, hi))
+        for a, b in pieces:
+            if b - a < 0.3:
+                continue
+            for _ in sides:
+                for _ in range(int(rng.integers(0, 1 + int((b - a) / 1.5)))):
+                    pw, _ = rng.uniform(0.3, 0.9), rng.uniform(0.3, 0.7)
+                    if b - a < pw + 0.2:
+                        continue
+                    rng.uniform(), rng.uniform(), rng.integers(4)
+
+    for axis, line, lo, hi in walls:
+        gaps = [d for d in doors if d.axis == axis and d.line == line and lo <= d.lo and d.hi <= hi]
+        rng.integers(3)
+        pictures(lo, hi, gaps, (-1, 1))
+    for lo, hi in ((0.0, width), (0.0, width), (0.0, depth), (0.0, depth)):
+        pictures(lo, hi, [], (1,))
+    for _ in rooms:
+        rng.integers(3)
 
 
 def _split_rooms(rng: np.random.Generator, width: float, depth: float,
@@ -227,8 +336,9 @@ def _wall_boxes(axis: str, line: float, lo: float, hi: float, gaps: list[Door], 
 
 
 def _decorations(rng, axis: str, line: float, lo: float, hi: float, gaps: list[Door], sides: tuple[int, ...],
-                 pictures: list[Material], trim: str) -> list[Box]:
-    """Baseboards and pictures on the given sides (+1 / -1) of a wall: detail for the odometry to see."""
+                 pictures: list[Material], trim: str, density: float) -> list[Box]:
+    """Baseboards and pictures (``density`` per metre of wall, expected) on the given sides
+    (+1 / -1) of a wall: detail for the odometry to see."""
     boxes = []
     t = WALL_THICKNESS / 2.0
     pieces, cursor = [], lo
@@ -245,7 +355,7 @@ def _decorations(rng, axis: str, line: float, lo: float, hi: float, gaps: list[D
             c = (mid, off) if axis == "x" else (off, mid)
             h = (half, 0.01) if axis == "x" else (0.01, half)
             boxes.append(Box((c[0], c[1], 0.05), (h[0], h[1], 0.05), trim))
-            for _ in range(int(rng.integers(0, 1 + int((b - a) / 1.5)))):
+            for _ in range(int(rng.poisson(density * (b - a)))):
                 pw, ph = rng.uniform(0.3, 0.9), rng.uniform(0.3, 0.7)
                 if b - a < pw + 0.2:
                     continue
@@ -333,9 +443,22 @@ _SIZES = {  # (long side, short side) ranges in metres
 }
 
 
-def _place_furniture(rng, room: Room, doors: list[Door], taken: list[tuple],
-                     mats: list[Material]) -> tuple[list[Box], list[str]]:
-    boxes, kinds = [], []
+@dataclass(frozen=True)
+class Placement:
+    """A piece of furniture: its kind, footprint centre and size, and orientation."""
+
+    kind: str
+    x: float
+    y: float
+    sx: float
+    sy: float
+    along_x: bool
+
+
+def _place_furniture(rng, room: Room, doors: list[Door], taken: list[tuple]) -> list[Placement]:
+    """Where furniture stands in ``room`` (from the layout stream: the look does not move it)."""
+    placed: list[Placement] = []
+    kinds: list[str] = []
     n = int(rng.integers(1, 4 + int(room.width * room.depth > 10)))
     for _ in range(n * 6):
         if len(kinds) >= n:
@@ -368,59 +491,162 @@ def _place_furniture(rng, room: Room, doors: list[Door], taken: list[tuple],
         if any(rect[0] < r[2] and rect[2] > r[0] and rect[1] < r[3] and rect[3] > r[1] for r in clear + near):
             continue
         taken.append(rect)
-        mat, mat2 = (mats[int(i)].name for i in rng.choice(len(mats), size=2, replace=False))
-        boxes += _furniture(kind, float(x), float(y), float(sx), float(sy), along_x, mat, mat2)
+        rng.choice(5, size=2, replace=False)  # generator 1 drew the piece's materials here
+        placed.append(Placement(kind, float(x), float(y), float(sx), float(sy), along_x))
         kinds.append(kind)
-    return boxes, kinds
+    return placed
 
 
-def generate_apartment(rng: np.random.Generator, *, apartment_id: str = "apt") -> Apartment:
-    """A new apartment drawn from ``rng``: 4-10 rooms in a 7-15 m by 6-11 m footprint."""
+TABLE_TOP = 0.77
+CABINET_TOP = 0.9
+SHELF_HEIGHT = 1.8
+SHELF_BOARDS = tuple(float(z) for z in np.linspace(0.05, SHELF_HEIGHT - 0.02, 5))  # centres, 0.015 half-thick
+
+
+def _books(rng, p: Placement, mats: list[Material]) -> list[Box]:
+    """Rows of books on a shelf's lower boards, against its back, spines to the room."""
+    boxes = []
+    long_half = (p.sx if p.along_x else p.sy) / 2.0 - 0.045
+    short = p.sy if p.along_x else p.sx
+    for z in SHELF_BOARDS[:-1]:
+        if rng.uniform() < 0.15:
+            continue  # an empty board
+        fill = float(rng.uniform(0.5, 1.0)) * long_half
+        offset = float(rng.uniform(-1.0, 1.0)) * (long_half - fill)
+        h = float(rng.uniform(0.18, 0.34)) / 2.0
+        d = float(rng.uniform(0.14, max(0.15, 0.8 * short - 0.04))) / 2.0
+        back = (p.y + p.sy / 2.0 - 0.02 - d) if p.along_x else (p.x + p.sx / 2.0 - 0.02 - d)
+        zc = z + 0.015 + h
+        mat = mats[int(rng.integers(len(mats)))].name
+        if p.along_x:
+            boxes.append(Box((p.x + offset, back, zc), (fill, d, h), mat, solid=False))
+        else:
+            boxes.append(Box((back, p.y + offset, zc), (d, fill, h), mat, solid=False))
+    return boxes
+
+
+def _clutter(rng, surface: tuple[float, float, float, float, float], count: float, mats: list[Material],
+             max_height: float = 0.3) -> list[Box]:
+    """Small objects on a surface ``(cx, cy, hx, hy, top)``: ``count`` expected, none overlapping."""
+    cx, cy, hx, hy, top = surface
+    boxes, rects = [], []
+    for _ in range(int(rng.poisson(count))):
+        for _attempt in range(6):
+            ox, oy = rng.uniform(0.03, 0.15, 2)
+            if ox > hx - 0.03 or oy > hy - 0.03:
+                continue
+            x = rng.uniform(cx - hx + ox + 0.02, cx + hx - ox - 0.02)
+            y = rng.uniform(cy - hy + oy + 0.02, cy + hy - oy - 0.02)
+            if any(abs(x - a) < ox + c + 0.01 and abs(y - b) < oy + d + 0.01 for a, b, c, d in rects):
+                continue
+            oz = float(rng.uniform(0.02, max_height / 2.0))
+            rects.append((x, y, ox, oy))
+            boxes.append(Box((float(x), float(y), top + oz), (float(ox), float(oy), oz),
+                             mats[int(rng.integers(len(mats)))].name, solid=False))
+            break
+    return boxes
+
+
+def _dressing(rng, p: Placement, look: Style, mats: dict[str, list[Material]]) -> list[Box]:
+    """What the style puts on a piece of furniture: books on shelves, clutter on tops, pillows."""
+    hx, hy = p.sx / 2.0, p.sy / 2.0
+    if p.kind == "shelf":
+        return _books(rng, p, mats["books"]) + _clutter(rng, (p.x, p.y, hx, hy, SHELF_HEIGHT + 0.015),
+                                                       0.5 * look.clutter, mats["clutter"])
+    if p.kind == "table":
+        return _clutter(rng, (p.x, p.y, hx, hy, TABLE_TOP), look.clutter, mats["clutter"])
+    if p.kind == "cabinet":
+        return _clutter(rng, (p.x, p.y, hx, hy, CABINET_TOP), look.clutter, mats["clutter"], max_height=0.25)
+    if p.kind == "bed":
+        m = mats["upholstery"][int(rng.integers(len(mats["upholstery"])))].name
+        if p.along_x:
+            return [Box((p.x - hx + 0.25, p.y + e * hy / 2, 0.66), (0.14, hy / 2 - 0.05, 0.06), m, solid=False)
+                    for e in (-1, 1)]
+        return [Box((p.x + e * hx / 2, p.y - hy + 0.25, 0.66), (hx / 2 - 0.05, 0.14, 0.06), m, solid=False)
+                for e in (-1, 1)]
+    return []
+
+
+def _rug(rng, room: Room, mats: list[Material]) -> Box:
+    w = float(rng.uniform(0.35, 0.65)) * room.width
+    d = float(rng.uniform(0.35, 0.65)) * room.depth
+    cx = (room.x0 + room.x1) / 2 + rng.uniform(-0.5, 0.5) * (room.width - w) / 2
+    cy = (room.y0 + room.y1) / 2 + rng.uniform(-0.5, 0.5) * (room.depth - d) / 2
+    return Box((float(cx), float(cy), 0.004), (w / 2, d / 2, 0.004), mats[int(rng.integers(len(mats)))].name,
+               solid=False)
+
+
+def generate_apartment(rng: np.random.Generator, *, apartment_id: str = "apt", style: str = "scandi",
+                       look: np.random.Generator | None = None) -> Apartment:
+    """A new apartment: 4-10 rooms in a 7-15 m by 6-11 m footprint.
+
+    ``rng`` draws the layout (rooms, doors, furniture placement), ``look`` (default: a stream
+    seeded from ``rng``) everything the eye sees in style ``style``: materials and textures,
+    pictures, books, clutter, rugs, lights. With its own ``look`` stream, an apartment keeps its
+    layout whatever its style.
+    """
+    st = STYLES[style] if style in STYLES else None
+    if st is None:
+        from ..errors import SimError
+
+        raise SimError(f"unknown style {style!r} (known: {', '.join(STYLES)})")
+    if look is None:
+        look = np.random.default_rng(int(rng.integers(2**63)))
     width, depth = float(rng.uniform(7.0, 15.0)), float(rng.uniform(6.0, 11.0))
     target = int(np.clip(round(width * depth / rng.uniform(9.0, 14.0)), 4, 10))
     rooms, doors, walls = _split_rooms(rng, width, depth, target)
-    mats = _materials(rng)
+    _generator1_draws(rng, walls, doors, width, depth, rooms)
+    taken: list[tuple] = []
+    placements: list[Placement] = []
+    for room in rooms:
+        placements += _place_furniture(rng, room, doors, taken)
+
+    mats = _materials(look, st)
     boxes: list[Box] = []
     wall_mats = mats["wall"]
-    trim = mats["furniture"][0].name
+    trim = mats["trim"][0].name
     for axis, line, lo, hi in walls:
         gaps = [d for d in doors if d.axis == axis and d.line == line and lo <= d.lo and d.hi <= hi]
-        boxes += _wall_boxes(axis, line, lo, hi, gaps, wall_mats[int(rng.integers(len(wall_mats)))].name)
-        boxes += _decorations(rng, axis, line, lo, hi, gaps, (-1, 1), mats["picture"], trim)
+        boxes += _wall_boxes(axis, line, lo, hi, gaps, wall_mats[int(look.integers(len(wall_mats)))].name)
+        boxes += _decorations(look, axis, line, lo, hi, gaps, (-1, 1), mats["picture"], trim, st.pictures)
     outer = (("x", 0.0, 0.0, width, 1), ("x", depth, 0.0, width, -1), ("y", 0.0, 0.0, depth, 1), ("y", width, 0.0, depth, -1))
     for axis, line, lo, hi, inward in outer:
         boxes += _wall_boxes(axis, line, lo, hi, [], wall_mats[0].name)
-        boxes += _decorations(rng, axis, line, lo, hi, [], (inward,), mats["picture"], trim)
-    # Floors per room (a few materials), one ceiling.
+        boxes += _decorations(look, axis, line, lo, hi, [], (inward,), mats["picture"], trim, st.pictures)
+    # Floors per room (a few materials), rugs, one ceiling.
     for room in rooms:
-        m = mats["floor"][int(rng.integers(len(mats["floor"])))].name
+        m = mats["floor"][int(look.integers(len(mats["floor"])))].name
         boxes.append(Box(((room.x0 + room.x1) / 2, (room.y0 + room.y1) / 2, -0.01),
                          (room.width / 2, room.depth / 2, 0.01), m, solid=False))
+        if look.uniform() < st.rugs:
+            boxes.append(_rug(look, room, mats["rug"]))
     boxes.append(Box((width / 2, depth / 2, WALL_HEIGHT + 0.01), (width / 2 + 0.1, depth / 2 + 0.1, 0.01),
                      mats["ceiling"][0].name, solid=False))
-    taken: list[tuple] = []
-    kinds: list[str] = []
-    for room in rooms:
-        b, k = _place_furniture(rng, room, doors, taken, mats["furniture"])
-        boxes += b
-        kinds += k
-    # Lights: one per room near the ceiling, warm or cool per apartment.
-    tint = rng.uniform(0.0, 1.0)
-    intensity = rng.uniform(0.6, 1.0)
+    for p in placements:
+        soft = p.kind in ("bed", "sofa")
+        group = mats["upholstery"] if soft else mats["furniture"]
+        mat = group[int(look.integers(len(group)))].name
+        mat2 = mats["furniture"][int(look.integers(len(mats["furniture"])))].name
+        boxes += _furniture(p.kind, p.x, p.y, p.sx, p.sy, p.along_x, mat, mat2)
+        boxes += _dressing(look, p, st, mats)
+    # Lights: one per room near the ceiling, at the style's level and colour temperature.
+    kelvin = float(look.uniform(*st.kelvin))
+    intensity = float(look.uniform(*st.light_level))
     lights = []
     for room in rooms[:8]:
-        r, g, b = colorsys.hsv_to_rgb((0.08 + 0.5 * tint) % 1.0, rng.uniform(0.0, 0.3), 1.0)
-        k = intensity * rng.uniform(0.7, 1.2)
+        r, g, b = kelvin_to_rgb(kelvin + look.normal(0.0, 150.0))
+        k = intensity * look.uniform(0.85, 1.15)
         lights.append(Light(
-            ((room.x0 + room.x1) / 2 + rng.uniform(-0.5, 0.5), (room.y0 + room.y1) / 2 + rng.uniform(-0.5, 0.5),
+            ((room.x0 + room.x1) / 2 + look.uniform(-0.5, 0.5), (room.y0 + room.y1) / 2 + look.uniform(-0.5, 0.5),
              WALL_HEIGHT - 0.2),
             (round(r * k, 3), round(g * k, 3), round(b * k, 3)),
         ))
-    amb = float(rng.uniform(0.4, 0.6))
-    ambient = tuple(round(amb * c, 3) for c in colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.0, 0.2), 1.0))
-    all_mats = tuple(m for group in mats.values() for m in group)
+    amb = float(look.uniform(*st.ambient))
+    ambient = tuple(round(amb * (0.5 + 0.5 * c), 3) for c in kelvin_to_rgb(kelvin))
+    used = {b.material for b in boxes}  # only these get textures made
+    all_mats = tuple(m for group in mats.values() for m in group if m.name in used)
     return Apartment(apartment_id, (width, depth), tuple(rooms), tuple(doors), tuple(boxes), all_mats,
-                     tuple(lights), ambient, tuple(kinds))
+                     tuple(lights), ambient, tuple(p.kind for p in placements), style)
 
 
 def _fmt(values) -> str:
@@ -434,7 +660,7 @@ def vertical_fov_deg(width: int, height: int, hfov_deg: float) -> float:
     return math.degrees(2.0 * math.atan(math.tan(math.radians(hfov_deg / 2.0)) * height / width))
 
 
-def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 70.0) -> str:
+def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 70.0) -> MjcfScene:
     """The apartment as an MJCF model, with a vertical fov matching ``hfov_deg`` at width x height.
 
     ``extent`` 1 makes MuJoCo's near and far planes the ``znear`` / ``zfar`` given here in
@@ -453,24 +679,26 @@ def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 
         '  <asset>',
     ]
     for m in apartment.materials:
-        size = 128
-        mark = f' mark="{m.mark}" markrgb="{_fmt(m.markrgb)}" random="{m.random}"' if m.mark != "none" else ""
-        lines.append(f'    <texture name="t_{m.name}" type="{m.kind}" builtin="{m.builtin}" rgb1="{_fmt(m.rgb1)}" '
-                     f'rgb2="{_fmt(m.rgb2)}" width="{size}" height="{size}"{mark}/>')
-        lines.append(f'    <material name="{m.name}" texture="t_{m.name}" texrepeat="{_fmt(m.repeat)}" '
-                     f'texuniform="true" specular="{m.specular}" shininess="0.3"/>')
+        lines.append(f'    <texture name="t_{m.name}" type="{m.kind}" file="{m.texture_file}"/>')
+        # A tiled 2d texture repeats every `tile` metres (texuniform: MuJoCo maps one repeat over
+        # two units at texrepeat 1); others map once over each face. A cube texture always maps
+        # once per face: with texuniform MuJoCo samples it by direction, a starburst on long faces.
+        uniform = m.tile > 0 and m.kind == "2d"
+        repeat = 2.0 / m.tile if uniform else 1.0
+        lines.append(f'    <material name="{m.name}" texture="t_{m.name}" texrepeat="{repeat:.6g} {repeat:.6g}" '
+                     f'texuniform="{"true" if uniform else "false"}" specular="{m.specular}" shininess="0.3"/>')
     lines += ['  </asset>', '  <worldbody>']
     for light in apartment.lights:
         lines.append(f'    <light pos="{_fmt(light.pos)}" dir="0 0 -1" diffuse="{_fmt(light.diffuse)}" '
                      f'specular="0.1 0.1 0.1" castshadow="false" attenuation="1 0.05 0.02" cutoff="90"/>')
-    kinds = {m.name: m.kind for m in apartment.materials}
+    vertical = {m.name for m in apartment.materials if m.kind == "2d" and m.vertical}
     for i, b in enumerate(apartment.boxes):
         hx, hy, hz = b.half
         frame = ""
         size = b.half
-        if kinds.get(b.material) == "2d" and min(hx, hy) < hz:
-            # A vertical slab (wall, picture): turn it so that its faces are the local x-y
-            # plane, which is where a 2d texture maps without stretching.
+        if b.material in vertical:
+            # A wall, picture or row of books: turn it so that its largest vertical faces are
+            # the local x-y plane, which is where a 2d texture maps without stretching.
             if hy <= hx:
                 size, frame = (hx, hz, hy), ' xyaxes="1 0 0 0 0 1"'
             else:
@@ -478,4 +706,25 @@ def to_mjcf(apartment: Apartment, *, width: int, height: int, hfov_deg: float = 
         lines.append(f'    <geom name="g{i}" type="box" pos="{_fmt(b.center)}" size="{_fmt(size)}"{frame} '
                      f'material="{b.material}" contype="0" conaffinity="0"/>')
     lines += ['  </worldbody>', '</mujoco>']
-    return "\n".join(lines)
+    # Each texture is made once per process and apartment (textures.texture_image caches them).
+    return MjcfScene("\n".join(lines), images={m.texture_file: m.image() for m in apartment.materials})
+
+
+class MjcfScene(str):
+    """An MJCF document (the string) with the texture files it names: ``images`` maps each file
+    name to its RGB image ``uint8 (H, W, 3)``, ``assets`` to PNG bytes, as
+    ``mujoco.MjModel.from_xml_string(xml, assets)`` takes them. ``Renderer`` hands the images
+    to MuJoCo directly (no PNG round trip); the text alone compares and prints as MJCF does."""
+
+    images: dict[str, np.ndarray]
+
+    def __new__(cls, text: str, *, images: dict[str, np.ndarray]):
+        obj = super().__new__(cls, text)
+        obj.images = images
+        return obj
+
+    @property
+    def assets(self) -> dict[str, bytes]:
+        from .textures import png_bytes
+
+        return {name: png_bytes(image) for name, image in self.images.items()}

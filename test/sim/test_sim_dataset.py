@@ -106,7 +106,8 @@ def test_compressed_and_noiseless_bags(tmp_path):
     assert len(raw) == len(cmp) == 12
     for r, c in zip(raw, cmp):
         assert np.array_equal(r.pose, c.pose)
-        assert np.abs(r.rgb.astype(int) - c.rgb.astype(int)).mean() < 8  # jpeg
+        # jpeg at quality 75 on textured 64 x 36 frames (every pixel detail): a few grey levels
+        assert np.abs(r.rgb.astype(int) - c.rgb.astype(int)).mean() < 12
         valid = np.isfinite(c.depth) & np.isfinite(r.depth)
         assert valid.mean() > 0.95
         assert np.abs(r.depth[valid] - c.depth[valid]).max() < 0.02

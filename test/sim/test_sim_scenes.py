@@ -14,7 +14,8 @@ def test_same_seed_same_apartment_other_seeds_differ():
     assert to_mjcf(a, width=64, height=36) == to_mjcf(b, width=64, height=36)
     assert to_mjcf(a, width=64, height=36) != to_mjcf(c, width=64, height=36)
     assert a.size != c.size
-    assert {m.rgb1 for m in a.materials}.isdisjoint({m.rgb1 for m in c.materials})
+    assert {m.colors for m in a.materials}.isdisjoint({m.colors for m in c.materials})
+    assert {m.seed for m in a.materials}.isdisjoint({m.seed for m in c.materials})
     assert a.lights != c.lights
     assert build_apartment(7, 1).size != a.size  # the next apartment of one data set differs too
 
@@ -45,7 +46,13 @@ def test_mjcf_loads_in_mujoco():
     import mujoco
 
     apt = build_apartment(2, 3)
-    model = mujoco.MjModel.from_xml_string(to_mjcf(apt, width=64, height=36))
+    scene = to_mjcf(apt, width=64, height=36)
+    # The PNG files it names load in plain MuJoCo as they do through the Renderer's images.
+    model = mujoco.MjModel.from_xml_string(scene, scene.assets)
+    from cvo_ros.sim.render import _compile_with_images
+
+    assert np.array_equal(model.tex_data, _compile_with_images(mujoco, scene, scene.images).tex_data)
+    assert model.ntex == len(apt.materials) and set(scene.images) == {m.texture_file for m in apt.materials}
     assert model.ngeom == len(apt.boxes)
     assert model.nlight == len(apt.lights)
     assert model.nmat == len(apt.materials)
