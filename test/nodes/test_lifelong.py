@@ -328,3 +328,18 @@ def test_labels_are_recomputed_with_the_network_in_force(tmp_path, monkeypatch):
     assert not np.allclose(net0, net1)                  # started from the updated network
     names = sorted(p.name for p in (b.path / "labels").iterdir())
     assert names and all(n.startswith("v001_") for n in names)   # the stale version-0 labels are gone
+
+
+def test_the_replay_memory_keeps_the_labels_it_was_trained_with(tmp_path):
+    params = learner_params(tmp_path, strategy=StrategyConfig(name="replay", memory=8), supervision="geometric")
+    store = SampleStore(params.state_dir)
+    apt = room_apartment(tmp_path, store, "apt_a", 3)
+    life = Lifelong(params)
+    labelled = life.stores(apt)["train"]
+    life.learn(apt)
+    memory = life.learner.strategy.memory.store
+    assert len(memory) == 8
+    rows = {tuple(t) for t in labelled.target.tolist()}
+    assert all(tuple(t) in rows for t in memory.target.tolist())   # labels, not the ground truth
+    truth = Lifelong(learner_params(tmp_path / "gt", strategy=StrategyConfig(name="replay", memory=8))).stores(apt)
+    assert not {tuple(t) for t in truth["train"].target.tolist()} & {tuple(t) for t in memory.target.tolist()}
