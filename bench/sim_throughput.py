@@ -29,9 +29,10 @@ def _cpu_seconds() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def render_only(width: int, height: int, frames: int) -> tuple[float, float, int, int]:
+def render_only(width: int, height: int, frames: int) -> tuple[float, float, int, int, float]:
     """Wall and CPU milliseconds per frame rendering the largest of a few apartments, its room
-    and box counts (CPU time counts llvmpipe's rasteriser threads too)."""
+    and box counts (CPU time counts llvmpipe's rasteriser threads too), and the seconds its
+    scene took to set up (textures made, model compiled, context made), once per apartment."""
     import numpy as np
 
     from cvo_ros.sim.generate import build_apartment
@@ -44,14 +45,16 @@ def render_only(width: int, height: int, frames: int) -> tuple[float, float, int
     cells = np.argwhere(grid.largest_component())
     rng = np.random.default_rng(0)
     poses = [(*grid.centre(cells[rng.integers(len(cells))]), rng.uniform(-np.pi, np.pi)) for _ in range(frames)]
+    t_setup = time.perf_counter()
     with Renderer(to_mjcf(apt, width=width, height=height), width=width, height=height) as r:
         r.render(poses[0])
+        setup = time.perf_counter() - t_setup
         t0, c0 = time.perf_counter(), time.process_time()
         for p in poses:
             r.render(p)
         ms = 1e3 * (time.perf_counter() - t0) / frames
         cpu_ms = 1e3 * (time.process_time() - c0) / frames
-    return ms, cpu_ms, len(apt.rooms), len(apt.boxes)
+    return ms, cpu_ms, len(apt.rooms), len(apt.boxes), setup
 
 
 def main(argv=None) -> int:
@@ -67,9 +70,9 @@ def main(argv=None) -> int:
     from cvo_ros.sim import generate_dataset
     from cvo_ros.sim.record import Timings
 
-    ms, cpu_ms, rooms, boxes = render_only(args.width, args.height, 200)
+    ms, cpu_ms, rooms, boxes, setup = render_only(args.width, args.height, 200)
     print(f"render only: {ms:.2f} ms/frame, {cpu_ms:.2f} CPU ms/frame ({rooms} rooms, {boxes} boxes, "
-          f"{args.width}x{args.height})")
+          f"{args.width}x{args.height}); scene set-up {setup:.2f} s (textures, model, context)")
     # Two renderers at once, in two processes (the frames/s two workers could reach if only rendering).
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing as mp

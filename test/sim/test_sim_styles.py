@@ -66,3 +66,26 @@ def test_cvo_sim_styles_are_recorded_in_dataset_yaml(tmp_path, capsys):
     rc = main(["sim", "--apartments", "1", "--frames-per-apartment", "12", "--styles", "gothic",
                "--out", str(tmp_path / "bad"), "--quiet"])
     assert rc == 1 and "unknown style 'gothic'" in capsys.readouterr().err
+
+
+def test_the_style_shift_configuration_mirrors_the_small_budget():
+    from pathlib import Path
+
+    from cvo_ros.config import load_config
+
+    config_dir = Path(__file__).resolve().parents[2] / "config"
+    shift, small = load_config(config_dir / "experiment_shift.yaml"), load_config(config_dir / "experiment_small.yaml")
+    assert (shift.model, shift.train, shift.strategy) == (small.model, small.train, small.strategy)
+    for key in ("apartments", "frames_per_apartment", "width", "height", "held_out", "noise"):
+        assert getattr(shift.data, key) == getattr(small.data, key), key
+    blocks = assign_styles(parse_styles(shift.data.styles), shift.data.apartments, held_out=shift.data.held_out)
+    assert blocks == ("scandi", "scandi", "classic", "classic", "industrial", "industrial")
+
+
+def test_a_configuration_names_its_styles_and_motion(tmp_path):
+    from cvo_ros.config import DataConfig
+    from cvo_ros.sim import ensure_dataset
+
+    data = ensure_dataset(DataConfig(path=str(tmp_path / "ds"), apartments=2, frames_per_apartment=10, width=32,
+                                     height=18, styles="retro,scandi", motion="continuous"), progress=False)
+    assert [a.style for a in data.apartments] == ["retro", "scandi"] and "continuous motion" in data.generator
