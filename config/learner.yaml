@@ -32,6 +32,7 @@ learner_node:
       device: cpu
       lr_schedule: constant   # constant | cosine
       keep_initial: true      # an update that does not beat the model in force on validation is not published
+      max_steps: 0            # optimiser steps per apartment at most; 0 = no limit (epochs and early stopping decide)
       supervision: ground_truth  # ground_truth (needs the pose topic) | geometric (the frames' verified alignments) | auto
     strategy:
       name: naive             # naive | ewc | lwf | replay | derpp
