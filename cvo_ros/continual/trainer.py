@@ -51,12 +51,14 @@ RUNTIME_KEYS = ("threads", "device", "eval_batch_size")
 log = logging.getLogger(__name__)
 
 
-def pose_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def pose_loss(out: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
     """Paper eq. 1: per sample the squared error summed over (dx, dy, dyaw); mean over samples.
 
-    out, target: (B, 3) -> scalar.
+    out, target: (B, 3) -> scalar; ``weight`` (B, 3) weighs each component's squared error
+    (geometric labels: by their confidence; None: eq. 1 itself).
     """
-    return ((out - target) ** 2).sum(dim=1).mean()
+    squared = (out - target) ** 2
+    return (squared if weight is None else squared * weight).sum(dim=1).mean()
 
 
 @dataclass(frozen=True)
@@ -127,7 +129,7 @@ class Trainer:
 
     def _loss(self, batch, out) -> torch.Tensor:
         if self.strategy is None:
-            return pose_loss(out, batch.target)
+            return pose_loss(out, batch.target, batch.weight)
         return self.strategy.loss(batch, out)
 
     def _set_lr(self, lr: float) -> None:

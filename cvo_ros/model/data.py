@@ -43,7 +43,8 @@ class Batch:
 
     x: float (B, 8, H, W); action: long (B,); target: float (B, 3); stored: float (B, 3)
     outputs recorded for DER++ (NaN where none) or None; is_memory: bool (B,) or None;
-    index: long (B,) the pairs' indices in their store (or None).
+    index: long (B,) the pairs' indices in their store (or None); weight: float (B, 3) the
+    loss weight of each target component, or None (all 1).
     """
 
     x: "torch.Tensor"  # noqa: F821 (torch is imported lazily)
@@ -52,17 +53,19 @@ class Batch:
     stored: "torch.Tensor | None" = None  # noqa: F821
     is_memory: "torch.Tensor | None" = None  # noqa: F821
     index: "torch.Tensor | None" = None  # noqa: F821
+    weight: "torch.Tensor | None" = None  # noqa: F821
 
     def __len__(self) -> int:
         return int(self.x.shape[0])
 
     def to(self, device) -> Batch:
         move = lambda t: None if t is None else t.to(device)  # noqa: E731
-        return Batch(*(move(getattr(self, n)) for n in ("x", "action", "target", "stored", "is_memory", "index")))
+        return Batch(*(move(getattr(self, n)) for n in ("x", "action", "target", "stored", "is_memory", "index",
+                                                        "weight")))
 
     @staticmethod
     def cat(a: Batch, b: Batch) -> Batch:
-        """``a`` then ``b``; optional fields missing on one side are filled (NaN / False / -1)."""
+        """``a`` then ``b``; optional fields missing on one side are filled (NaN / False / -1 / 1)."""
         import torch
 
         def fill(batch, name):
@@ -74,10 +77,12 @@ class Batch:
                 return torch.full((n, 3), float("nan"), dtype=batch.target.dtype, device=batch.x.device)
             if name == "is_memory":
                 return torch.zeros(n, dtype=torch.bool, device=batch.x.device)
+            if name == "weight":
+                return torch.ones((n, 3), dtype=batch.target.dtype, device=batch.x.device)
             return torch.full((n,), -1, dtype=torch.long, device=batch.x.device)
 
         out = {n: torch.cat([getattr(a, n), getattr(b, n)]) for n in ("x", "action", "target")}
-        for name in ("stored", "is_memory", "index"):
+        for name in ("stored", "is_memory", "index", "weight"):
             if getattr(a, name) is None and getattr(b, name) is None:
                 out[name] = None
             else:
@@ -92,8 +97,10 @@ class PairStore:
     rgb: uint8 (F, H, W, 3); depth: uint16 mm (F, H, W); prev, curr: int64 (N,) frame
     indices; action: int8 (N,); target: float32 (N, 3) (NaN where unknown); collision: bool
     (N,); episode: int32 (N,); scene: str (N,) per pair; intrinsics at the store resolution
-    when known. ``rgb`` and ``depth`` are ndarrays or ``shards.Frames`` (frames on disk,
-    read a batch at a time: ``PairStore.open``); the pair arrays are always in memory.
+    when known; weight: float32 (N, 3) the loss weight of each target component, or None (all
+    1: ground truth; geometric labels weigh by their covariance). ``rgb`` and ``depth`` are
+    ndarrays or ``shards.Frames`` (frames on disk, read a batch at a time: ``PairStore.open``);
+    the pair arrays are always in memory.
     """
 
     rgb: np.ndarray
@@ -106,12 +113,15 @@ class PairStore:
     episode: np.ndarray
     scene: np.ndarray
     intrinsics: Intrinsics | None = None
+    weight: np.ndarray | None = None
 
     def __post_init__(self):
         n = len(self.prev)
         for name in ("curr", "action", "target", "collision", "episode", "scene"):
             if len(getattr(self, name)) != n:
                 raise DatasetError(f"PairStore: {name} has {len(getattr(self, name))} entries for {n} pairs")
+        if self.weight is not None and np.shape(self.weight) != (n, 3):
+            raise DatasetError(f"PairStore: weight {np.shape(self.weight)} for {n} pairs")
         if self.rgb.shape[:3] != self.depth.shape:
             raise DatasetError(f"PairStore: rgb {self.rgb.shape} and depth {self.depth.shape} disagree")
 
@@ -176,6 +186,7 @@ class PairStore:
             rgb=self.rgb, depth=self.depth, prev=self.prev[indices], curr=self.curr[indices],
             action=self.action[indices], target=self.target[indices], collision=self.collision[indices],
             episode=self.episode[indices], scene=self.scene[indices], intrinsics=self.intrinsics,
+            weight=None if self.weight is None else self.weight[indices],
         )
 
     def in_memory(self) -> PairStore:
@@ -184,20 +195,29 @@ class PairStore:
             return self
         return PairStore(rgb=np.asarray(self.rgb), depth=np.asarray(self.depth), prev=self.prev, curr=self.curr,
                          action=self.action, target=self.target, collision=self.collision, episode=self.episode,
-                         scene=self.scene, intrinsics=self.intrinsics)
+                         scene=self.scene, intrinsics=self.intrinsics, weight=self.weight)
 
-    def subset(self, indices) -> PairStore:
-        """The pairs at ``indices`` (in that order), with only the frames they use (read into
-        memory when the store streams them)."""
+    def subset(self, indices, *, directory=None) -> PairStore:
+        """The pairs at ``indices`` (in that order), with only the frames they use: read into
+        memory, or with ``directory`` written there as a shard (a chunk of frames at a time,
+        however many) and returned opened."""
         indices = np.asarray(indices, dtype=np.int64).reshape(-1)
         prev, curr = self.prev[indices], self.curr[indices]
         used, inverse_idx = np.unique(np.concatenate([prev, curr]), return_inverse=True)
         n = len(indices)
+        if directory is not None:
+            view = self.take(indices)
+            view = PairStore(rgb=self.rgb, depth=self.depth, prev=inverse_idx[:n].astype(np.int64),
+                             curr=inverse_idx[n:].astype(np.int64), action=view.action, target=view.target,
+                             collision=view.collision, episode=view.episode, scene=view.scene,
+                             intrinsics=self.intrinsics, weight=view.weight)
+            return PairStore.open(view.save_shard(directory, frames=used))
         return PairStore(
             rgb=self.rgb[used], depth=self.depth[used],
             prev=inverse_idx[:n].astype(np.int64), curr=inverse_idx[n:].astype(np.int64),
             action=self.action[indices], target=self.target[indices], collision=self.collision[indices],
             episode=self.episode[indices], scene=self.scene[indices], intrinsics=self.intrinsics,
+            weight=None if self.weight is None else self.weight[indices],
         )
 
     @staticmethod
@@ -218,6 +238,8 @@ class PairStore:
             action=cat("action"), target=cat("target"), collision=cat("collision"),
             episode=cat("episode"), scene=np.concatenate([s.scene.astype(str) for s in stores]),
             intrinsics=stores[0].intrinsics,
+            weight=None if all(s.weight is None for s in stores) else np.concatenate(
+                [np.ones((len(s), 3), np.float32) if s.weight is None else s.weight for s in stores]),
         )
 
     # -- batches ---------------------------------------------------------------------------
@@ -236,6 +258,9 @@ class PairStore:
         prev, curr = self.prev[indices], self.curr[indices]
         action = self.action[indices].astype(np.int64)
         target = self.target[indices].astype(np.float32)
+        # Augmentation leaves the weights alone: mirroring flips signs only, and the swap of a
+        # turn (the inverse motion) mixes dx and dy by the turn's ~30 degrees at most.
+        weight = None if self.weight is None else torch.from_numpy(self.weight[indices].astype(np.float32))
         mirror = None
         if draws is None and augment is not None and len(indices):
             draws = augment_draws(augment, len(indices))
@@ -256,7 +281,7 @@ class PairStore:
             m = torch.from_numpy(np.flatnonzero(mirror))
             x[m] = x[m].flip(-1)
         batch = Batch(x=x, action=torch.from_numpy(action), target=torch.from_numpy(target),
-                      index=torch.from_numpy(indices))
+                      index=torch.from_numpy(indices), weight=weight)
         return batch if str(device) == "cpu" else batch.to(device)
 
     # -- files -----------------------------------------------------------------------------
@@ -270,7 +295,8 @@ class PairStore:
             w, h, fx, fy, cx, cy = f["intrinsics"].tolist()
             intr = Intrinsics(int(w), int(h), fx, fy, cx, cy, str(f["frame_id"]))
         return cls(rgb=rgb, depth=depth, prev=f["prev"], curr=f["curr"], action=f["action"], target=f["target"],
-                   collision=f["collision"], episode=f["episode"], scene=f["scene"], intrinsics=intr)
+                   collision=f["collision"], episode=f["episode"], scene=f["scene"], intrinsics=intr,
+                   weight=f["weight"] if "weight" in f else None)
 
     def save(self, path) -> Path:
         """One .npz file holding everything (frames read into it when they are on disk)."""
@@ -294,19 +320,21 @@ class PairStore:
         except (OSError, EOFError, KeyError, ValueError, zipfile.BadZipFile) as err:
             raise DatasetError(f"{path}: not a pair store: {err}") from err
 
-    def save_shard(self, directory) -> Path:
+    def save_shard(self, directory, *, frames=None) -> Path:
         """Write the store as a shard folder (``shards``' layout) that ``open`` streams from.
 
-        Atomic: written beside ``directory`` under a temporary name, then renamed over it."""
+        Atomic: written beside ``directory`` under a temporary name, then renamed over it.
+        ``frames``: write only these frames, in this order (the pair index then refers to
+        positions in it: ``subset``'s use)."""
         directory = Path(directory)
         directory.parent.mkdir(parents=True, exist_ok=True)
         tmp = directory.with_name(f".tmp-{directory.name}-{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
         try:
-            write_frames(tmp / RGB_FILE, self.rgb, RGB_DTYPE)
-            write_frames(tmp / DEPTH_FILE, self.depth, DEPTH_DTYPE)
-            _write_shard_index(tmp, self._index(), frames=self.frames, width=self.width, height=self.height)
+            count = write_frames(tmp / RGB_FILE, self.rgb, RGB_DTYPE, rows=frames)
+            write_frames(tmp / DEPTH_FILE, self.depth, DEPTH_DTYPE, rows=frames)
+            _write_shard_index(tmp, self._index(), frames=count, width=self.width, height=self.height)
             _replace_dir(tmp, directory)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
@@ -329,16 +357,18 @@ class PairStore:
             raise DatasetError(f"{directory}: not a pair store shard: {err}") from err
 
 
-_INDEX_FIELDS = ("prev", "curr", "action", "target", "collision", "episode", "scene", "intrinsics")
+_INDEX_FIELDS = ("prev", "curr", "action", "target", "collision", "episode", "scene", "intrinsics", "weight")
 
 
-def _index_arrays(*, prev, curr, action, target, collision, episode, scene, intrinsics) -> dict:
-    """The pair index (and intrinsics) as named arrays, as both file layouts store them."""
+def _index_arrays(*, prev, curr, action, target, collision, episode, scene, intrinsics, weight=None) -> dict:
+    """The pair index (and intrinsics, weights) as named arrays, as both file layouts store them."""
     extra = {} if intrinsics is None else {
         "intrinsics": np.array([intrinsics.width, intrinsics.height, intrinsics.fx, intrinsics.fy, intrinsics.cx,
                                 intrinsics.cy], dtype=np.float64),
         "frame_id": np.array(intrinsics.frame_id),
     }
+    if weight is not None:
+        extra["weight"] = np.asarray(weight, np.float32)
     return dict(prev=prev, curr=curr, action=action, target=target, collision=collision, episode=episode,
                 scene=np.asarray(scene).astype(str), **extra)
 

@@ -81,10 +81,11 @@ class Labels:
         return doc
 
     def apply(self, store):
-        """``store`` (a ``PairStore`` of the same pairs) with these labels as its targets."""
+        """``store`` (a ``PairStore`` of the same pairs) with these labels as its targets and
+        their ``weights`` as its loss weights."""
         if len(store) != len(self):
             raise ValueError(f"{len(self)} labels for a store of {len(store)} pairs")
-        return dataclasses.replace(store, target=self.delta.astype(np.float32))
+        return dataclasses.replace(store, target=self.delta.astype(np.float32), weight=self.weights())
 
 
 def geometric_labels(estimator, store, *, align_store=None, network: np.ndarray | None = None,

@@ -71,12 +71,14 @@ class Lifelong:
         self.log = log
         self.root = Path(p.state_dir)
         self.learner_dir = self.root / "learner"
+        # The replay memory (replay, DER++) is a shard on disk: a batch of it in memory at a time.
         if (self.learner_dir / "CURRENT").exists():
-            self.learner = ContinualLearner.load_state(self.learner_dir)
+            self.learner = ContinualLearner.load_state(self.learner_dir, memory_dir=self.root / "memory")
             self._check_restart()
         else:
             model, meta = self._initial_model()
             self.learner = ContinualLearner(model, meta, train=p.train, strategy=p.strategy)
+            self.learner.keep_memory_in(self.root / "memory")
         self.width, self.height = int(self.learner.meta["width"]), int(self.learner.meta["height"])
         if (p.width and p.width != self.width) or (p.height and p.height != self.height):
             raise ConfigError(f"learner resolution {p.width}x{p.height} does not fit the model's "
@@ -203,8 +205,9 @@ class Lifelong:
 
     def _label(self, apt: Apartment, stores: dict, names, chosen: list[int], route: dict) -> dict:
         """The stores with geometric labels as targets (ground truth first with ``auto``), and
-        only the pairs that have one; ``labels`` holds their statistics per split (against
-        ground truth where the pairs have it) and ``test_truth`` the test pairs' ground truth.
+        only the pairs that have one, each weighted by its label's confidence (ground truth by
+        1); ``labels`` holds their statistics per split (against ground truth where the pairs
+        have it) and ``test_truth`` the test pairs' ground truth.
 
         The labels are the verified alignments started from the network in force, computed
         in chunks that a restart reuses (``apartment_labels``).
@@ -228,13 +231,13 @@ class Lifelong:
             part = Labels(labels.delta[mine], labels.covariance[mine])
             truth = stores[n].target.astype(np.float64)
             stats[n] = part.errors(truth)
-            target = part.delta
+            target, weight = part.delta, part.weights()
             if self.params.train.supervision == "auto":
                 known = np.all(np.isfinite(truth), axis=1)
                 target = np.where(known[:, None], truth, target)
+                weight = np.where(known[:, None], np.float32(1.0), weight)
             keep = np.flatnonzero(np.all(np.isfinite(target), axis=1))
-            labelled = part.apply(stores[n]) if self.params.train.supervision == "geometric" else \
-                dataclasses.replace(stores[n], target=target.astype(np.float32))
+            labelled = dataclasses.replace(stores[n], target=target.astype(np.float32), weight=weight)
             out[n] = labelled.subset(keep)
             if n == "test":
                 out["test_truth"] = truth[keep]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -172,3 +174,32 @@ def test_load_apartments_builds_shards_once_and_streams_them(tmp_path):
     memory = load_apartments(dataset, ["apt_000"], width=32, height=16, cache_dir=tmp_path / "cache",
                              in_memory=True)["apt_000"]
     assert not memory["train"].streamed
+
+
+def test_loss_weights_follow_their_pairs_everywhere(tmp_path, pairs):
+    """Geometric labels weigh the loss by their confidence: the weights go with each pair through
+    subsets, concatenation, files, shards and batches, and a store without them weighs 1."""
+    from cvo_ros.continual.trainer import pose_loss
+
+    store = PairStore.from_pairs(pairs, width=20, height=10)
+    weight = np.arange(90, dtype=np.float32).reshape(30, 3) / 10
+    weighted = dataclasses.replace(store, weight=weight)
+    np.testing.assert_array_equal(weighted.subset([5, 2]).weight, weight[[5, 2]])
+    np.testing.assert_array_equal(weighted.take([7]).weight, weight[[7]])
+    both = PairStore.concat([weighted.subset([0]), store.subset([1])])
+    np.testing.assert_array_equal(both.weight, [weight[0], [1, 1, 1]])
+    assert PairStore.concat([store, store]).weight is None
+    np.testing.assert_array_equal(PairStore.load(weighted.save(tmp_path / "w.npz")).weight, weight)
+    assert PairStore.load(store.save(tmp_path / "s.npz")).weight is None
+    np.testing.assert_array_equal(PairStore.open(weighted.save_shard(tmp_path / "shard")).weight, weight)
+    batch = weighted.batch([3, 4], augment=np.random.default_rng(0))
+    np.testing.assert_array_equal(batch.weight.numpy(), weight[[3, 4]])
+    assert store.batch([3]).weight is None
+    assert Batch.cat(store.batch([0]), weighted.batch([1])).weight.tolist() == [[1, 1, 1], weight[1].tolist()]
+    with pytest.raises(DatasetError, match="weight"):
+        dataclasses.replace(store, weight=weight[:3])
+
+    out, target = torch.zeros(2, 3), torch.tensor([[1.0, 2.0, 3.0], [1.0, 1.0, 1.0]])
+    assert float(pose_loss(out, target)) == pytest.approx((14 + 3) / 2)
+    w = torch.tensor([[1.0, 0.5, 0.0], [2.0, 2.0, 2.0]])
+    assert float(pose_loss(out, target, w)) == pytest.approx((1 + 2 + 6) / 2)

@@ -260,6 +260,9 @@ def test_geometric_labels_are_close_to_the_truth_and_unverified_pairs_are_never_
     assert not np.array_equal(np.sort(stores["test"].target, axis=0), np.sort(truth["test"].target, axis=0))
     assert stores["test_truth"].shape == stores["test"].target.shape
     np.testing.assert_allclose(stores["test"].target, stores["test_truth"], atol=0.02)
+    # Each label weighs the loss by its confidence (relative to the apartment's median label).
+    weight = stores["train"].weight
+    assert weight.shape == (len(stores["train"]), 3) and (weight > 0).all() and not np.all(weight == 1)
 
 
 def test_auto_takes_ground_truth_where_there_is_some(tmp_path):
@@ -268,6 +271,7 @@ def test_auto_takes_ground_truth_where_there_is_some(tmp_path):
     apt = room_apartment(tmp_path, store, "apt_a", 3)
     stores = Lifelong(params).stores(apt)
     np.testing.assert_array_equal(stores["test"].target, stores["test_truth"].astype(np.float32))
+    assert np.all(stores["train"].weight == 1)      # ground truth weighs 1
 
 
 def test_a_crash_while_labelling_resumes_without_losing_or_repeating_a_label(tmp_path, monkeypatch):

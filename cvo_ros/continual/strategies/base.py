@@ -23,17 +23,23 @@ import torch
 from ...config import StrategyConfig
 
 
-def pose_loss(out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def pose_loss(out: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None) -> torch.Tensor:
     """The paper's loss: squared error summed over (dx, dy, dyaw), mean over samples.
 
     Delegates to the trainer's ``pose_loss`` so that there is one definition; ``out`` and
-    ``target`` are ``(B, 3)``; an empty batch gives 0 (a term with no samples adds nothing).
+    ``target`` are ``(B, 3)``, ``weight`` the targets' per-component weights (or None); an
+    empty batch gives 0 (a term with no samples adds nothing).
     """
     from ..trainer import pose_loss as _pose_loss
 
     if out.shape[0] == 0:
         return out.sum() * 0.0
-    return _pose_loss(out, target)
+    return _pose_loss(out, target, weight)
+
+
+def rows(weight: torch.Tensor | None, mask: torch.Tensor) -> torch.Tensor | None:
+    """The target weights of the rows ``mask`` selects (None stays None)."""
+    return None if weight is None else weight[mask]
 
 
 def memory_mask(batch) -> torch.Tensor:
@@ -67,7 +73,7 @@ class Strategy:
 
     def loss(self, batch, out: torch.Tensor) -> torch.Tensor:
         """The training loss of ``out (B, 3)`` on ``batch``: plain pose loss here."""
-        return pose_loss(out, batch.target)
+        return pose_loss(out, batch.target, batch.weight)
 
     def after_step(self, batch, out: torch.Tensor) -> None:
         """Called after each optimiser step with the batch trained on and its outputs."""

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .base import memory_mask, pose_loss
+from .base import memory_mask, pose_loss, rows
 from .replay import Replay
 
 
@@ -46,11 +46,11 @@ class DerPP(Replay):
         has_out = mem & torch.isfinite(stored).all(dim=1) if stored is not None else torch.zeros_like(mem)
         labels = mem & ~has_out
         cur = ~mem
-        loss = pose_loss(out[cur], batch.target[cur])
+        loss = pose_loss(out[cur], batch.target[cur], rows(batch.weight, cur))
         if has_out.any():
             loss = loss + self.alpha * pose_loss(out[has_out], stored[has_out])
         if labels.any():
-            loss = loss + self.beta * pose_loss(out[labels], batch.target[labels])
+            loss = loss + self.beta * pose_loss(out[labels], batch.target[labels], rows(batch.weight, labels))
         return loss
 
     def after_experience(self, exp, trainer) -> None:

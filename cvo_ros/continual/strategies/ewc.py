@@ -47,7 +47,7 @@ class EWC(Strategy):
         return total
 
     def loss(self, batch, out):
-        base = pose_loss(out, batch.target)
+        base = pose_loss(out, batch.target, batch.weight)
         if not self.penalties:
             return base
         return base + self.ewc_lambda * self.penalty()
@@ -89,7 +89,7 @@ def fisher_information(model, store, *, batch_size: int, device: str = "cpu", ma
         with torch_seeded(seed, device):
             for start in starts:
                 batch = store.batch(order[start:start + batch_size], device=device)
-                loss = pose_loss(model(batch.x, batch.action), batch.target)
+                loss = pose_loss(model(batch.x, batch.action), batch.target, batch.weight)
                 grads = torch.autograd.grad(loss, list(params.values()), allow_unused=True)
                 for (name, _), g in zip(params.items(), grads):
                     if g is not None:

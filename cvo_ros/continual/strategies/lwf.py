@@ -43,7 +43,7 @@ class LwF(Strategy):
         return pose_loss(out[current], soft)
 
     def loss(self, batch, out):
-        base = pose_loss(out, batch.target)
+        base = pose_loss(out, batch.target, batch.weight)
         if self.teacher is None:
             return base
         return base + self.alpha * self.distillation(batch, out)
