@@ -80,12 +80,27 @@ class Labels:
                          if column.size else {"median": float("nan"), "p95": float("nan")})
         return doc
 
-    def apply(self, store):
-        """``store`` (a ``PairStore`` of the same pairs) with these labels as its targets and
-        their ``weights`` as its loss weights."""
-        if len(store) != len(self):
-            raise ValueError(f"{len(self)} labels for a store of {len(store)} pairs")
-        return dataclasses.replace(store, target=self.delta.astype(np.float32), weight=self.weights())
+
+SUPERVISIONS = ("ground_truth", "geometric", "auto")
+
+
+def supervise(store, labels: Labels, supervision: str):
+    """``store``'s pairs with the targets ``supervision`` gives them, and only those that have
+    one: ``geometric`` the labels, ``auto`` the ground truth where the pair has it and the
+    label elsewhere. Labels weigh the loss by their confidence (``Labels.weights``), ground
+    truth by 1. Returns ``(store, statistics of the labels against the ground truth, the kept
+    pairs' ground truth (n, 3))``."""
+    if supervision not in ("geometric", "auto"):
+        raise ValueError(f"supervision must be geometric or auto here, got {supervision!r}")
+    truth = np.asarray(store.target, np.float64)
+    target, weight = labels.delta, labels.weights()
+    if supervision == "auto":
+        known = np.all(np.isfinite(truth), axis=1)
+        target = np.where(known[:, None], truth, target)
+        weight = np.where(known[:, None], np.float32(1.0), weight)
+    keep = np.flatnonzero(np.all(np.isfinite(target), axis=1))
+    labelled = dataclasses.replace(store, target=target.astype(np.float32), weight=weight.astype(np.float32))
+    return labelled.subset(keep), labels.errors(truth), truth[keep]
 
 
 def geometric_labels(estimator, store, *, align_store=None, network: np.ndarray | None = None,

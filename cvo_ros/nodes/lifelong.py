@@ -213,7 +213,7 @@ class Lifelong:
         in chunks that a restart reuses (``apartment_labels``).
         """
         from ..model import Estimator
-        from ..model.labels import Labels
+        from ..model.labels import Labels, supervise
         from .apartment_labels import apartment_labels
 
         est = Estimator(self.learner.model, self.learner.meta, mode="hybrid",
@@ -228,19 +228,10 @@ class Lifelong:
         out, stats = dict(stores), {}
         for n in names:
             mine = np.array([i for i, (name, _) in enumerate(order) if name == n], dtype=np.int64)
-            part = Labels(labels.delta[mine], labels.covariance[mine])
-            truth = stores[n].target.astype(np.float64)
-            stats[n] = part.errors(truth)
-            target, weight = part.delta, part.weights()
-            if self.params.train.supervision == "auto":
-                known = np.all(np.isfinite(truth), axis=1)
-                target = np.where(known[:, None], truth, target)
-                weight = np.where(known[:, None], np.float32(1.0), weight)
-            keep = np.flatnonzero(np.all(np.isfinite(target), axis=1))
-            labelled = dataclasses.replace(stores[n], target=target.astype(np.float32), weight=weight)
-            out[n] = labelled.subset(keep)
+            out[n], stats[n], truth = supervise(stores[n], Labels(labels.delta[mine], labels.covariance[mine]),
+                                                self.params.train.supervision)
             if n == "test":
-                out["test_truth"] = truth[keep]
+                out["test_truth"] = truth
         out["val"] = out["val"] if "val" in names else out["train"]
         out["labels"] = stats
         self.log(f"apartment {apt.scene}: {int(labels.labelled.sum())} of {len(labels)} pairs labelled "

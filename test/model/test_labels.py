@@ -8,7 +8,7 @@ import pytest
 from cvo_ros import geometry
 from cvo_ros.model import Estimator, PairStore
 from cvo_ros.model.calibration import Calibration
-from cvo_ros.model.labels import MAX_WEIGHT_RATIO, Labels, geometric_labels
+from cvo_ros.model.labels import MAX_WEIGHT_RATIO, Labels, geometric_labels, supervise
 from cvo_ros.types import Action, Frame, Pair
 from scenes import K, room_depth
 
@@ -47,14 +47,18 @@ def test_verified_alignments_become_labels_with_their_covariance():
     assert err["compared"] == len(MOTIONS)
     assert err["dx"]["median"] < 2e-3 and err["dy"]["median"] < 2e-3 and err["dyaw"]["median"] < 2e-3
     assert np.all(np.linalg.eigvalsh(labels.covariance) > 0)
-    np.testing.assert_array_equal(labels.apply(store).target, labels.delta.astype(np.float32))
+    trained, _, truth = supervise(store, labels, "geometric")
+    np.testing.assert_array_equal(trained.target, labels.delta.astype(np.float32))
+    np.testing.assert_array_equal(truth, store.target)
 
 
 def test_a_pair_that_fails_verification_carries_no_label():
     store = stream(blank_at=3)     # pairs 2 (into the blank frame) and 3 (out of it) cannot align
     labels = geometric_labels(Estimator(None, mode="geometric", calibration=calibration()), store)
     assert list(labels.labelled) == [True, True, False, False, True]
-    assert np.isnan(labels.apply(store).target[2:4]).all()
+    trained, stats, _ = supervise(store, labels, "geometric")
+    assert len(trained) == 3 and stats["labelled"] == 3
+    np.testing.assert_array_equal(trained.target, labels.delta[[0, 1, 4]].astype(np.float32))
     weights = labels.weights()
     assert np.all(weights[2:4] == 0) and np.all(weights[[0, 1, 4]] > 0)
     with pytest.raises(ValueError, match="learned"):
