@@ -148,3 +148,16 @@ def stream_labels(estimator, pairs: Iterable, network: np.ndarray | None = None)
     if not rows:
         return Labels(np.zeros((0, 3)), np.zeros((0, 3, 3)))
     return Labels(np.stack([d for d, _ in rows]), np.stack([c for _, c in rows]))
+
+
+def label_splits(estimator, stores, align, supervision: str, *, splits=("train", "val"),
+                 progress: bool = False) -> tuple[dict, dict]:
+    """An apartment's ``stores`` (``{split: PairStore}``) with the ``splits`` trained on
+    supervised by geometric labels (``supervise``); the other splits (the test one, measured
+    against ground truth) as they are. ``align``: the same splits at the alignment's resolution.
+    Returns ``(stores, {split: label statistics})``."""
+    out, stats = dict(stores), {}
+    for name in splits:
+        labels = geometric_labels(estimator, stores[name], align_store=align[name], progress=progress)
+        out[name], stats[name], _ = supervise(stores[name], labels, supervision)
+    return out, stats

@@ -105,3 +105,14 @@ def test_streamed_labels_equal_the_stored_ones():
     stored = geometric_labels(Estimator(None, mode="geometric", calibration=calibration()), stream())
     np.testing.assert_allclose(streamed.delta, stored.delta, atol=1e-6)
     assert streamed.share == 1.0
+
+
+def test_label_splits_supervises_what_trains_and_leaves_the_test_split_alone():
+    from cvo_ros.model.labels import label_splits
+
+    store = stream(blank_at=3)
+    est = Estimator(None, mode="geometric", calibration=calibration())
+    out, stats = label_splits(est, {"train": store, "val": store, "test": store},
+                              {"train": store, "val": store, "test": store}, "geometric")
+    assert set(stats) == {"train", "val"} and stats["train"]["labelled"] == 3
+    assert len(out["train"]) == len(out["val"]) == 3 and out["test"] is store
