@@ -216,7 +216,7 @@ class Lifelong:
         from ..model.labels import Labels, supervise
         from .apartment_labels import apartment_labels
 
-        est = Estimator(self.learner.model, self.learner.meta, mode="hybrid",
+        est = Estimator(self.learner.model, self.learner.checkpoint_meta(), mode="hybrid",
                         device=self.learner.train_config.device)
         network = {n: est.predict_store(stores[n], batch_size=self.params.train.eval_batch_size) for n in names}
         rows, order = dict.fromkeys(names, 0), []
