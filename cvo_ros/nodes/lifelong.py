@@ -196,7 +196,8 @@ class Lifelong:
         read = set().union(*uses.values())
         out = build_stores(((route.get(k), q) for k, q in enumerate(iter_pairs(apt.frames(images=read)))), names,
                            width=self.width, height=self.height, frames={n: len(u) for n, u in uses.items()})
-        stores = {"val": out["train"], **out, "total": total}
+        stores = {"val": out["train"], **out, "total": total,
+                  "episodes": {n: sorted(e for e, name in part.items() if name == n) for n in names}}
         if supervision != "ground_truth":
             stores = self._label(apt, stores, names, [k for k, _ in pairs], route)
             if len(stores["train"]) < MIN_PAIRS:
@@ -301,7 +302,7 @@ class Lifelong:
             "train_seconds": result.seconds, "samples_seen": result.samples_seen,
             "val_mae": result.val_mae, "val_rmse": result.val_rmse,
             "test_loss_before": before, "test_loss_after": after, "forgetting": forgetting,
-            "supervision": self.params.train.supervision,
+            "supervision": self.params.train.supervision, "episodes": stores["episodes"],
         }
         if "labels" in stores:
             # The losses above are against the labels trained with; these against ground truth.

@@ -240,6 +240,8 @@ def test_geometric_supervision_learns_without_any_pose(tmp_path):
     assert metrics["supervision"] == "geometric" and metrics["test_truth_loss_after"] == {}
     assert set(metrics["test_loss_after"]) == {"apt_a"}
     assert metrics["pairs"]["train"] == labels["train"]["labelled"]
+    held_out = metrics["episodes"]                    # which episodes it kept out (the demo measures them)
+    assert held_out["test"] and not set(held_out["test"]) & set(held_out["train"] + held_out["val"])
 
 
 def test_geometric_labels_are_close_to_the_truth_and_unverified_pairs_are_never_labels(tmp_path):
