@@ -157,6 +157,14 @@ def _darker(color: Color, factor: float) -> Color:
     return tuple(round(c * factor, 3) for c in color)
 
 
+def _contrasting(base: Color, accent: Color) -> Color:
+    """``accent``'s hue and saturation at a value well off ``base``'s (a print that shows)."""
+    h, s, _ = colorsys.rgb_to_hsv(*accent)
+    v = colorsys.rgb_to_hsv(*base)[2]
+    r, g, b = colorsys.hsv_to_rgb(h, s, v * 0.55 if v > 0.5 else min(1.0, v * 1.7 + 0.15))
+    return (round(r, 3), round(g, 3), round(b, 3))
+
+
 # Metres per repeat of each tiled family, as (wall, floor, furniture) surfaces use them, and the
 # texture size in pixels: about 250-500 texels per metre, finer than a pixel at 1 m.
 _TILE = {"plaster": 1.6, "concrete": 2.0, "brick": 1.1, "stripes": 1.0, "damask": 0.9, "wood": 0.8,
@@ -179,7 +187,7 @@ def _materials(rng: np.random.Generator, look: Style) -> dict[str, list[Material
         fam = str(rng.choice(look.walls))
         c = _color(rng, look.wall_hues, look.wall_sat, look.wall_val)
         if fam in ("stripes", "damask"):
-            colors = (c, _darker(accent(), 0.9))
+            colors = (c, _contrasting(c, accent()))
         elif fam == "brick":  # brick is brick-coloured whatever the palette; mortar grey
             colors = (_color(rng, ((0.0, 0.06),), (0.45, 0.7), (0.35, 0.6)), (0.7, 0.68, 0.64))
         else:

@@ -59,7 +59,7 @@ STYLES: dict[str, Style] = {s.name: s for s in (
         floor_hues=((0.07, 0.11),), floor_sat=(0.25, 0.45), floor_val=(0.7, 0.85),
         accent_hues=((0.5, 0.65), (0.05, 0.12), (0.3, 0.4)), accent_sat=(0.1, 0.4), accent_val=(0.45, 0.9),
         light_level=(0.9, 1.1), ambient=(0.7, 0.8), kelvin=(5200, 6500),
-        pictures=0.35, clutter=1.0, rugs=0.4,
+        pictures=0.25, clutter=1.0, rugs=0.4,
     ),
     Style(
         name="classic", description="patterned wallpaper, dark parquet, rugs, framed paintings, warm dim light",
@@ -69,7 +69,7 @@ STYLES: dict[str, Style] = {s.name: s for s in (
         floor_hues=((0.04, 0.08),), floor_sat=(0.45, 0.7), floor_val=(0.3, 0.5),
         accent_hues=((0.95, 1.0), (0.0, 0.1), (0.3, 0.4)), accent_sat=(0.4, 0.8), accent_val=(0.25, 0.7),
         light_level=(0.9, 1.1), ambient=(0.75, 0.9), kelvin=(2700, 3300),
-        pictures=0.7, clutter=2.5, rugs=0.8,
+        pictures=0.45, clutter=2.5, rugs=0.8,
     ),
     Style(
         name="industrial", description="concrete and brick, tiles, dark metal and wood, neutral light",
@@ -79,7 +79,7 @@ STYLES: dict[str, Style] = {s.name: s for s in (
         floor_hues=((0.0, 1.0),), floor_sat=(0.0, 0.12), floor_val=(0.35, 0.6),
         accent_hues=((0.0, 0.05), (0.55, 0.62), (0.1, 0.15)), accent_sat=(0.2, 0.7), accent_val=(0.15, 0.6),
         light_level=(0.9, 1.1), ambient=(0.8, 0.9), kelvin=(3800, 4600),
-        pictures=0.25, clutter=1.5, rugs=0.2,
+        pictures=0.2, clutter=1.5, rugs=0.2,
     ),
     Style(
         name="retro", description="saturated wallpaper and tiles, colourful furniture, busy shelves",
@@ -89,7 +89,7 @@ STYLES: dict[str, Style] = {s.name: s for s in (
         floor_hues=((0.0, 1.0),), floor_sat=(0.3, 0.7), floor_val=(0.35, 0.75),
         accent_hues=((0.0, 1.0),), accent_sat=(0.5, 0.95), accent_val=(0.4, 0.95),
         light_level=(0.9, 1.1), ambient=(0.75, 0.85), kelvin=(3300, 4200),
-        pictures=0.5, clutter=3.0, rugs=0.5,
+        pictures=0.35, clutter=3.0, rugs=0.5,
     ),
 )}
 STYLE_NAMES = tuple(STYLES)
