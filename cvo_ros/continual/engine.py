@@ -86,6 +86,13 @@ class ContinualLearner:
         self.seen: list[str] = []
         self.results: list[LearnResult] = []
 
+    def keep_memory_in(self, directory) -> None:
+        """Keep the strategy's replay memory (replay, DER++) as a shard in ``directory``
+        instead of in memory; nothing for a strategy without one."""
+        memory = getattr(self.strategy, "memory", None)
+        if memory is not None and hasattr(memory, "keep_in"):
+            memory.keep_in(directory)
+
     @property
     def experiences(self) -> int:
         """Experiences learned so far: the ``index`` of the next one."""
@@ -195,8 +202,11 @@ class ContinualLearner:
         return final
 
     @classmethod
-    def load_state(cls, directory, *, progress: bool = False) -> ContinualLearner:
-        """The learner ``save_state(directory)`` saved, ready to ``learn`` the next experience."""
+    def load_state(cls, directory, *, progress: bool = False, memory_dir=None) -> ContinualLearner:
+        """The learner ``save_state(directory)`` saved, ready to ``learn`` the next experience.
+
+        ``memory_dir``: keep the replay memory there as a shard (``keep_memory_in``); it is then
+        copied from the state a chunk at a time, never whole in memory."""
         from ..model import load_checkpoint
 
         directory = Path(directory)
@@ -212,6 +222,8 @@ class ContinualLearner:
         model, _ = load_checkpoint(state_dir / "model.pt")
         learner = cls(model, doc["meta"], train=from_dict(TrainConfig, doc["train"]),
                       strategy=from_dict(StrategyConfig, doc["strategy"]), progress=progress)
+        if memory_dir is not None:
+            learner.keep_memory_in(memory_dir)
         learner.strategy.load_state_dict(_load_tree(state_dir, "strategy"))
         learner.seen = list(doc["seen"])
         learner.results = [LearnResult(**r) for r in doc["results"]]
@@ -227,7 +239,8 @@ def _current(directory: Path) -> Path | None:
 
 
 def _save_tree(tree: dict, directory: Path, name: str) -> None:
-    """``torch.save`` a state tree, each ``PairStore`` in it moved to its own .npz file."""
+    """``torch.save`` a state tree, each ``PairStore`` in it moved to its own .npz file (a
+    streamed one to its own shard folder, copied a chunk at a time)."""
     import torch
 
     from ..model import PairStore
@@ -236,6 +249,11 @@ def _save_tree(tree: dict, directory: Path, name: str) -> None:
 
     def strip(obj):
         if isinstance(obj, PairStore):
+            if obj.streamed:
+                folder = f"{name}-shard-{len(stores)}"
+                obj.save_shard(directory / folder)
+                stores.append(folder)
+                return {"__pairshard__": folder}
             file = f"{name}-store-{len(stores)}.npz"
             obj.save(directory / file)
             stores.append(file)
@@ -263,6 +281,8 @@ def _load_tree(directory: Path, name: str) -> dict:
         if isinstance(obj, dict):
             if set(obj) == {"__pairstore__"}:
                 return PairStore.load(directory / obj["__pairstore__"])
+            if set(obj) == {"__pairshard__"}:
+                return PairStore.open(directory / obj["__pairshard__"])
             return {k: restore(v) for k, v in obj.items()}
         if isinstance(obj, list):
             return [restore(v) for v in obj]

@@ -215,10 +215,14 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
     progress_dir = None if progress_dir is None else Path(progress_dir)
     key = _digest(to_dict(config), list(data.ids))
     rows_file = None if progress_dir is None else progress_dir / "rows.json"
+    # The replay memory is a shard of each rank's own while the run lasts (a batch of it in memory).
+    memory_dir = None if progress_dir is None else progress_dir / f"memory-rank{world.rank}"
+    if memory_dir is not None:
+        learner.keep_memory_in(memory_dir)
     if rows_file is not None and rows_file.exists():
         saved = json.loads(rows_file.read_text())
         if saved.get("key") == key and (progress_dir / "learner" / STATE_POINTER).exists():
-            learner = ContinualLearner.load_state(progress_dir / "learner", progress=progress)
+            learner = ContinualLearner.load_state(progress_dir / "learner", progress=progress, memory_dir=memory_dir)
             done = len(learner.seen)
             loss_matrix, mae, eval_seconds = saved["loss_matrix"][:done], saved["mae"], saved["eval_seconds"][:done]
             mae = {c: v[:done] for c, v in mae.items()}

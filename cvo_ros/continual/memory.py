@@ -8,12 +8,20 @@ After experience k the capacity is split equally among the k apartments seen (th
 to the earliest ones), each apartment's share being a uniformly random subset of its
 training pairs; shrinking a share keeps a random subset of what it held (Avalanche's
 experience-balanced buffer).
+
+With a ``directory`` the memory lives there as a shard (``PairStore.open``: read a batch at a
+time) instead of in memory: each ``add`` writes the new memory's frames, a chunk at a time,
+from the old memory and the new apartment's store (shards or memory alike), then drops the old
+shard. The paper's largest memory (13,888 pairs at 341 x 192, ~9 GB of frames) then costs the
+learner a batch of memory, not the memory.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -45,8 +53,10 @@ class ReplayMemory:
     stored model outputs (NaN where none were stored).
     """
 
-    def __init__(self, capacity: int = 0, *, seed: int = 0):
+    def __init__(self, capacity: int = 0, *, seed: int = 0, directory=None):
         self.capacity = int(capacity)
+        self.directory = None if directory is None else Path(directory)
+        self._serial = 0
         self.store = None
         self.owner = np.zeros(0, dtype=object)
         self.outputs = np.zeros((0, 3), dtype=np.float32)
@@ -82,23 +92,59 @@ class ReplayMemory:
         keep = np.concatenate(keep) if keep else np.zeros(0, dtype=np.int64)
         n_new = min(share[apartment], len(store))
         taken = np.sort(self.rng.choice(len(store), size=n_new, replace=False)) if n_new else np.zeros(0, np.int64)
+        # In memory the parts are compacted copies; on disk they are views, written out below.
+        on_disk = self.directory is not None
+        pick = (lambda s, idx: s.take(idx)) if on_disk else (lambda s, idx: s.subset(idx))  # noqa: E731
         parts, owners, outs = [], [], []
         if len(keep):
-            parts.append(self.store.subset(keep))
+            parts.append(pick(self.store, keep))
             owners.append(self.owner[keep])
             outs.append(self.outputs[keep])
         if n_new:
-            new = store.subset(taken)
+            new = pick(store, taken)
             parts.append(new)
             owners.append(np.array([apartment] * n_new, dtype=object))
             new_out = np.full((n_new, 3), np.nan, dtype=np.float32)
             if outputs_fn is not None:
                 new_out = np.asarray(outputs_fn(new), dtype=np.float32).reshape(n_new, 3)
             outs.append(new_out)
-        self.store = (parts[0] if len(parts) == 1 else PairStore.concat(parts)) if parts else None
+        joined = (parts[0] if len(parts) == 1 else PairStore.concat(parts)) if parts else None
+        if on_disk:
+            old = self._shard
+            if joined is not None:
+                # The same pairs in the same order, their frames copied a chunk at a time.
+                self._serial += 1
+                joined = joined.subset(np.arange(len(joined)), directory=self.directory / f"memory-{self._serial:04d}")
+            if old is not None:
+                shutil.rmtree(old, ignore_errors=True)
+        self.store = joined
         self.owner = np.concatenate(owners) if owners else np.zeros(0, dtype=object)
         self.outputs = np.concatenate(outs) if outs else np.zeros((0, 3), dtype=np.float32)
         return taken
+
+    @property
+    def _shard(self) -> Path | None:
+        """The folder the memory's shard is in (None while in memory or empty)."""
+        if self.store is None or not self.store.streamed or self.directory is None:
+            return None
+        folder = self.store.rgb.parts[0].path.parent
+        return folder if folder.parent == self.directory else None
+
+    def keep_in(self, directory) -> None:
+        """Move the memory to a shard in ``directory`` (from now on, every ``add`` writes there)."""
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        # A restart finds the shards the previous process left: only the memory in force counts.
+        self._serial = max([int(p.name.split("-")[1]) for p in self.directory.glob("memory-[0-9]*")
+                            if p.name.split("-")[1].isdigit()] or [0])
+        if self.store is not None and self._shard is None:
+            self._serial += 1
+            self.store = self.store.subset(np.arange(len(self.store)),
+                                           directory=self.directory / f"memory-{self._serial:04d}")
+        current = self._shard
+        for p in self.directory.glob("memory-*"):
+            if p != current:
+                shutil.rmtree(p, ignore_errors=True)
 
     def batch(self, indices, *, device="cpu", with_outputs: bool = False):
         """A ``Batch`` of the memory's pairs ``indices``, marked ``is_memory``; with
@@ -118,6 +164,15 @@ class ReplayMemory:
     def load_state_dict(self, state: dict) -> None:
         self.capacity = int(state["capacity"])
         self.store = state.get("store")
+        if self.store is not None and self.store.streamed:
+            # A saved state's shard belongs to that state (an older one is deleted when a newer
+            # one is saved): the memory is copied into its own folder, or into memory.
+            if self.directory is not None:
+                self._serial += 1
+                self.store = self.store.subset(np.arange(len(self.store)),
+                                               directory=self.directory / f"memory-{self._serial:04d}")
+            else:
+                self.store = self.store.in_memory()
         self.owner = np.array(state.get("owner", []), dtype=object)
         out = state.get("outputs")
         self.outputs = np.zeros((0, 3), np.float32) if out is None else np.asarray(out, dtype=np.float32).reshape(-1, 3)

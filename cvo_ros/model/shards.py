@@ -192,12 +192,14 @@ class FrameWriter:
         return self.count
 
 
-def write_frames(path, frames, dtype, *, chunk: int = 256) -> int:
-    """Write ``frames`` (an ndarray or ``Frames``) to ``path`` in chunks; returns the count."""
+def write_frames(path, frames, dtype, *, chunk: int = 256, rows=None) -> int:
+    """Write ``frames`` (an ndarray or ``Frames``; only ``rows`` of it, in that order, when
+    given) to ``path`` a chunk at a time; returns the count."""
     writer = FrameWriter(path, dtype, frames.shape[1:])
+    n = len(frames) if rows is None else len(rows)
     try:
-        for start in range(0, len(frames), chunk):
-            writer.write(frames[start:start + chunk])
+        for start in range(0, n, chunk):
+            writer.write(frames[start:start + chunk] if rows is None else frames[np.asarray(rows[start:start + chunk])])
     finally:
         count = writer.close()
     return count

@@ -74,3 +74,32 @@ def test_learner_changes_the_model(apartments):
     before = [p.detach().clone() for p in a.model.parameters()]
     a.learn(dataclasses.replace(exp(apartments, 0)))
     assert any(not torch.equal(p, q) for p, q in zip(before, a.model.parameters()))
+
+
+def test_a_memory_kept_on_disk_learns_as_one_in_memory(apartments, tmp_path, name="derpp"):
+    """The replay memory as a shard (the learner node's and the paper runs'): the same pairs in
+    the same order, so the same training bit for bit; one shard on disk at a time; a state saved
+    and loaded with it copies the shard into the memory folder."""
+    from cvo_ros.model import PairStore
+
+    a, b = learner(name, memory=20), learner(name, memory=20)
+    b.keep_memory_in(tmp_path / "memory")
+    for i in range(2):                       # DER++: replay's memory, and the outputs kept with it
+        a.learn(exp(apartments, i))
+        b.learn(exp(apartments, i))
+        mem = b.strategy.memory
+        assert mem.store.streamed and mem.store.resident_bytes < a.strategy.memory.store.resident_bytes / 4
+        assert [p.name for p in (tmp_path / "memory").iterdir()] == [f"memory-{i + 1:04d}"]
+        assert mem.counts() == a.strategy.memory.counts()
+        np.testing.assert_array_equal(mem.outputs, a.strategy.memory.outputs)
+        idx = np.arange(len(mem))
+        assert torch.equal(mem.batch(idx).x, a.strategy.memory.batch(idx).x)
+    sa, sb = a.model.state_dict(), b.model.state_dict()
+    assert all(torch.equal(sa[k], sb[k]) for k in sa)
+    b.save_state(tmp_path / "state")
+    c = ContinualLearner.load_state(tmp_path / "state", memory_dir=tmp_path / "memory2")
+    assert c.strategy.memory.store.streamed and (tmp_path / "memory2").is_dir()
+    d = ContinualLearner.load_state(tmp_path / "state")                  # no folder: back in memory
+    assert isinstance(d.strategy.memory.store, PairStore) and not d.strategy.memory.store.streamed
+    idx = np.arange(len(c.strategy.memory))
+    assert torch.equal(c.strategy.memory.batch(idx).x, a.strategy.memory.batch(idx).x)

@@ -200,3 +200,31 @@ def test_the_sequence_streams_from_shards_and_learns_as_from_memory(tiny_runs, t
                        data=memory)
     streamed = json.loads((runs[("naive", ())] / "results.json").read_text())
     assert r["loss_matrix"] == streamed["loss_matrix"]      # the same batches, bit for bit
+
+
+def test_a_sequence_stopped_half_way_resumes_to_the_uninterrupted_results(tiny_runs, tmp_path, monkeypatch):
+    """Run again on the same folder, a run that died while learning its second apartment goes on
+    from the first one's saved learner (EWC: its penalty included) and ends as if never stopped."""
+    from cvo_ros.continual import experiment
+    from cvo_ros.continual.engine import ContinualLearner
+
+    base, runs = tiny_runs
+    cfg = with_overrides(load_config(TINY), data={"path": str(base / "data")}, strategy={"name": "ewc"})
+    out, cache = tmp_path / "ewc", base / "runs" / ".cache"
+    learn = ContinualLearner.learn
+
+    def dies_on_the_second(self, exp, **kwargs):
+        if exp.index == 1:
+            raise KeyboardInterrupt
+        return learn(self, exp, **kwargs)
+
+    monkeypatch.setattr(ContinualLearner, "learn", dies_on_the_second)
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(cfg, out, cache_dir=cache, progress=False, plots=False)
+    assert (out / experiment.PROGRESS_DIR / "rows.json").exists() and not (out / "results.json").exists()
+    monkeypatch.setattr(ContinualLearner, "learn", learn)
+    r = run_experiment(cfg, out, cache_dir=cache, progress=False, plots=False)
+    want = json.loads((runs[("ewc", ())] / "results.json").read_text())
+    assert r["loss_matrix"] == want["loss_matrix"]
+    assert r["training"] == {"world_size": 1, "backend": "none", "global_batch": cfg.train.batch_size}
+    assert not (out / experiment.PROGRESS_DIR).exists()                  # complete: nothing left to resume
