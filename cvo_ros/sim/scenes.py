@@ -466,10 +466,9 @@ class Placement:
 def _place_furniture(rng, room: Room, doors: list[Door], taken: list[tuple]) -> list[Placement]:
     """Where furniture stands in ``room`` (from the layout stream: the look does not move it)."""
     placed: list[Placement] = []
-    kinds: list[str] = []
     n = int(rng.integers(1, 4 + int(room.width * room.depth > 10)))
     for _ in range(n * 6):
-        if len(kinds) >= n:
+        if len(placed) >= n:
             break
         kind = str(rng.choice(FURNITURE_KINDS))
         long, short = rng.uniform(*_SIZES[kind][0]), rng.uniform(*_SIZES[kind][1])
@@ -501,7 +500,6 @@ def _place_furniture(rng, room: Room, doors: list[Door], taken: list[tuple]) -> 
         taken.append(rect)
         rng.choice(5, size=2, replace=False)  # generator 1 drew the piece's materials here
         placed.append(Placement(kind, float(x), float(y), float(sx), float(sy), along_x))
-        kinds.append(kind)
     return placed
 
 
