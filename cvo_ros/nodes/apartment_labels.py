@@ -6,6 +6,7 @@ a long apartment, and the worker may be killed meanwhile, so the labels are writ
 come, ``CHUNK`` pairs to a file::
 
     samples/003_apt_0003/labels/v002_0000.npz   pairs 0-255 of the chosen ones, model version 2
+                                                (their positions and stamps, labels, covariances)
 
 each written whole or not at all (``atomic_write_bytes``). A restart reuses the chunks made
 with the same model version for the same pairs and computes only the rest, reading only the
@@ -32,15 +33,34 @@ def _name(version: int, chunk: int) -> str:
     return f"v{version:03d}_{chunk:04d}.npz"
 
 
-def _load(path: Path, expect: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """A chunk's (delta, covariance), if it is readable and labels exactly the ``expect`` pairs."""
+def _load(path: Path, expect: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """A chunk's (delta, covariance, stamps), if it is readable and labels exactly the ``expect`` pairs."""
     try:
         with np.load(path) as z:
             if not np.array_equal(z["pairs"], expect):
                 return None
-            return z["delta"], z["covariance"]
+            return z["delta"], z["covariance"], z["stamps"]
     except (OSError, KeyError, ValueError):
         return None
+
+
+def read_labels(apt: Apartment) -> tuple[np.ndarray, Labels]:
+    """Every label on disk for ``apt`` (the newest model version's): the labelled pairs' stamps
+    (their second frame's, int64 ns) and their labels, in time order."""
+    folder = apt.path / "labels"
+    files = sorted(folder.glob("v*.npz")) if folder.is_dir() else []
+    if files:
+        newest = max(f.name[:4] for f in files)
+        files = [f for f in files if f.name.startswith(newest)]
+    stamps, delta, covariance = [], [], []
+    for f in files:
+        with np.load(f) as z:
+            stamps.append(z["stamps"])
+            delta.append(z["delta"])
+            covariance.append(z["covariance"])
+    if not stamps:
+        return np.zeros(0, np.int64), Labels(np.zeros((0, 3)), np.zeros((0, 3, 3)))
+    return np.concatenate(stamps), Labels(np.concatenate(delta), np.concatenate(covariance))
 
 
 def apartment_labels(apt: Apartment, chosen: Sequence[int], network: np.ndarray, estimator, *, version: int,
@@ -60,8 +80,10 @@ def apartment_labels(apt: Apartment, chosen: Sequence[int], network: np.ndarray,
     done = {c: got for c, part in enumerate(chunks) if (got := _load(folder / _name(version, c), part)) is not None}
     delta = np.full((len(chosen), 3), np.nan)
     covariance = np.full((len(chosen), 3, 3), np.nan)
-    for c, (d, cov) in done.items():
-        delta[c * CHUNK:c * CHUNK + len(d)], covariance[c * CHUNK:c * CHUNK + len(d)] = d, cov
+    stamps = np.zeros(len(chosen), np.int64)
+    for c, (d, cov, st) in done.items():
+        sl = slice(c * CHUNK, c * CHUNK + len(d))
+        delta[sl], covariance[sl], stamps[sl] = d, cov, st
     todo = [c for c in range(len(chunks)) if c not in done]
     if todo:
         ordinal = {int(k): i for i, k in enumerate(chosen)}
@@ -78,6 +100,7 @@ def apartment_labels(apt: Apartment, chosen: Sequence[int], network: np.ndarray,
             if k not in wanted:
                 continue
             i = ordinal[k]
+            stamps[i] = pair.curr.stamp
             if pair.prev.intrinsics is not None and pair.curr.intrinsics is not None:
                 delta[i], covariance[i] = label_pair(estimator, pair, network[i])
             c = i // CHUNK
@@ -85,7 +108,7 @@ def apartment_labels(apt: Apartment, chosen: Sequence[int], network: np.ndarray,
             if not left[c]:
                 sl = slice(c * CHUNK, c * CHUNK + len(chunks[c]))
                 buf = io.BytesIO()
-                np.savez(buf, pairs=chunks[c], delta=delta[sl], covariance=covariance[sl])
+                np.savez(buf, pairs=chunks[c], stamps=stamps[sl], delta=delta[sl], covariance=covariance[sl])
                 atomic_write_bytes(folder / _name(version, c), buf.getvalue())
                 if on_chunk is not None:
                     on_chunk(c)

@@ -38,6 +38,7 @@ from ..errors import CvoError, DatasetError
 from .announce import CHECKPOINT_DIR
 
 REPO_CONFIG = Path(__file__).resolve().parents[2] / "config"
+HIDDEN_POSE = "cvo_demo/ground_truth_not_for_the_learner"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -50,6 +51,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--publish-all", action="store_true",
                         help="publish every update, also one that does not beat the model in force on validation")
     parser.add_argument("--checkpoint", default="", help="starting checkpoint (default: the shipped pretrained one)")
+    parser.add_argument("--supervision", default="geometric", choices=("geometric", "ground_truth", "auto"),
+                        help="what the learner learns from: geometric (default: the frames' verified alignments; "
+                             "the learner hears no pose, the report measures against ground truth afterwards), "
+                             "ground_truth (the poses), auto")
     parser.add_argument("--timeout", type=float, default=540.0, help="give up after this many seconds")
     parser.add_argument("--domain", type=int, default=None, help="ROS_DOMAIN_ID (default: a random one)")
 
@@ -266,6 +271,10 @@ def run_demo(args, *, say=lambda line: None) -> int:
         learner_args += ["-p", f"strategy.name:={args.strategy}"]
     if args.publish_all:
         learner_args += ["-p", "train.keep_initial:=false"]
+    learner_args += ["-p", f"train.supervision:={args.supervision}"]
+    if args.supervision == "geometric":
+        # The learner hears no ground truth at all: its pose topic is one nobody publishes.
+        learner_args += ["-p", f"topics.pose:={HIDDEN_POSE}"]
     # The VO node takes updates from the learner's checkpoint folder only.
     record = out / "record"
     shutil.rmtree(record, ignore_errors=True)  # the VO node writes a new bag of its outputs there
@@ -310,8 +319,13 @@ def run_demo(args, *, say=lambda line: None) -> int:
         for proc in procs.values():
             _stop(proc)
         recorder.close()
-    report = build_report(live, scenes, diagnostics, seconds=time.monotonic() - started,
-                          records=learner_records(state))
+    records = learner_records(state)
+    report = build_report(live, scenes, diagnostics, seconds=time.monotonic() - started, records=records)
+    report["supervision"] = args.supervision
+    if args.supervision != "ground_truth":
+        from .truth_report import truth_report
+
+        report["truth"] = truth_report(records, dataset, state, initial_checkpoint=checkpoint)
     report["trajectories"] = live_trajectories(live, out / "trajectories", maps=Path(dataset.root) / "maps")
     report["record"] = str(record) if record.exists() else None
     write_outputs(report, live, out)
@@ -358,13 +372,16 @@ def incomplete_reason(live: Live, diagnostics: dict, apartments: int) -> str:
 
 # -- the report ----------------------------------------------------------------------------
 def learner_records(state_dir: Path) -> list[dict]:
-    """What the learner recorded of each apartment it learned, published or kept, in order."""
+    """What the learner recorded of each apartment it learned, published or kept, in order
+    (one it skipped, with too few pairs to learn from, is no experience)."""
     records = []
     for folder in sorted((Path(state_dir) / "samples").glob("*/trained.json")):
         try:
-            records.append(json.loads(folder.read_text()))
+            record = json.loads(folder.read_text())
         except (OSError, ValueError):
             continue  # a torn record: the apartment shows as not learned
+        if not record.get("skipped"):
+            records.append(record)
     return records
 
 
@@ -447,6 +464,7 @@ def report_lines(report: dict) -> list[str]:
                      f"{vo.get('pairs_dropped', '0')} dropped, {vo.get('bad.total', '0')} bad messages, "
                      f"latency p95 {vo.get('latency_p95_ms', '?')} ms, model version {vo.get('model_version', '?')}; "
                      f"mode {vo.get('mode', '?')}, {float(vo.get('verified_share', 0.0)):.1%} verified by the frames")
+    lines += truth_lines(report)
     lines += trajectory_lines(report.get("trajectories") or {})
     if report.get("record"):
         lines.append(f"VO node outputs recorded in {report['record']}/NNN_<apartment> (mcap, one bag per apartment): "
@@ -457,6 +475,36 @@ def report_lines(report: dict) -> list[str]:
         lines.append(f"learner node: {le.get('frames_stored', '0')} frames stored, {le.get('model_updates', '0')} "
                      f"updates published, {le.get('experiences_kept', '0')} kept, {le.get(SCENE_KEY, '0')} scene "
                      f"changes while training (queued)")
+    return lines
+
+
+def truth_lines(report: dict) -> list[str]:
+    """Against ground truth, which a self-supervised learner never saw: its labels' error and
+    share, and its models' test losses before / after each update, with the forgetting."""
+    truth = report.get("truth") or {}
+    if not truth:
+        return []
+    lines = ["", f"Against ground truth (the learner learned from {report.get('supervision')} labels and never saw it; "
+                 f"losses x 1e-3, label errors median mm / mm / mrad):",
+             f"{'apartment':<14}{'labelled':>9}{'label error':>20}{'before':>9}{'after':>9}{'forgetting':>12}"]
+    ratios, published = [], 0
+    per = {row["apartment"]: row for row in report["per_apartment"]}
+    for scene, row in truth.items():
+        lab = row.get("labels") or {}
+        share = f"{lab['share']:.1%}" if lab.get("pairs") else "-"
+        err = (" / ".join(f"{lab[c]['median'] * 1e3:.1f}" for c in ("dx", "dy", "dyaw"))
+               if lab.get("compared") else "-")
+        b, a = row["test_truth_before"], row["test_truth_after"]
+        f = row.get("forgetting_truth")
+        lines.append(f"{scene:<14}{share:>9}{err:>20}{_fmt(b):>9}{_fmt(a):>9}"
+                     f"{'-' if f is None else f'{f * 1e3:+.2f}':>12}")
+        if scene in per and not per[scene]["kept"]:
+            published += 1
+            if a is not None and b:
+                ratios.append(a / b)
+    mean = f"{np.mean(ratios):.2f}x" if ratios else "-"
+    lines.append(f"updates published: {published} of {len(truth)}; test loss after / before their update "
+                 f"(ground truth), mean over the published ones: {mean}")
     return lines
 
 

@@ -280,7 +280,7 @@ class Lifelong:
         stores = self.stores(apt)
         if stores is None:
             what = "with ground truth" if self.params.train.supervision == "ground_truth" else "labelled"
-            info = {"skipped": True, "reason": f"fewer than {MIN_PAIRS} pairs {what}"}
+            info = {"skipped": True, "scene": apt.scene, "reason": f"fewer than {MIN_PAIRS} pairs {what}"}
             apt.mark_trained(info)
             self.log(f"apartment {apt.scene}: too few pairs to learn from, skipped")
             return Outcome("skipped", info)

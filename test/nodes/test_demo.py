@@ -12,11 +12,13 @@ from graph_tools import REPO, tiny_checkpoint, write_bag
 
 
 def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
+    """The default demo: the learner learns from geometric labels and hears no pose; the report
+    measures its labels and models against the ground truth in the bags afterwards."""
     root = tmp_path / "bags"
     for i, name in enumerate(["apt_p", "apt_q"]):
-        write_bag(root / name, scene=name, episodes=(5, 4, 4), seed=10 + i, compressed=True)
+        write_bag(root / name, scene=name, episodes=(6, 6, 5, 5), seed=10 + i, compressed=True, room=True)
     save_dataset(Dataset(root=root, apartments=tuple(ApartmentInfo(n, n) for n in ("apt_p", "apt_q"))))
-    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    ckpt = tiny_checkpoint(tmp_path / "model.pt", calibrated=True)
     out = tmp_path / "demo"
     res = subprocess.run([sys.executable, "-m", "cvo_ros.cli", "demo", "--bags", str(root), "--out", str(out),
                           "--checkpoint", str(ckpt), "--epochs", "1", "--publish-all", "--rate", "2", "--timeout", "150"],
@@ -28,11 +30,22 @@ def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
     second = report["per_apartment"][1]
     assert second["test_loss_before"] is not None and second["test_loss_after"] is not None
     assert set(second["forgetting"]) == {"apt_p"}
-    assert report["vo_node"]["estimates"] == report["vo_node"]["pairs"] == str(2 * 10)
-    assert report["learner_node"]["model_updates"] == "2" and report["learner_node"]["frames_stored"] == "26"
+    assert report["vo_node"]["estimates"] == report["vo_node"]["pairs"] == str(2 * 18)
+    assert report["learner_node"]["model_updates"] == "2" and report["learner_node"]["frames_stored"] == "44"
     assert report["loss_matrix"][0][1] is None and report["loss_matrix"][1][0] is not None
     for png in ("before_after.png", "loss_matrix.png", "live_error.png"):
         assert (out / png).stat().st_size > 1000
+    # Self-supervised: no ground truth reached the learner; the report has it from the bags.
+    assert report["supervision"] == "geometric"
+    assert all(not a.get("compared") for n in ("train", "val", "test")
+               for a in [json.loads(p.read_text())["metrics"]["labels"][n]
+                         for p in sorted((out / "learner_state" / "samples").glob("*/trained.json"))])
+    truth = report["truth"]
+    assert list(truth) == ["apt_p", "apt_q"]
+    for row in truth.values():
+        assert row["labels"]["compared"] == row["labels"]["labelled"] >= 6   # facing one wall: degenerate
+        assert row["labels"]["dx"]["median"] < 0.01 and row["test_truth_after"] is not None
+    assert truth["apt_p"]["forgetting_truth"] is not None and "Against ground truth" in res.stdout
 
 
 def test_recorder_survives_malformed_announcements_and_the_reason_is_told(ros_env):
