@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="no action input")
     parser.add_argument("--data", help="override the data set folder")
     parser.add_argument("--seed", type=int, help="override train.seed (initial weights, batch order): a repeat")
+    parser.add_argument("--supervision", choices=("ground_truth", "geometric", "auto"),
+                        help="override train.supervision: learn from the poses, or from the frames' verified "
+                             "alignments (test losses stay against ground truth)")
     parser.add_argument("--cache", help="cache folder for stores and scratch losses (default: OUT/../.cache)")
     parser.add_argument("--suite", action="store_true",
                         help="run the paper's whole set (every strategy, replay sizes, joint; with and without "
@@ -39,6 +42,7 @@ def run(args) -> int:
     """Run a continual-learning experiment: results.json, PNG plots and markdown tables.
 
     cvo continual CONFIG --out DIR [--strategy NAME] [--memory N] [--action [KIND] | --no-action]
+                                   [--supervision ground_truth | geometric | auto]
     cvo continual CONFIG --out DIR --suite [--action [KIND] | --no-action]
     cvo continual compare DIR... [--out DIR]      (a DIR may be a --suite folder)
 
@@ -48,6 +52,11 @@ def run(args) -> int:
     DIR/results.json, DIR/table.md and DIR/*.png. 'compare' puts several runs side by side:
     the paper's performance and continual-metrics tables (compare.md) and loss against
     training time (PNG).
+
+    The stores stream from shards in the cache folder (built once). A killed run, started again
+    with the same command, resumes from DIR/progress. On several processes or GPUs:
+    torchrun --nproc-per-node N -m cvo_ros.cli continual CONFIG --out DIR (train.batch_size is
+    the global batch, split over the processes).
     """
     import logging
     import sys
@@ -87,7 +96,8 @@ def run(args) -> int:
     config = with_overrides(config, strategy=strategy,
                             model={"action": args.action} if args.action else {},
                             data={"path": args.data} if args.data else {},
-                            train={"seed": args.seed} if args.seed is not None else {})
+                            train={**({"seed": args.seed} if args.seed is not None else {}),
+                                   **({"supervision": args.supervision} if args.supervision else {})})
     if config.strategy.name in ("replay", "derpp") and not config.strategy.memory:
         raise ConfigError(f"strategy {config.strategy.name} needs a memory size (strategy.memory or --memory)")
 

@@ -53,17 +53,21 @@ PROGRESS_DIR = "progress"       # a run's resumable state until its results.json
 @dataclass(frozen=True)
 class SequenceData:
     """The apartments of a run, in order, each as ``{"train", "val", "test"}`` PairStores
-    (streamed from the store cache's shards, or in memory when no cache is given)."""
+    (streamed from the store cache's shards, or in memory when no cache is given); ``align``:
+    the same at the data set's own resolution, for geometric labels (None when the run's
+    ``train.supervision`` is ``ground_truth``)."""
 
     ids: tuple[str, ...]
     stores: Mapping
+    align: Mapping | None = None
 
     def split(self, name: str) -> dict:
         return {a: self.stores[a][name] for a in self.ids}
 
 
 def label_of(config: ExperimentConfig) -> str:
-    """The method's name in tables: "Naive", "EWC", "LwF", "Replay 1024", "DER++ 1024", "Joint"."""
+    """The method's name in tables: "Naive", "EWC", "LwF", "Replay 1024", "DER++ 1024", "Joint";
+    "Naive [geometric]" for a run that learned from geometric labels."""
     s = config.strategy
     names = {"naive": "Naive", "ewc": "EWC", "lwf": "LwF", "replay": "Replay", "derpp": "DER++", "joint": "Joint"}
     label = names.get(s.name, s.name)
@@ -72,6 +76,8 @@ def label_of(config: ExperimentConfig) -> str:
         label += f" {int(size)}" if float(size) >= 1 else f" {100 * float(size):g}%"
     if config.model.backbone != "resnet18":
         label += f" ({config.model.backbone})"
+    if config.train.supervision != "ground_truth":
+        label += f" [{config.train.supervision}]"
     return label
 
 
@@ -107,8 +113,11 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
     # apartment and resolution; it rebuilds a store older than its bag).
     cache = Path(cache_dir) / f"stores-{_digest(to_dict(d), CACHE_VERSION)}" if cache_dir is not None else None
 
-    def load(apt: str) -> dict:
-        stores = load_apartments(dataset, [apt], width=w, height=h, cache_dir=cache, progress=progress)[apt]
+    native = (dataset.width or d.width, dataset.height or d.height)
+    labelled = config.train.supervision != "ground_truth"
+
+    def load(apt: str, width: int = w, height: int = h) -> dict:
+        stores = load_apartments(dataset, [apt], width=width, height=height, cache_dir=cache, progress=progress)[apt]
         empty = [split for split in SPLITS if len(stores[split]) == 0]
         if empty:
             raise DatasetError(f"{root}: apartment {apt} has no {' / '.join(empty)} pairs (too few episodes: "
@@ -121,7 +130,32 @@ def prepare_data(config: ExperimentConfig, *, cache_dir=None, progress: bool = T
 
     with main_first():
         stores = {apt: load(apt) for apt in ids}
-    return SequenceData(ids=tuple(ids), stores=stores)
+        align = {apt: load(apt, *native) for apt in ids} if labelled else None
+    return SequenceData(ids=tuple(ids), stores=stores, align=align)
+
+
+def supervised(config: ExperimentConfig, model, meta: dict, data: SequenceData, apt: str) -> tuple[dict, dict | None]:
+    """``apt``'s stores as the run learns from them: with ``train.supervision`` geometric or
+    auto, its training and validation splits labelled by the verified alignments started from
+    ``model`` (the network in force; ``meta`` its calibration), its test split still measured
+    against ground truth. Returns ``(stores, label statistics or None)``."""
+    if config.train.supervision == "ground_truth":
+        return data.stores[apt], None
+    from ..model import Estimator
+    from ..model.labels import label_splits
+
+    if data.align is None:
+        raise ConfigError(f"train.supervision {config.train.supervision}: the run's data carries no stores at the "
+                          f"data set's resolution to align")
+    est = Estimator(model, meta, mode="hybrid", device=config.train.device)
+    stores, stats = label_splits(est, data.stores[apt], data.align[apt], config.train.supervision)
+    model.train()  # the Estimator put it in eval mode
+    empty = [split for split in ("train", "val") if not len(stores[split])]
+    if empty:
+        raise DatasetError(f"apartment {apt}: no pair of its {' / '.join(empty)} split has a verified alignment to "
+                           f"learn from (train.supervision {config.train.supervision}; the frames too small or "
+                           f"featureless to align?)")
+    return stores, stats
 
 
 # -- models -------------------------------------------------------------------------------
@@ -164,9 +198,10 @@ def scratch_losses(config: ExperimentConfig, data: SequenceData, *, cache_dir=No
     for apt in data.ids:
         if apt in done:
             continue
-        model, _ = fresh_model(config)
+        model, meta = fresh_model(config)
+        stores, _ = supervised(config, model, meta, data, apt)
         trainer = Trainer(model, config=config.train, progress=progress)
-        fit = trainer.fit(data.stores[apt]["train"], data.stores[apt]["val"])
+        fit = trainer.fit(stores["train"], stores["val"])
         ev = evaluate(model, data.stores[apt]["test"], batch_size=config.train.eval_batch_size,
                       device=config.train.device, predictions=False)
         done[apt] = {"loss": float(ev.loss), "mae": [float(v) for v in ev.mae], "seconds": float(fit.seconds),
@@ -211,7 +246,7 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
     learner = ContinualLearner(model, meta, train=config.train, strategy=config.strategy, progress=progress)
     tests = data.split("test")
     loss_matrix, mae = [], {c: [] for c in COMPONENTS}
-    learned, eval_seconds = [], []
+    learned, eval_seconds, labels = [], [], []
     progress_dir = None if progress_dir is None else Path(progress_dir)
     key = _digest(to_dict(config), list(data.ids))
     rows_file = None if progress_dir is None else progress_dir / "rows.json"
@@ -234,7 +269,8 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
         if index < len(learned) and index < len(loss_matrix):
             continue
         if index >= len(learned):
-            s = data.stores[apt]
+            s, stats = supervised(config, learner.model, learner.checkpoint_meta(), data, apt)
+            labels.append(stats)
             fit_state = None if progress_dir is None else progress_dir / f"fit-{index:03d}.pt"
             result = learner.learn(Experience(apt, index, s["train"], s["val"], s["test"]), state=fit_state)
             learned.append(result)
@@ -267,6 +303,7 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
         "eval_seconds": eval_seconds,
         "history": [r.history for r in learned],
         "prediction_variability": _variability(learner, data),
+        **({"labels": labels} if config.train.supervision != "ground_truth" else {}),
     }
 
 
@@ -284,8 +321,9 @@ def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = 
     model, meta = fresh_model(config)
     learner = ContinualLearner(model, meta, train=train_cfg,
                                strategy=dataclasses.replace(config.strategy, name="naive"), progress=progress)
-    train = PairStore.concat([data.stores[a]["train"] for a in data.ids])
-    val = PairStore.concat([data.stores[a]["val"] for a in data.ids])
+    labelled = [supervised(config, learner.model, learner.checkpoint_meta(), data, a) for a in data.ids]
+    train = PairStore.concat([s["train"] for s, _ in labelled])
+    val = PairStore.concat([s["val"] for s, _ in labelled])
     result = learner.learn(Experience("joint", 0, train, val),
                            state=None if progress_dir is None else Path(progress_dir) / "fit-joint.pt")
     row, row_mae = _row(learner.evaluate(data.split("test")), data.ids)
@@ -299,6 +337,7 @@ def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = 
         "best_epochs": [result.best_epoch],
         "history": [result.history],
         "prediction_variability": _variability(learner, data),
+        **({"labels": [stats for _, stats in labelled]} if config.train.supervision != "ground_truth" else {}),
     }
 
 
@@ -345,6 +384,7 @@ def run_experiment(config: ExperimentConfig, out_dir, *, cache_dir=None, progres
         "strategy": name,
         "label": label_of(config),
         "action": config.model.action != "none",
+        "supervision": config.train.supervision,
         **{k: body[k] for k in ("experiences", "loss_matrix", "component_mae")},
         "scratch_loss": scratch_loss,
         "scratch_component_mae": {c: [scratch[a]["mae"][i] if a in scratch else None for a in data.ids]
