@@ -169,7 +169,8 @@ class Lifelong:
         supervision = p.train.supervision
         frames = list(apt.frames(images=False))
         position = {id(f): k for k, f in enumerate(frames)}
-        pairs = [(k, q) for k, q in enumerate(iter_pairs(frames)) if supervision != "ground_truth" or q.target is not None]
+        pairs = [(k, q) for k, q in enumerate(iter_pairs(frames))
+                 if supervision != "ground_truth" or q.target is not None]
         total = len(pairs)
         if total < MIN_PAIRS:
             return None

@@ -22,7 +22,8 @@ torch.set_num_threads(1)
 
 def learner_params(tmp_path, *, strategy=StrategyConfig(), **train) -> LearnerParams:
     train = {"epochs": 1, "batch_size": 4, "threads": 1, "keep_initial": False, **train}
-    checkpoint = tiny_checkpoint(tmp_path / "m.pt", calibrated=train.get("supervision", "ground_truth") != "ground_truth")
+    labelled = train.get("supervision", "ground_truth") != "ground_truth"
+    checkpoint = tiny_checkpoint(tmp_path / "m.pt", calibrated=labelled)
     return LearnerParams(checkpoint=str(checkpoint), state_dir=str(tmp_path / "state"),
                          train=TrainConfig(**train), strategy=strategy)
 
@@ -329,7 +330,7 @@ def test_labels_are_recomputed_with_the_network_in_force(tmp_path, monkeypatch):
     life.stores(b)
     assert life.learn(a).status == "published" and life.version == 1
     life.stores(b)
-    (_, v0, net0, m0), (_, v1, net1, m1) = starts[0], starts[-1]
+    (_, v0, net0, _), (_, v1, net1, m1) = starts[0], starts[-1]
     assert (v0, v1) == (0, 1) and m1 is life.learner.model
     assert not np.allclose(net0, net1)                  # started from the updated network
     names = sorted(p.name for p in (b.path / "labels").iterdir())
