@@ -3,6 +3,14 @@
 # early stopping (patience 6) on the current apartment's validation loss; joint: batch 128,
 # 40 epochs. Runs: --strategy naive | ewc | lwf | replay --memory 1024 / 5120 / 13888 |
 # derpp --memory 5120 | joint, each with --no-action and --action (the learned embedding).
+#
+# Data: each apartment is written once as shards (uint8 RGB, uint16 mm depth at 341 x 192:
+# ~5.5 GB per apartment, ~400 GB for the 72) in the cache folder (--cache, default OUT/../.cache)
+# and streamed a batch at a time: memory holds the pair indices and the batch in training.
+# GPUs: torchrun --nproc-per-node N -m cvo_ros.cli continual config/experiment_paper.yaml --out DIR
+# (one GPU per process, nccl; device: cuda means each rank's own GPU). batch_size (32, and 128
+# for joint) is the global batch, split over the N processes, so N GPUs take the paper's steps.
+# A killed run started again with the same command resumes (per experience, and per epoch).
 name: paper
 data:
   path: data/sim_paper

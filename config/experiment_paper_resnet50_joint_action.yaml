@@ -1,5 +1,6 @@
 # The paper's ResNet-50 run: joint, action input: embedding. As experiment_paper.yaml otherwise.
 # The paper found the deeper backbone changes nothing (facts.md).
+# Streamed from shards and run on several GPUs as experiment_paper.yaml says (torchrun).
 name: paper_resnet50_joint_action
 data:
   path: data/sim_paper
