@@ -472,8 +472,8 @@ _MAKERS = {
 def texture_image(family: str, colors: tuple[Color, ...], seed: int, size: int = 256) -> np.ndarray:
     """The texture ``uint8 (size, size, 3)`` RGB of ``family`` in ``colors`` from ``seed``.
 
-    Deterministic (the same arguments give the same pixels, on any machine with the same numpy
-    and OpenCV) and cached; the returned array is read-only.
+    Deterministic (the same arguments give the same pixels with the same numpy and OpenCV
+    builds) and cached; the returned array is read-only.
     """
     if family not in _MAKERS:
         raise ValueError(f"unknown texture family {family!r} (known: {', '.join(FAMILIES)})")
