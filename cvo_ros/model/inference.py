@@ -17,8 +17,7 @@ covariance, whether the frames verified it):
 Used by ``cvo eval`` and by the VO node alike. Network inputs are prepared by
 ``preprocess`` (stored form at the model resolution, cached for the last two frames);
 alignment inputs are the stored depth (uint16 mm) at the frame's own resolution, whose
-pyramids are cached the same way (the last three), so each frame of a stream is prepared
-once, and ``warm`` lets another thread build a new frame's pyramid while the network runs.
+pyramids are cached the same way, so each frame of a stream is prepared once.
 """
 
 from __future__ import annotations
@@ -34,6 +33,7 @@ from ..errors import CheckpointError
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres
 from .calibration import Calibration
 from .preprocess import pack, prepare_frame
+
 
 
 @dataclass(frozen=True)
@@ -58,49 +58,19 @@ def _diag(sigma) -> np.ndarray:
     return np.diag(np.asarray(sigma, np.float64) ** 2)
 
 
-class _Recent:
-    """A cache of the last ``size`` frames' prepared forms, keyed by the frame object.
-
-    Thread-safe, and each form is made once: a caller asking for a form another thread is
-    making waits for it (the VO node builds the new frame's pyramid in its executor thread
-    while the inference thread runs the network). A ``make`` that raises leaves nothing
-    behind, so the next caller tries again and sees the error itself.
-    """
-
-    def __init__(self, size: int = 2):
-        self.size = size
-        self._items: list[tuple[object, _Slot]] = []
-        self._lock = threading.Lock()
-
-    def get(self, key, make):
-        while True:
-            with self._lock:
-                slot = next((s for obj, s in self._items if obj is key), None)
-                mine = slot is None
-                if mine:
-                    slot = _Slot()
-                    self._items = [*self._items, (key, slot)][-self.size:]
-            if not mine:
-                slot.ready.wait()
-                if slot.ok:
-                    return slot.value
-                continue  # its maker failed: make it here
-            try:
-                slot.value, slot.ok = make(), True
-            except BaseException:
-                with self._lock:
-                    self._items = [(obj, s) for obj, s in self._items if s is not slot]
-                raise
-            finally:
-                slot.ready.set()
-            return slot.value
-
-
-class _Slot:
-    __slots__ = ("ok", "ready", "value")
+class _LastTwo:
+    """A cache of the last two frames' prepared forms, keyed by the frame object."""
 
     def __init__(self):
-        self.ready, self.ok, self.value = threading.Event(), False, None
+        self._items: list[tuple[object, object]] = []
+
+    def get(self, key, make):
+        for obj, value in self._items:
+            if obj is key:
+                return value
+        value = make()
+        self._items = [self._items[-1], (key, value)] if self._items else [(key, value)]
+        return value
 
 
 class Estimator:
@@ -126,9 +96,8 @@ class Estimator:
             size = (getattr(model, "width", self.width), getattr(model, "height", self.height))
             if size != (self.width, self.height):
                 raise CheckpointError(f"model is {size[0]}x{size[1]} but meta says {self.width}x{self.height}")
-        self._prepared = _Recent()
-        # Three: the next frame's pyramid may be warmed (``warm``) before this pair is done.
-        self._pyramids = _Recent(3)
+        self._prepared = _LastTwo()
+        self._pyramids = _LastTwo()
         self._input = None
         self._lock = threading.Lock()
 
@@ -189,14 +158,8 @@ class Estimator:
         return Estimate(mean.copy(), _diag(spread), False, "prior", None, alignment, verdict)
 
     # -- alignment inputs --------------------------------------------------------------------
-    def warm(self, frame: Frame) -> None:
-        """Build what a pair ending at ``frame`` needs after the network (its alignment pyramid),
-        so that another thread can do it while ``estimate`` runs the network."""
-        if self.mode != "learned":
-            self.pyramid(frame)
-
     def pyramid(self, frame: Frame) -> Pyramid:
-        """``frame``'s alignment pyramid (cached for the last three frames)."""
+        """``frame``'s alignment pyramid (cached for the last two frames)."""
         return self._pyramids.get(frame, lambda: self.pyramid_stored(_depth_mm(frame.depth), _intrinsics(frame)))
 
     def pyramid_stored(self, depth_mm: np.ndarray, intrinsics: Intrinsics) -> Pyramid:

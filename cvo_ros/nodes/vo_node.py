@@ -123,8 +123,7 @@ class VoNode(Node):
     # -- input (executor thread) --------------------------------------------------------------
     def _frames(self, frames) -> None:
         received = time.perf_counter()
-        pairs = self.ingest.pairs(frames)
-        for pair in pairs:
+        for pair in self.ingest.pairs(frames):
             self.health.count("pairs")
             with self._wake:
                 if len(self._queue) >= self.params.max_queue:
@@ -134,13 +133,6 @@ class VoNode(Node):
                 self._wake.notify()
         if frames:
             self.health.count("frames", len(frames))
-        for pair in pairs:
-            # While the inference thread runs the network on this pair, this thread builds the
-            # new frame's alignment pyramid on the other core (the Estimator makes it once).
-            try:
-                self.slot.active.estimator.warm(pair.curr)
-            except Exception:  # noqa: BLE001 - the inference thread meets the same error and reports it
-                pass
 
     def on_camera_info(self, msg):
         self._frames(self.ingest.on_camera_info(msg, topic=self.params.topics.camera_info))
