@@ -60,10 +60,13 @@ def test_load_apartment_follows_the_splits(dataset):
 
 def test_cache_is_reused(dataset, tmp_path):
     first = load_apartments(dataset, ["apt_000"], width=16, height=8, cache_dir=tmp_path)
-    files = sorted(p.name for p in tmp_path.iterdir())
-    assert files == [f"apt_000_16x8_{n}.npz" for n in ("test", "train", "val")]
+    folder = tmp_path / "apt_000_16x8"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [folder.name]
+    assert sorted(p.name for p in folder.iterdir()) == ["test", "train", "val"]   # one shard per split
+    stamp = (folder / "test" / "pairs.npz").stat().st_mtime_ns
     again = load_apartments(dataset, ["apt_000"], width=16, height=8, cache_dir=tmp_path)
-    np.testing.assert_array_equal(first["apt_000"]["test"].rgb, again["apt_000"]["test"].rgb)
+    assert (folder / "test" / "pairs.npz").stat().st_mtime_ns == stamp               # reused, not rebuilt
+    np.testing.assert_array_equal(np.asarray(first["apt_000"]["test"].rgb), np.asarray(again["apt_000"]["test"].rgb))
 
 
 def test_train_then_eval(dataset, tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from cvo_ros.config import load_config, to_dict
+from cvo_ros.config import ExperimentConfig, from_dict, load_config
 from cvo_ros.model import Estimator, pretrained_path, read_meta
 from cvo_ros.model.synthetic import synthetic_pairs
 
@@ -18,7 +18,9 @@ def test_pretrained_checkpoint_fits_the_demo():
     # It is `cvo train config/train_joint.yaml --half`: the action-channel joint model.
     config = load_config(path.parents[2] / "config" / "train_joint.yaml")
     assert (meta["width"], meta["height"], meta["action"]) == (config.model.width, config.model.height, "channel")
-    assert meta["trained_on"]["seed"] == config.data.seed and meta["config"] == to_dict(config)
+    # Settings added since it was trained take their defaults: the file it was trained with.
+    assert meta["trained_on"]["seed"] == config.data.seed
+    assert from_dict(ExperimentConfig, meta["config"]) == config
     assert set(meta["val_rmse"]) == {"dx", "dy", "dyaw"}
     estimator = Estimator.from_checkpoint(path)
     assert all(p.dtype == torch.float32 for p in estimator.model.parameters())
