@@ -84,6 +84,23 @@ def parse_node(out: Path, text: str) -> dict:
             "hz_while_training": training["estimate_hz"], "p95_ms_while_training": training["latency_ms"].get("p95")}
 
 
+def parse_labels(out: Path, text: str) -> dict:
+    r = json.loads((out / "labels.json").read_text())["overall"]
+    return {"share": r["share"], **{c: {"median_mm_mrad": 1e3 * r[c]["median"], "p95_mm_mrad": 1e3 * r[c]["p95"],
+                                        "ratio_to_dead_reckoning": r[c]["ratio"]} for c in ("dx", "dy", "dyaw")}}
+
+
+def parse_texture(out: Path, text: str) -> dict:
+    styles = {m[0]: float(m[1]) for m in re.findall(r"style (\w+)\s+([\d.]+)%", text)}
+    overall = re.findall(r"all: ([\d.]+)% of pixels", text)
+    return {"featureless_pct": float(overall[-1]) if overall else None, "by_style_pct": styles}
+
+
+def parse_train_memory(out: Path, text: str) -> dict:
+    return {("streamed" if kind == "streamed" else "in_memory"): float(ratio)
+            for kind, ratio in re.findall(r"(streamed|in memory): peak at x\d+ / peak at x1 = ([\d.]+)", text)}
+
+
 def _eval_losses(file: Path, held_out=()) -> dict:
     """``cvo eval --json``: loss x 1e3 of the network, dead reckoning and zero motion, over the
     sequence's apartments and over the held-out ones (count-weighted, as one pool of pairs)."""
@@ -186,6 +203,14 @@ def figures() -> list[Figure]:
         Figure("align_bench", "`bench/align.py`: hybrid against Open3D point-to-plane ICP (same start, same gate), "
                "time per pair, covariance calibration (needs requirements-bench.txt)", 1.0,
                (f"{PY} bench/align.py",), parse_align),
+        Figure("labels", "`bench/labels.py`: geometric labels of every pair of `bags/` against ground truth: share, "
+               "median / p95 error, ratio to dead reckoning", 0.5,
+               (f"{PY} bench/labels.py --json {{out}}/labels.json",), parse_labels),
+        Figure("sim_texture", "`bench/sim_texture.py`: share of featureless pixels on noise-free renders, all four "
+               "styles", 3.0, (f"{PY} bench/sim_texture.py --styles scandi,classic,industrial,retro --seed 7",),
+               parse_texture),
+        Figure("train_memory", "`bench/train_memory.py`: peak RSS of cvo train on a 10x larger data set, streamed "
+               "and in memory", 40.0, (f"{PY} bench/train_memory.py",), parse_train_memory),
         Figure("shipped_on_bags", "shipped checkpoint on unseen `bags/`: loss beside dead reckoning and zero motion",
                0.2, (f"{CVO} eval cvo_ros/data/pretrained.pt bags --modes learned --json {{out}}/eval.json",),
                parse_shipped),
