@@ -35,6 +35,7 @@ class RawFile:
     """A header-less C-order (F, ...) array of ``dtype`` in a file, read row by row."""
 
     def __init__(self, path, dtype, shape):
+        self._fd, self._pid = None, None   # first: __del__ runs even when the size check below raises
         self.path = Path(path)
         self.dtype = np.dtype(dtype)
         self.shape = tuple(int(s) for s in shape)
@@ -43,7 +44,6 @@ class RawFile:
         if size != self.row_bytes * self.shape[0]:
             raise DatasetError(f"{self.path}: {size} bytes, expected {self.row_bytes * self.shape[0]} "
                                f"for {self.shape} {self.dtype}")
-        self._fd, self._pid = None, None
 
     def _descriptor(self) -> int:
         # A forked child (a data loader worker, a spawned rank) opens its own descriptor.
