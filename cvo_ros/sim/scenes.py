@@ -249,14 +249,7 @@ def _generator1_draws(rng: np.random.Generator, walls, doors: list[Door], width:
             rng.uniform(), rng.uniform()
 
     def pictures(lo, hi, gaps, sides):
-        pieces, cursor = [], lo
-        for d in sorted(gaps, key=lambda d: d.lo):
-            pieces.append((cursor, d.lo))
-            cursor = d.hi
-        pieces.append((cursor, hi))
-        for a, b in pieces:
-            if b - a < 0.3:
-                continue
+        for a, b in _wall_pieces(lo, hi, gaps):
             for _ in sides:
                 for _ in range(int(rng.integers(0, 1 + int((b - a) / 1.5)))):
                     pw, _ = rng.uniform(0.3, 0.9), rng.uniform(0.3, 0.7)
@@ -343,20 +336,23 @@ def _wall_boxes(axis: str, line: float, lo: float, hi: float, gaps: list[Door], 
     return boxes
 
 
+def _wall_pieces(lo: float, hi: float, gaps: list[Door]) -> list[tuple[float, float]]:
+    """The stretches of a wall from ``lo`` to ``hi`` between its doors, 0.3 m long at least."""
+    pieces, cursor = [], lo
+    for d in sorted(gaps, key=lambda d: d.lo):
+        pieces.append((cursor, d.lo))
+        cursor = d.hi
+    pieces.append((cursor, hi))
+    return [(a, b) for a, b in pieces if b - a >= 0.3]
+
+
 def _decorations(rng, axis: str, line: float, lo: float, hi: float, gaps: list[Door], sides: tuple[int, ...],
                  pictures: list[Material], trim: str, density: float) -> list[Box]:
     """Baseboards and pictures (``density`` per metre of wall, expected) on the given sides
     (+1 / -1) of a wall: detail for the odometry to see."""
     boxes = []
     t = WALL_THICKNESS / 2.0
-    pieces, cursor = [], lo
-    for d in sorted(gaps, key=lambda d: d.lo):
-        pieces.append((cursor, d.lo))
-        cursor = d.hi
-    pieces.append((cursor, hi))
-    for a, b in pieces:
-        if b - a < 0.3:
-            continue
+    for a, b in _wall_pieces(lo, hi, gaps):
         for side in sides:
             off = line + side * (t + 0.01)
             mid, half = (a + b) / 2.0, (b - a) / 2.0
