@@ -16,6 +16,7 @@ are stale (the network in force changed: its labels are recomputed) and are remo
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from collections.abc import Sequence
 from pathlib import Path
@@ -91,12 +92,17 @@ def apartment_labels(apt: Apartment, chosen: Sequence[int], network: np.ndarray,
         # Frame positions of the wanted pairs, from a pass without images (what pairing needs).
         frames = list(apt.frames(images=False))
         position = {id(f): n for n, f in enumerate(frames)}
+        # A frame that completed before its camera_info arrived was stored without intrinsics:
+        # the camera of an apartment's stream is one camera, so it takes the stream's.
+        camera = next((f.intrinsics for f in frames if f.intrinsics is not None), None)
         read = set()
         for k, pair in enumerate(iter_pairs(frames)):
             if k in wanted:
                 read.update((position[id(pair.prev)], position[id(pair.curr)]))
         left = {c: len(chunks[c]) for c in todo}
-        for k, pair in enumerate(iter_pairs(apt.frames(images=read))):
+        stream = (f if f.intrinsics is not None or camera is None else dataclasses.replace(f, intrinsics=camera)
+                  for f in apt.frames(images=read))
+        for k, pair in enumerate(iter_pairs(stream)):
             if k not in wanted:
                 continue
             i = ordinal[k]

@@ -350,3 +350,25 @@ def test_the_replay_memory_keeps_the_labels_it_was_trained_with(tmp_path):
     assert all(tuple(t) in rows for t in memory.target.tolist())   # labels, not the ground truth
     truth = Lifelong(learner_params(tmp_path / "gt", strategy=StrategyConfig(name="replay", memory=8))).stores(apt)
     assert not {tuple(t) for t in truth["train"].target.tolist()} & {tuple(t) for t in memory.target.tolist()}
+
+
+def test_a_frame_stored_before_its_camera_info_arrived_is_labelled_with_the_streams_camera(tmp_path):
+    """Under load a frame can complete before its camera_info: it is stored without intrinsics,
+    and still aligned, with the camera of the rest of the stream."""
+    params = learner_params(tmp_path, supervision="geometric")
+    store = SampleStore(params.state_dir)
+    bag = write_bag(tmp_path / "apt_a", scene="apt_a", episodes=(6, 6, 5, 5), seed=3, room=True)
+    store.begin("apt_a")
+    for k, frame in enumerate(read_frames(bag, require_pose=True)):
+        store.append(dataclasses.replace(frame, intrinsics=None) if k == 2 else frame)
+    apt = store.close()
+    assert [f.intrinsics is None for f in apt.frames(images=False)][:4] == [False, False, True, False]
+    ref_params = learner_params(tmp_path / "ref", supervision="geometric")
+    ref = SampleStore(ref_params.state_dir)
+    ref.begin("apt_a")
+    for frame in read_frames(bag, require_pose=True):
+        ref.append(frame)
+    full = Lifelong(ref_params).stores(ref.close())
+    stores = Lifelong(params).stores(apt)
+    assert {n: stores["labels"][n]["labelled"] for n in ("train", "val", "test")} == \
+        {n: full["labels"][n]["labelled"] for n in ("train", "val", "test")}
