@@ -49,6 +49,9 @@ class ModelConfig:
     height: int = 192
     action: Literal["none", "channel", "embedding"] = "none"
     backbone: Literal["resnet18", "resnet50"] = "resnet18"
+    # A checkpoint every model of an experiment starts from (the sequence, scratch, joint)
+    # instead of random weights; an action="channel" one may start an action="none" model.
+    init: str | None = None
 
 
 @dataclass(frozen=True)

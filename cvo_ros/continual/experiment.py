@@ -17,8 +17,8 @@
    metrics: BWT / FR / FWT per k, average and final, train_seconds, samples_seen; plus extra
    fields), PNG plots and a markdown table in ``out_dir``.
 
-Every model starts from the weights ``build_model(..., seed=train.seed)`` gives, so runs of one
-configuration differ only by their strategy.
+Every model starts from the weights ``build_model(..., seed=train.seed)`` gives (or from the
+checkpoint ``model.init``), so runs of one configuration differ only by their strategy.
 """
 
 from __future__ import annotations
@@ -166,7 +166,15 @@ def fresh_model(config: ExperimentConfig):
 
     m = config.model
     model = build_model(m.width, m.height, action=m.action, backbone=m.backbone, seed=config.train.seed)
-    return model, model_meta(model)
+    if m.init is None:
+        return model, model_meta(model)
+    from ..model.checkpoint import load_initial
+
+    # The start's calibration comes along: geometric labels start from its network.
+    meta, started_from = load_initial(model, m.init, drop_action_plane=True)
+    if meta["action"] != m.action:
+        meta = {k: v for k, v in meta.items() if k != "calibration"}  # measured with the action input
+    return model, {**meta, **model_meta(model), "started_from": started_from}
 
 
 def _row(results: dict, ids) -> tuple[list, dict]:

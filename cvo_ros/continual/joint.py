@@ -48,9 +48,7 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     """``init``: a checkpoint to start from (its resolution and action mode must match the config's).
 
     ``drop_action_plane``: also accept an ``action="channel"`` checkpoint for an
-    ``action="none"`` model: every weight is taken but the stem's input weights for the action
-    plane (``network.drop_action_plane``). The encoder and head then start from what the
-    action model learnt about motion, and only have to learn to tell the action from the frames.
+    ``action="none"`` model (``model.checkpoint.load_initial``).
 
     ``in_memory``: read the shards' frames into memory instead of streaming them (the same
     batches; faster random reads for a small data set, memory growing with it).
@@ -83,17 +81,9 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     model = build_model(m.width, m.height, m.action, m.backbone, seed=config.train.seed)
     started_from = None
     if init is not None:
-        from ..model.checkpoint import load_checkpoint
-        from ..model.network import drop_action_plane as without_plane
+        from ..model.checkpoint import load_initial
 
-        dropping = drop_action_plane and m.action == "none"
-        start, _ = load_checkpoint(init, width=m.width, height=m.height, backbone=m.backbone,
-                                   action="channel" if dropping else m.action)
-        state = start.state_dict()
-        if dropping:
-            state = without_plane(state)
-        model.load_state_dict(state)
-        started_from = str(init) + (" (action plane dropped)" if dropping else "")
+        _, started_from = load_initial(model, init, drop_action_plane=drop_action_plane)
         log.info("starting from %s", started_from)
     # What the fit's state belongs to: a state of another data set or model is not resumed.
     key = json.dumps({"data": str(dataset.root), "apartments": list(ids), "pairs": len(train),

@@ -135,6 +135,26 @@ def load_checkpoint(path, *, width: int | None = None, height: int | None = None
     return model, meta
 
 
+def load_initial(model, path, *, drop_action_plane: bool = False) -> tuple[dict, str]:
+    """Start ``model`` (a fresh ``VONet``) from the weights of checkpoint ``path`` -> (the
+    checkpoint's meta, a description of the start for logs and results).
+
+    The checkpoint must match the model's resolution, backbone and action mode, except that with
+    ``drop_action_plane`` an ``action="channel"`` checkpoint may start an ``action="none"``
+    model: every weight is taken but the stem's input weights for the action plane
+    (``network.drop_action_plane``), so the network starts from what the action model learnt
+    about motion and only has to learn to tell the action from the frames.
+    """
+    from .network import drop_action_plane as without_plane
+
+    dropping = drop_action_plane and model.action_mode == "none"
+    start, meta = load_checkpoint(path, width=model.width, height=model.height, backbone=model.backbone,
+                                  action="channel" if dropping else model.action_mode)
+    state = start.state_dict()
+    model.load_state_dict(without_plane(state) if dropping else state)
+    return meta, str(path) + (" (action plane dropped)" if dropping else "")
+
+
 def pretrained_path() -> Path:
     """The pretrained checkpoint shipped with the package (``cvo_ros/data/pretrained.pt``)."""
     from importlib.resources import files

@@ -228,3 +228,33 @@ def test_a_sequence_stopped_half_way_resumes_to_the_uninterrupted_results(tiny_r
     assert r["loss_matrix"] == want["loss_matrix"]
     assert r["training"] == {"world_size": 1, "backend": "none", "global_batch": cfg.train.batch_size}
     assert not (out / experiment.PROGRESS_DIR).exists()                  # complete: nothing left to resume
+
+
+def test_every_model_of_an_experiment_starts_from_model_init(tmp_path):
+    """model.init: the sequence's, scratch and joint models start from the checkpoint's weights
+    (an action-channel start loses its action plane for a no-action model, and its calibration,
+    measured with the action, with it); a checkpoint of another resolution is refused."""
+    import torch
+
+    from cvo_ros.continual.experiment import fresh_model
+    from cvo_ros.errors import CheckpointError
+    from cvo_ros.model import build_model
+    from cvo_ros.model.checkpoint import save_checkpoint
+
+    start = build_model(32, 16, action="channel", seed=5)
+    path = save_checkpoint(tmp_path / "start.pt", start, meta={"calibration": {"pairs": 3}})
+    base = with_overrides(load_config(TINY), model={"width": 32, "height": 16, "init": str(path)})
+
+    same, meta = fresh_model(with_overrides(base, model={"action": "channel"}))
+    assert all(torch.equal(a, b) for a, b in zip(same.state_dict().values(), start.state_dict().values()))
+    assert meta["calibration"] == {"pairs": 3} and meta["started_from"] == str(path)
+
+    plain, meta = fresh_model(with_overrides(base, model={"action": "none"}))
+    stem = "encoder.stem.0.weight"
+    assert torch.equal(plain.state_dict()[stem], start.state_dict()[stem][:, :-1])
+    assert "calibration" not in meta and meta["action"] == "none" and "action plane dropped" in meta["started_from"]
+    random, _ = fresh_model(with_overrides(base, model={"action": "none", "init": None}))
+    assert not torch.equal(random.state_dict()[stem], plain.state_dict()[stem])
+
+    with pytest.raises(CheckpointError, match="width"):
+        fresh_model(with_overrides(base, model={"width": 48}))
