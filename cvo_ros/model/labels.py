@@ -6,7 +6,8 @@ prior) the network in force, and accepted only when it converged, enough of the 
 and it lies within the network's error for the action. Those verified alignments are the
 geometric labels; a pair whose alignment failed verification keeps no label (NaN), so it is
 never learned from. Each label keeps the alignment's calibrated covariance, from which the
-loss weights come: a confident label counts more than a doubtful one.
+loss weights come: a label as uncertain as the network's own error counts half, a label far
+better than the network (nearly all of them) counts fully.
 
 Labels depend on the network they started from, so they are recomputed with the network in
 force each time an apartment is learned, and get better as the network does.
@@ -21,9 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 
 COMPONENTS = ("dx", "dy", "dyaw")
-# Loss weights (inverse variances, relative to their median over the labelled pairs) are kept
-# within this factor of 1: a few near-degenerate covariances must not own the loss.
-MAX_WEIGHT_RATIO = 10.0
 
 
 @dataclass(frozen=True)
@@ -51,17 +49,28 @@ class Labels:
     def share(self) -> float:
         return float(self.labelled.mean()) if len(self) else 0.0
 
-    def weights(self) -> np.ndarray:
-        """float32 (N, 3) loss weights: each component's inverse variance over its median among
-        the labelled pairs, clipped to [1 / MAX_WEIGHT_RATIO, MAX_WEIGHT_RATIO]; 0 without a label."""
+    def weights(self, reference: np.ndarray | None = None) -> np.ndarray:
+        """float32 (N, 3) loss weights, 0 without a label.
+
+        ``reference`` (N, 3): the variance of the errors the network makes on each pair (what a
+        label is there to correct; ``network_variance``). A label of variance v then weighs
+        ``reference / (reference + v)``: the loss's weight when the target's noise adds to the
+        network's, in (0, 1]. Weighting by the labels' precision alone would be wrong here: the
+        alignment's errors are millimetres against the network's centimetres, and an
+        inverse-variance weight would only tell forward steps (rich in geometry, tight
+        covariances) to count several times more than turns. Where the reference is unknown
+        (None, NaN) a label weighs 1.
+        """
         out = np.zeros((len(self), 3), np.float32)
         ok = self.labelled
-        if not ok.any():
-            return out
         var = np.diagonal(self.covariance[ok], axis1=1, axis2=2)
-        inverse = 1.0 / np.maximum(var, 1e-12)
-        relative = inverse / np.median(inverse, axis=0)
-        out[ok] = np.clip(relative, 1.0 / MAX_WEIGHT_RATIO, MAX_WEIGHT_RATIO)
+        if reference is None:
+            out[ok] = 1.0
+            return out
+        ref = np.asarray(reference, np.float64)[ok]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = ref / (ref + var)
+        out[ok] = np.where(np.isfinite(w), w, 1.0)
         return out
 
     def errors(self, truth: np.ndarray) -> dict:
@@ -84,16 +93,22 @@ class Labels:
 SUPERVISIONS = ("ground_truth", "geometric", "auto")
 
 
-def supervise(store, labels: Labels, supervision: str):
+def network_variance(calibration, actions) -> np.ndarray:
+    """(N, 3) the network's calibrated error variance for each pair's action id (inf where it
+    was never measured): the reference of ``Labels.weights``."""
+    return np.square(calibration.network_sigma[np.asarray(actions, dtype=np.int64)])
+
+
+def supervise(store, labels: Labels, supervision: str, reference: np.ndarray | None = None):
     """``store``'s pairs with the targets ``supervision`` gives them, and only those that have
     one: ``geometric`` the labels, ``auto`` the ground truth where the pair has it and the
-    label elsewhere. Labels weigh the loss by their confidence (``Labels.weights``), ground
-    truth by 1. Returns ``(store, statistics of the labels against the ground truth, the kept
+    label elsewhere. Labels weigh the loss by their variance against ``reference``, the
+    network's (``Labels.weights``), ground truth by 1. Returns ``(store, statistics of the labels against the ground truth, the kept
     pairs' ground truth (n, 3))``."""
     if supervision not in ("geometric", "auto"):
         raise ValueError(f"supervision must be geometric or auto here, got {supervision!r}")
     truth = np.asarray(store.target, np.float64)
-    target, weight = labels.delta, labels.weights()
+    target, weight = labels.delta, labels.weights(reference)
     if supervision == "auto":
         known = np.all(np.isfinite(truth), axis=1)
         target = np.where(known[:, None], truth, target)
@@ -159,5 +174,6 @@ def label_splits(estimator, stores, align, supervision: str, *, splits=("train",
     out, stats = dict(stores), {}
     for name in splits:
         labels = geometric_labels(estimator, stores[name], align_store=align[name], progress=progress)
-        out[name], stats[name], _ = supervise(stores[name], labels, supervision)
+        reference = network_variance(estimator.calibration, stores[name].action)
+        out[name], stats[name], _ = supervise(stores[name], labels, supervision, reference)
     return out, stats

@@ -207,15 +207,15 @@ class Lifelong:
 
     def _label(self, apt: Apartment, stores: dict, names, chosen: list[int], route: dict) -> dict:
         """The stores with geometric labels as targets (ground truth first with ``auto``), and
-        only the pairs that have one, each weighted by its label's confidence (ground truth by
-        1); ``labels`` holds their statistics per split (against ground truth where the pairs
+        only the pairs that have one, each weighted by its label's variance against the network's
+        (ground truth by 1); ``labels`` holds their statistics per split (against ground truth where the pairs
         have it) and ``test_truth`` the test pairs' ground truth.
 
         The labels are the verified alignments started from the network in force, computed
         in chunks that a restart reuses (``apartment_labels``).
         """
         from ..model import Estimator
-        from ..model.labels import Labels, supervise
+        from ..model.labels import Labels, network_variance, supervise
         from .apartment_labels import apartment_labels
 
         est = Estimator(self.learner.model, self.learner.checkpoint_meta(), mode="hybrid",
@@ -231,7 +231,8 @@ class Lifelong:
         for n in names:
             mine = np.array([i for i, (name, _) in enumerate(order) if name == n], dtype=np.int64)
             out[n], stats[n], truth = supervise(stores[n], Labels(labels.delta[mine], labels.covariance[mine]),
-                                                self.params.train.supervision)
+                                                self.params.train.supervision,
+                                                network_variance(est.calibration, stores[n].action))
             if n == "test":
                 out["test_truth"] = truth
         out["val"] = out["val"] if "val" in names else out["train"]

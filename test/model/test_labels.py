@@ -8,7 +8,7 @@ import pytest
 from cvo_ros import geometry
 from cvo_ros.model import Estimator, PairStore
 from cvo_ros.model.calibration import Calibration
-from cvo_ros.model.labels import MAX_WEIGHT_RATIO, Labels, geometric_labels, supervise
+from cvo_ros.model.labels import Labels, geometric_labels, supervise
 from cvo_ros.types import Action, Frame, Pair
 from scenes import K, room_depth
 
@@ -79,10 +79,13 @@ def test_statistics_and_weights_by_hand():
     doc = labels.errors(truth)
     assert doc["labelled"] == 3 and doc["compared"] == 2 and doc["share"] == 0.75
     assert doc["dx"]["median"] == pytest.approx(0.005) and doc["dy"]["median"] == pytest.approx(0.01)
-    w = labels.weights()
-    # dx inverse variances 1e4, 2.5e3, 1e8 over their median 1e4: 1, 0.25 and (clipped) 10.
-    np.testing.assert_allclose(w[:, 0], [1.0, 0.25, 0.0, MAX_WEIGHT_RATIO])
-    np.testing.assert_allclose(w[:, 2], [1.0, 1 / MAX_WEIGHT_RATIO, 0.0, 1.0])
+    # Against the network's error variance: ref / (ref + v), and 1 where the reference is unknown.
+    reference = np.array([[1e-4, 3e-4, np.inf], [4e-4, 1e-4, 1e-2], [1e-4] * 3, [1e-4, 1e-4, 1e-4]])
+    w = labels.weights(reference)
+    np.testing.assert_allclose(w[:, 0], [0.5, 0.5, 0.0, 1e-4 / (1e-4 + 1e-8)], rtol=1e-6)
+    np.testing.assert_allclose(w[:, 1], [0.75, 0.5, 0.0, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(w[:, 2], [1.0, 0.5, 0.0, 0.5], rtol=1e-6)
+    np.testing.assert_array_equal(labels.weights(), [[1] * 3, [1] * 3, [0] * 3, [1] * 3])
     with pytest.raises(ValueError):
         Labels(delta, np.zeros((3, 3, 3)))
 

@@ -263,9 +263,10 @@ def test_geometric_labels_are_close_to_the_truth_and_unverified_pairs_are_never_
     assert not np.array_equal(np.sort(stores["test"].target, axis=0), np.sort(truth["test"].target, axis=0))
     assert stores["test_truth"].shape == stores["test"].target.shape
     np.testing.assert_allclose(stores["test"].target, stores["test_truth"], atol=0.02)
-    # Each label weighs the loss by its confidence (relative to the apartment's median label).
+    # A label weighs the loss by its variance against the network's error; this model's error
+    # is unknown here (its calibration marks the network uninformative), so every label weighs 1.
     weight = stores["train"].weight
-    assert weight.shape == (len(stores["train"]), 3) and (weight > 0).all() and not np.all(weight == 1)
+    assert weight.shape == (len(stores["train"]), 3) and np.all(weight == 1)
 
 
 def test_auto_takes_ground_truth_where_there_is_some(tmp_path):
