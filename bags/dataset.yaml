@@ -1,5 +1,5 @@
-generator: cvo_ros.sim 1 (procedural apartments, MuJoCo); sensor noise on, actuation
-  noise on
+generator: cvo_ros.sim 2 (procedural apartments and textures, styles, MuJoCo); sensor
+  noise on, actuation noise on, discrete motion
 seed: 2026
 width: 341
 height: 192
@@ -9,6 +9,7 @@ apartments:
   bag: apt_000_s2026
   episodes: 7
   frames: 150
+  style: scandi
   split:
     train:
     - 0
@@ -37,6 +38,7 @@ apartments:
   bag: apt_001_s2026
   episodes: 4
   frames: 150
+  style: classic
   split:
     train:
     - 1
@@ -62,6 +64,7 @@ apartments:
   bag: apt_002_s2026
   episodes: 4
   frames: 150
+  style: industrial
   split:
     train:
     - 0
@@ -87,6 +90,7 @@ apartments:
   bag: apt_003_s2026
   episodes: 6
   frames: 150
+  style: retro
   split:
     train:
     - 0

@@ -1,12 +1,14 @@
 # Joint baseline with the action input (`cvo train config/train_joint.yaml --out runs/joint`):
 # every training apartment at once, shuffled. Sized for a 2-core CPU: 10 simulated apartments
-# at the simulator's 341x192 (8 in the sequence, 2 held out; made on first use, about 90 s on
-# 2 cores, 2.4 GB compressed), trained at 128x72. Few optimiser steps fit here, so the learning
-# rate is higher than the paper's 2e-4 and decays (cosine). About 15 minutes on 2 cores.
-# The shipped cvo_ros/data/pretrained.pt is this run's model.pt, saved with --half.
+# at the simulator's 341x192 (generator 2, a style drawn per apartment; 8 in the sequence, 2
+# held out; made on first use, about 11 minutes on 2 cores, 1.4 GB compressed), trained at
+# 128x72. Few optimiser steps fit here, so the learning rate is higher than the paper's 2e-4
+# and decays (cosine). About 70 minutes on 2 cores (230 to 290 s an epoch).
+# The shipped cvo_ros/data/pretrained.pt is this run's model.pt, saved with --half and
+# calibrated by `cvo calibrate` on data/calib5 (see the README).
 name: joint
 data:
-  path: data/sim11
+  path: data/sim11_g2
   apartments: 10
   frames_per_apartment: 3000
   seed: 11

@@ -11,7 +11,7 @@
 # differ by a few gross errors on turns (read as no rotation or as the other direction).
 name: joint_noaction
 data:
-  path: data/sim11
+  path: data/sim11_g2
   apartments: 10
   frames_per_apartment: 3000
   seed: 11
