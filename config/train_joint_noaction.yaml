@@ -1,14 +1,12 @@
 # The joint model without the action input, on the same data as train_joint.yaml. It starts
 # from an action-channel model with the action plane's input weights dropped (the rest of the
 # encoder and the head kept), then cosine cycles with the mirror / frame-swap augmentations on,
-# about 22 minutes per 25 epochs on 2 cores:
-#   cvo train config/train_joint_noaction.yaml --init cvo_ros/data/pretrained.pt \
-#     --drop-action-plane --out runs/joint_noaction
-#   cvo train config/train_joint_noaction.yaml --init runs/joint_noaction/model.pt \
-#     --epochs 15 --out runs/joint_noaction_2
-# Measured (test splits, x 1e-3, dead reckoning 10.06): 10.06 after the first cycle, 9.71 after
-# the second; the same first cycle from the earlier seed-7 action model reached 8.34. Runs
-# differ by a few gross errors on turns (read as no rotation or as the other direction).
+# 250 to 550 s an epoch on 2 cores:
+#   cvo train config/train_joint_noaction.yaml --init runs/joint/model.pt \
+#     --drop-action-plane --epochs 4 --out runs/joint_noaction
+# Measured (test splits, x 1e-3, dead reckoning 10.06): 12.81 after 4 epochs from the shipped
+# generator-2 model (validation 30.9 after the first epoch: dropping the plane costs this model
+# more than generator 1's, whose twin reached 9.71 after 25 + 15 epochs).
 name: joint_noaction
 data:
   path: data/sim11_g2
