@@ -103,8 +103,8 @@ def supervise(store, labels: Labels, supervision: str, reference: np.ndarray | N
     """``store``'s pairs with the targets ``supervision`` gives them, and only those that have
     one: ``geometric`` the labels, ``auto`` the ground truth where the pair has it and the
     label elsewhere. Labels weigh the loss by their variance against ``reference``, the
-    network's (``Labels.weights``), ground truth by 1. Returns ``(store, statistics of the labels against the ground truth, the kept
-    pairs' ground truth (n, 3))``."""
+    network's (``Labels.weights``), ground truth by 1. Returns ``(store, statistics of the
+    labels against the ground truth, the kept pairs' ground truth (n, 3))``."""
     if supervision not in ("geometric", "auto"):
         raise ValueError(f"supervision must be geometric or auto here, got {supervision!r}")
     truth = np.asarray(store.target, np.float64)
