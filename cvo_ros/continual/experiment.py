@@ -170,10 +170,12 @@ def fresh_model(config: ExperimentConfig):
         return model, model_meta(model)
     from ..model.checkpoint import load_initial
 
-    # The start's calibration comes along: geometric labels start from its network.
+    # The start's calibration comes along: geometric labels start from its network. Errors
+    # measured with an action input the model no longer has do not (the calibration falls
+    # back to val_rmse when it is missing, so both go).
     meta, started_from = load_initial(model, m.init, drop_action_plane=True)
     if meta["action"] != m.action:
-        meta = {k: v for k, v in meta.items() if k != "calibration"}  # measured with the action input
+        meta = {k: v for k, v in meta.items() if k not in ("calibration", "val_rmse", "val_mae", "val_loss")}
     return model, {**meta, **model_meta(model), "started_from": started_from}
 
 

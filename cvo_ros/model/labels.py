@@ -63,10 +63,10 @@ class Labels:
         """
         out = np.zeros((len(self), 3), np.float32)
         ok = self.labelled
-        var = np.diagonal(self.covariance[ok], axis1=1, axis2=2)
         if reference is None:
             out[ok] = 1.0
             return out
+        var = np.diagonal(self.covariance[ok], axis1=1, axis2=2)
         ref = np.asarray(reference, np.float64)[ok]
         with np.errstate(invalid="ignore", divide="ignore"):
             w = ref / (ref + var)
@@ -99,15 +99,16 @@ def network_variance(calibration, actions) -> np.ndarray:
     return np.square(calibration.network_sigma[np.asarray(actions, dtype=np.int64)])
 
 
-def supervise(store, labels: Labels, supervision: str, reference: np.ndarray | None = None):
+def supervise(store, labels: Labels, supervision: str, calibration=None):
     """``store``'s pairs with the targets ``supervision`` gives them, and only those that have
     one: ``geometric`` the labels, ``auto`` the ground truth where the pair has it and the
-    label elsewhere. Labels weigh the loss by their variance against ``reference``, the
-    network's (``Labels.weights``), ground truth by 1. Returns ``(store, statistics of the
+    label elsewhere. Labels weigh the loss by their variance against the network's error for
+    the pair's action in ``calibration`` (``Labels.weights``; None: 1), ground truth by 1. Returns ``(store, statistics of the
     labels against the ground truth, the kept pairs' ground truth (n, 3))``."""
     if supervision not in ("geometric", "auto"):
         raise ValueError(f"supervision must be geometric or auto here, got {supervision!r}")
     truth = np.asarray(store.target, np.float64)
+    reference = None if calibration is None else network_variance(calibration, store.action)
     target, weight = labels.delta, labels.weights(reference)
     if supervision == "auto":
         known = np.all(np.isfinite(truth), axis=1)
@@ -174,6 +175,5 @@ def label_splits(estimator, stores, align, supervision: str, *, splits=("train",
     out, stats = dict(stores), {}
     for name in splits:
         labels = geometric_labels(estimator, stores[name], align_store=align[name], progress=progress)
-        reference = network_variance(estimator.calibration, stores[name].action)
-        out[name], stats[name], _ = supervise(stores[name], labels, supervision, reference)
+        out[name], stats[name], _ = supervise(stores[name], labels, supervision, estimator.calibration)
     return out, stats

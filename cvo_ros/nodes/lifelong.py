@@ -215,7 +215,7 @@ class Lifelong:
         in chunks that a restart reuses (``apartment_labels``).
         """
         from ..model import Estimator
-        from ..model.labels import Labels, network_variance, supervise
+        from ..model.labels import Labels, supervise
         from .apartment_labels import apartment_labels
 
         est = Estimator(self.learner.model, self.learner.checkpoint_meta(), mode="hybrid",
@@ -231,8 +231,7 @@ class Lifelong:
         for n in names:
             mine = np.array([i for i, (name, _) in enumerate(order) if name == n], dtype=np.int64)
             out[n], stats[n], truth = supervise(stores[n], Labels(labels.delta[mine], labels.covariance[mine]),
-                                                self.params.train.supervision,
-                                                network_variance(est.calibration, stores[n].action))
+                                                self.params.train.supervision, est.calibration)
             if n == "test":
                 out["test_truth"] = truth
         out["val"] = out["val"] if "val" in names else out["train"]
