@@ -18,9 +18,13 @@ or the action's expected motion) enters the normal equations:
 
 where ``sigma^2`` is the residuals' normalised variance and ``kappa`` the calibrated factor
 by which ~10^4 correlated residuals overstate their information. The covariance is the
-inverse of that matrix at the solution. Before Gauss-Newton, a 1-D search over yaw at the
-coarsest level picks the start: from a yaw 0.1 rad off, plain Gauss-Newton slides along
-walls into wrong minima and reports them as confident.
+inverse of that matrix at the solution. Before Gauss-Newton, two 1-D searches at the
+coarsest level pick the start, over yaw and then over the lateral translation: from a yaw
+0.1 rad off, plain Gauss-Newton slides along walls into wrong minima and reports them as
+confident, and so it does from a sideways slip the start knows nothing of (a forward step
+of the shipped bags that ended 0.2 m to the side: the network put it 0.13 m off, and the
+alignment then settled as far off the other way, to millimetres). Both searches span at most 3 sigma of the
+prior, so they only look where the prior allows the motion to be.
 """
 
 from __future__ import annotations
@@ -49,6 +53,8 @@ class AlignOptions:
     huber_delta: float = 0.02                             # metres
     yaw_search: float = 0.3                               # half-width (rad) of the coarse yaw search
     yaw_search_step: float = 0.02
+    lateral_search: float = 0.2                           # half-width (m) of the coarse lateral search
+    lateral_search_step: float = 0.02
     covariance_scale: float = 10.0                        # kappa: how much ~10^4 correlated residuals overstate
     tolerance: float = 1e-4                               # step (m, rad) that ends a level
     max_step: float = 0.1                                 # largest Gauss-Newton step (m, rad)
@@ -203,13 +209,15 @@ def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, d
         return np.where(ok, np.minimum(r * r / s2, 9.0), 9.0).mean(1)
 
 
-def _search_yaw(target: Level, points: np.ndarray, x: np.ndarray, half_width: float, o: AlignOptions) -> np.ndarray:
-    """The start whose yaw (within ``half_width`` of ``x``'s) gives the lowest truncated cost."""
+def _search(target: Level, points: np.ndarray, x: np.ndarray, axis: int, half_width: float, step: float,
+            o: AlignOptions) -> np.ndarray:
+    """The start whose component ``axis`` (within ``half_width`` of ``x``'s, ``step`` apart)
+    gives the lowest truncated cost, the others kept."""
     if half_width <= 0 or len(points) == 0:
         return x
-    k = max(int(np.ceil(half_width / o.yaw_search_step)), 1)
+    k = max(int(np.ceil(half_width / step)), 1)
     candidates = np.repeat(x[None], 2 * k + 1, axis=0)
-    candidates[:, 2] += np.linspace(-half_width, half_width, 2 * k + 1)
+    candidates[:, axis] += np.linspace(-half_width, half_width, 2 * k + 1)
     return candidates[int(np.argmin(_truncated_cost(target, points, candidates, o.depth_diff_max[0], o)))]
 
 
@@ -252,12 +260,10 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     """Align ``curr`` to ``prev`` (both built with ``options``) from ``init`` (3,)."""
     o = options
     x = np.asarray(init, np.float64).reshape(3).copy()
-    if prior is not None:
-        half = min(o.yaw_search, 3.0 * float(prior.sigma[2]))
-    else:
-        half = o.yaw_search
-    coarse_points = curr.level(o.strides[0]).valid_points(o.max_points)
-    x = _search_yaw(prev.level(o.strides[0]), coarse_points, x, half, o)
+    sigma = prior.sigma if prior is not None else np.full(3, np.inf)
+    coarse, coarse_points = prev.level(o.strides[0]), curr.level(o.strides[0]).valid_points(o.max_points)
+    x = _search(coarse, coarse_points, x, 2, min(o.yaw_search, 3.0 * float(sigma[2])), o.yaw_search_step, o)
+    x = _search(coarse, coarse_points, x, 1, min(o.lateral_search, 3.0 * float(sigma[1])), o.lateral_search_step, o)
     iterations, step = 0, np.full(3, np.inf)
     for stride, iters, diff in zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max):
         target = prev.level(stride)

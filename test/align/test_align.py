@@ -32,7 +32,9 @@ def test_a_yaw_far_off_is_found_by_the_search():
     prev, curr = pair((-1.2, -0.5, 0.3), delta)
     result = align(prev, curr, K, (0.0, 0.0, math.radians(30) - 0.25))
     assert result.converged and abs(result.delta[2] - delta[2]) < 2e-3
-    narrow = align(prev, curr, K, (0.0, 0.0, math.radians(30) - 0.25), options=AlignOptions(yaw_search=0.0))
+    # Without the searches (either one alone finds it: yaw and lateral motion look alike).
+    narrow = align(prev, curr, K, (0.0, 0.0, math.radians(30) - 0.25),
+                   options=AlignOptions(yaw_search=0.0, lateral_search=0.0))
     assert abs(narrow.delta[2] - delta[2]) > abs(result.delta[2] - delta[2])
 
 
@@ -113,3 +115,27 @@ def test_options_are_checked():
         AlignOptions(strides=(2, 4, 8))
     with pytest.raises(ValueError, match="one entry per stride"):
         AlignOptions(strides=(8, 4), iteration_number_per_pyramid_level=(1, 2, 3))
+
+
+def test_a_sideways_slip_the_start_knows_nothing_of_is_found_by_the_lateral_search():
+    # A forward step of the shipped bags that ended 0.2 m to the side (sensor noise and all):
+    # from the network's estimate (0.13 m off) and under its prior, Gauss-Newton alone does not
+    # find it; the coarse lateral search starts it in the right basin.
+    from pathlib import Path
+
+    from cvo_ros.model.evaluate import native_size, pair_sources
+
+    bags = Path(__file__).resolve().parents[2] / "bags"
+    size = native_size([bags])
+    (_, _, stores, _), = pair_sources([bags], split="test", apartments=["apt_000_s2026"], sizes=[size])
+    store = stores[size]
+    i = 11
+    truth = store.target[i].astype(np.float64)
+    assert int(store.action[i]) == 1 and truth[1] < -0.15          # the pair this test is about
+    net, sigma = (0.285, -0.068, -0.036), (0.043, 0.062, 0.034)    # the network's estimate and its error
+    prev, curr = store.depth[store.prev[i]], store.depth[store.curr[i]]
+    found = align(prev, curr, store.intrinsics, net, prior=Prior.from_sigma(net, sigma))
+    assert found.converged and np.all(np.abs(found.delta - truth) < (0.01, 0.025, 0.005)), found.delta
+    alone = align(prev, curr, store.intrinsics, net, prior=Prior.from_sigma(net, sigma),
+                  options=AlignOptions(lateral_search=0.0))
+    assert not (alone.converged and np.all(np.abs(alone.delta - truth) < (0.01, 0.025, 0.005))), alone.delta
