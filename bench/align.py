@@ -11,8 +11,9 @@ falling back to the start when it fails; for Open3D a result is "converged" when
 returns, since its own flag verifies nothing.
 
 Time per pair: ours includes building the new frame's pyramid (each frame's is built once
-in a stream) and every alignment tried; Open3D's includes building and downsampling both
-clouds and their normals. Both on one thread, in one run, interleaved pair by pair.
+in a stream) and every alignment tried, after the kernels' one-off load (``warm_up``);
+Open3D's includes building and downsampling both clouds and their normals. Both on one
+thread, in one run, interleaved pair by pair.
 
     python bench/align.py            # needs requirements-bench.txt (make bench installs it)
 """
@@ -98,6 +99,7 @@ def main() -> None:
     torch.set_num_threads(1)
     o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
     hybrid = Estimator.from_checkpoint(args.checkpoint, mode="hybrid")
+    hybrid.warm_up()     # the compiled kernels load once per process, as a node's do before its first frame
     cal, gate = hybrid.calibration, VerifyOptions().gate
     sizes = [(hybrid.width, hybrid.height), native_size([args.data])]
     parts = list(pair_sources([args.data], split=args.split, sizes=sizes))

@@ -13,7 +13,8 @@ Three figures, measured in one run so that load from other processes hits all of
    (rgb/image) to receiving its cvo/displacement, and the sustained estimate rate;
 3. the same while a learner node (another process) trains on an apartment it saw before.
 
-Goals: sustained --hz with p95 latency <= forward + alignment + 5 ms (medians, in-process);
+Goals: sustained --hz (every pair estimated, at the rate pairs came: an episode's first frame
+pairs with nothing) with p95 latency <= forward + alignment + 5 ms (medians, in-process);
 >= 15 Hz while the learner trains. DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
 random domain).
 
@@ -136,6 +137,12 @@ class Feeder:
         self.got: dict[int, float] = {}
         self.lock = threading.Lock()
         n.create_subscription(PoseWithCovarianceStamped, "cvo/displacement", self._got, STREAM)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from cvo_ros.nodes.qos import DIAGNOSTICS
+
+        self.diagnostics: dict[str, dict[str, str]] = {}   # node name -> its latest key/values
+        n.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics, DIAGNOSTICS)
         self.height, self.width = frames[0].depth.shape
         self.period = 1.0 / hz
         self.frames = frames
@@ -160,6 +167,11 @@ class Feeder:
         now = time.perf_counter()
         with self.lock:
             self.got[msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec] = now
+
+    def _diagnostics(self, msg):
+        with self.lock:
+            for status in msg.status:
+                self.diagnostics[status.name] = {kv.key: kv.value for kv in status.values}
 
     def wait_for(self, subscribers: int, timeout=60.0) -> bool:
         """Until ``subscribers`` subscriptions match the image topics."""
@@ -221,14 +233,17 @@ class Feeder:
                 self.sent[s] = sent
             stamps.append(s)
         end = time.perf_counter()
-        time.sleep(1.0)  # the last estimates
+        time.sleep(1.5)  # the last estimates, and a /diagnostics message after them
         with self.lock:
+            inside = float(self.diagnostics.get("vo_node", {}).get("latency_p95_ms", "nan"))
             lat = [self.got[s] - self.sent[s] for s in paired if s in self.got]
             arrived = [self.got[s] for s in paired if s in self.got]
         pairs = len(paired)
         span = (max(arrived) - self.sent[paired[0]]) if arrived else float("nan")
+        # An episode's first frame pairs with nothing: pairs come slower than frames.
         return {"frames": len(stamps), "pairs": pairs, "estimates": len(lat), "publish_hz": len(stamps) / (end - start),
-                "estimate_hz": len(lat) / span if arrived else 0.0, "latency_ms": _ms(lat)}
+                "pair_hz": pairs / (end - start), "estimate_hz": len(lat) / span if arrived else 0.0,
+                "latency_ms": _ms(lat), "in_node_p95_ms": inside}
 
     def close(self):
         import rclpy
@@ -318,8 +333,8 @@ def main() -> int:
     fwd = bare["median"] + (align["median"] if args.mode != "learned" else 0.0)
     goal = fwd + 5.0
     a, b = results["vo_alone"], results["vo_while_training"]
-    print(f"VO node alone at {a['publish_hz']:.1f} Hz published: {a['estimates']}/{a['pairs']} pairs estimated, "
-          f"{a['estimate_hz']:.1f} Hz sustained; latency median {a['latency_ms'].get('median', float('nan')):.1f} ms, "
+    print(f"VO node alone at {a['publish_hz']:.1f} Hz published ({a['pair_hz']:.1f} Hz of pairs): {a['estimates']}/"
+          f"{a['pairs']} pairs estimated, {a['estimate_hz']:.1f} Hz sustained; latency median {a['latency_ms'].get('median', float('nan')):.1f} ms, "
           f"p95 {a['latency_ms'].get('p95', float('nan')):.1f} ms (goal p95 <= {goal:.1f} ms = forward + alignment "
           f"{fwd:.1f} + 5)")
     lat = a["latency_ms"]
@@ -327,14 +342,18 @@ def main() -> int:
         print(f"the node's own overhead (its latency less the same Estimator's time paced at {args.hz:g} Hz in this "
               f"process): median {lat['median'] - paced['median']:.1f} ms, p95 {lat['p95'] - paced['p95']:.1f} ms")
         results["node_overhead_ms"] = {"median": lat["median"] - paced["median"], "p95": lat["p95"] - paced["p95"]}
+        print(f"inside the node (frame complete -> estimate published, its /diagnostics over its last 300 pairs): "
+              f"p95 {a['in_node_p95_ms']:.1f} ms; the rest is DDS both ways and the executor's other messages")
     print(f"VO node while the learner trains: {b['estimates']}/{b['pairs']} pairs, {b['estimate_hz']:.1f} Hz; "
           f"latency median {b['latency_ms'].get('median', float('nan')):.1f} ms, p95 "
           f"{b['latency_ms'].get('p95', float('nan')):.1f} ms (goal >= 15 Hz; learner trained throughout: "
           f"{results['learner_trained_throughout']})")
     results["goal_p95_ms"] = goal
-    results["meets_latency_goal"] = bool(a["latency_ms"].get("p95", 1e9) <= goal and a["estimate_hz"] >= 0.97 * args.hz)
+    results["sustains_rate"] = bool(a["estimates"] == a["pairs"] and a["estimate_hz"] >= 0.97 * a["pair_hz"])
+    results["meets_latency_goal"] = bool(a["latency_ms"].get("p95", 1e9) <= goal and results["sustains_rate"])
     results["meets_training_goal"] = bool(b["estimate_hz"] >= 15.0)
-    print(f"goals: 30 Hz + p95 {'met' if results['meets_latency_goal'] else 'NOT met'}; "
+    print(f"goals: {args.hz:g} Hz {'met' if results['sustains_rate'] else 'NOT met'} (every pair, as fast as they came); "
+          f"p95 + rate {'met' if results['meets_latency_goal'] else 'NOT met'}; "
           f">= 15 Hz while training {'met' if results['meets_training_goal'] else 'NOT met'} (timings under load "
           f"from other processes are noisy)")
     if args.json:

@@ -24,7 +24,7 @@ FORBIDDEN = {
     "bagio": {"model", "continual", "sim", "nodes", "cli", "torch"},
 }
 DRIVER_MAY = {"sim"}
-# align: planar RGB-D alignment in numpy, below everything but the shared records and maths.
+# align: planar RGB-D alignment (numpy, numba), below everything but the shared records and maths.
 ALIGN_ALLOWED = {"align", "geometry", "types", "errors"}
 BASE = ("geometry", "types", "errors", "config", "dataset", "_lazy", "__init__")
 SUBPACKAGES = ("bagio", "sim", "model", "continual", "align", "nodes")

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import Intrinsics
+from . import kernels
 from .pyramid import Level, Pyramid, build_pyramid
 
 
@@ -140,54 +141,11 @@ class _System:
         return max(self.chi2 / max(self.count - 3, 1), 0.25)
 
 
-def _transform(points: np.ndarray, x) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    # Python floats keep the float32 points float32 (a numpy float64 scalar would promote them).
-    c, s, tx, ty = float(np.cos(x[2])), float(np.sin(x[2])), float(x[0]), float(x[1])
-    qx, qy = points[..., 0], points[..., 1]
-    return c * qx - s * qy + tx, s * qx + c * qy + ty, points[..., 2]
-
-
-def _associate(target: Level, px, py, pz, depth_diff_max: float, depth_min: float):
-    """The target's plane rows (..., 5) for moved points, and a mask of usable associations."""
-    h, w = target.shape
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = 1.0 / px
-        j = np.rint(target.fx * (-py) * inv + target.cx)
-        i = np.rint(target.fy * (-pz) * inv + target.cy)
-    ok = (px > depth_min) & (j >= 0) & (j < w) & (i >= 0) & (i < h)
-    rows = target.planes[np.where(ok, i * w + j, 0).astype(np.int64)]
-    with np.errstate(invalid="ignore"):
-        # NaN target depth or normal fails here too.
-        ok &= (np.abs(px - rows[..., 4]) <= depth_diff_max) & np.isfinite(rows[..., 0])
-    return rows, ok
-
-
-def _noise(z, depth_noise) -> np.ndarray:
-    a, b = depth_noise
-    return a + b * z * z
-
-
-def _residuals(rows, px, py, pz) -> np.ndarray:
-    return rows[..., 0] * px + rows[..., 1] * py + rows[..., 2] * pz + rows[..., 3]
-
-
 def _linearise(target: Level, points: np.ndarray, x, depth_diff_max: float, o: AlignOptions) -> _System:
-    px, py, pz = _transform(points, x)
-    rows, ok = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
-    if not ok.any():
-        return _System(np.zeros((3, 3)), np.zeros(3), 0.0, 0, 0, len(points))
-    rows, px, py, pz, sz = rows[ok], px[ok], py[ok], pz[ok], points[ok, 0]
-    r = _residuals(rows, px, py, pz)
-    s2 = _noise(sz, o.depth_noise) ** 2 + _noise(rows[:, 4], o.depth_noise) ** 2
-    ar = np.abs(r)
-    huber = np.minimum(1.0, o.huber_delta / np.maximum(ar, 1e-12))
-    w = huber / s2
-    nx, ny = rows[:, 0], rows[:, 1]
-    jac = np.empty((len(r), 3))
-    jac[:, 0], jac[:, 1], jac[:, 2] = nx, ny, nx * (x[1] - py) + ny * (px - x[0])
-    jw = jac * w[:, None]
-    inliers = int(np.count_nonzero(r * r <= (o.inlier_sigma ** 2) * s2))
-    return _System(jw.T @ jac, jw.T @ r, float(np.dot(w, r * r)), int(len(r)), inliers, len(points))
+    hessian, gradient, chi2, count, inliers = kernels.linearise(
+        target.planes, *target.shape, target.fx, target.fy, target.cx, target.cy, points, float(x[0]), float(x[1]),
+        float(x[2]), depth_diff_max, o.depth_min, *o.depth_noise, o.huber_delta, o.inlier_sigma)
+    return _System(hessian, gradient, float(chi2), int(count), int(inliers), len(points))
 
 
 def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, depth_diff_max: float,
@@ -195,18 +153,9 @@ def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, d
     """Mean truncated cost (K,) of candidate displacements (K, 3): ``min((r / s)^2, 9)`` per
     point, and the full 9 for a point left without an association, so that sliding foreground
     off its background costs what it should, instead of merely dropping those points."""
-    if len(points) == 0:
-        return np.zeros(len(candidates))
-    cand = candidates.astype(np.float32)    # float32 like the points (float64 would promote them)
-    c, s = np.cos(cand[:, 2])[:, None], np.sin(cand[:, 2])[:, None]
-    qx, qy = points[None, :, 0], points[None, :, 1]
-    px, py = c * qx - s * qy + cand[:, :1], s * qx + c * qy + cand[:, 1:2]
-    pz = np.broadcast_to(points[None, :, 2], px.shape)
-    rows, ok = _associate(target, px, py, pz, depth_diff_max, o.depth_min)
-    with np.errstate(invalid="ignore"):
-        r = _residuals(rows, px, py, pz)
-        s2 = _noise(points[None, :, 0], o.depth_noise) ** 2 + _noise(rows[..., 4], o.depth_noise) ** 2
-        return np.where(ok, np.minimum(r * r / s2, 9.0), 9.0).mean(1)
+    return kernels.truncated_cost(target.planes, *target.shape, target.fx, target.fy, target.cx, target.cy, points,
+                                  np.ascontiguousarray(candidates, np.float64), depth_diff_max, o.depth_min,
+                                  *o.depth_noise)
 
 
 def _search(target: Level, points: np.ndarray, x: np.ndarray, axis: int, half_width: float, step: float,
@@ -321,3 +270,13 @@ def align(prev_depth: np.ndarray, curr_depth: np.ndarray, intrinsics: Intrinsics
               edge_jump=options.edge_jump, normal_radius=options.normal_radius)
     return align_pyramids(build_pyramid(prev_depth, intrinsics, **kw), build_pyramid(curr_depth, intrinsics, **kw),
                           init, prior=prior, options=options)
+
+
+def warm_up() -> None:
+    """Compile the alignment's kernels, or load them from their on-disk cache, now: the first
+    alignment of a process otherwise pays it (0.5 s from the cache, seconds without)."""
+    intrinsics = Intrinsics.from_hfov(64, 48, 70.0)
+    rows = np.linspace(1.5, 2.5, 48, dtype=np.float32)[:, None]
+    depth = np.repeat(rows, 64, axis=1) + np.linspace(0.0, 0.3, 64, dtype=np.float32)[None, :]
+    align(depth, depth, intrinsics, (0.0, 0.0, 0.0), options=AlignOptions(strides=(4, 2),
+          iteration_number_per_pyramid_level=(1, 1), depth_diff_max=(0.3, 0.1)))

@@ -23,11 +23,13 @@ pyramids are cached the same way, so each frame of a stream is prepared once.
 from __future__ import annotations
 
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..align import Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, build_pyramid, verify
+from ..align import (Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, build_pyramid,
+                     verify, warm_up)
 from ..config import ESTIMATE_MODES as MODES
 from ..errors import CheckpointError
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres
@@ -100,6 +102,7 @@ class Estimator:
         self._pyramids = _LastTwo()
         self._input = None
         self._lock = threading.Lock()
+        self._pool: ThreadPoolExecutor | None = None
 
     @classmethod
     def from_checkpoint(cls, path, *, mode: str = "learned", device: str = "cpu", **expect) -> Estimator:
@@ -111,6 +114,16 @@ class Estimator:
         model, meta = load_checkpoint(path, **expect)
         return cls(model, meta, mode=mode, device=device, **options)
 
+    def warm_up(self) -> None:
+        """Pay now what a stream's first pair would: the network's first forward pass and the
+        alignment's compiled kernels (a live node calls this before its first frame)."""
+        if self.model is not None:
+            zeros_rgb = np.zeros((1, self.height, self.width, 3), np.uint8)
+            zeros_depth = np.zeros((1, self.height, self.width), np.uint16)
+            self.predict_stored(zeros_rgb, zeros_depth, zeros_rgb, zeros_depth, np.ones(1, np.int64))
+        if self.mode != "learned":
+            warm_up()
+
     @property
     def uses_action(self) -> bool:
         return self.meta.get("action", "none") != "none"
@@ -118,14 +131,29 @@ class Estimator:
     # -- the pipeline ------------------------------------------------------------------------
     def estimate(self, prev: Frame, curr: Frame, action: Action | int | None = None) -> Estimate:
         """One pair through this estimator's mode."""
-        net = None
+        net = curr_pyramid = None
         if self.mode != "geometric" and self._network_applies(action):
-            net = self.predict(prev, curr, action)
+            if self.mode == "hybrid":
+                # The new frame's pyramid is built on another core while the network runs:
+                # both release the GIL for most of their work.
+                pending = self._helper().submit(self.pyramid, curr)
+                try:
+                    net = self.predict(prev, curr, action)
+                finally:
+                    curr_pyramid = pending.result()
+            else:
+                net = self.predict(prev, curr, action)
         if self.mode == "learned":
             if net is None:
                 raise ValueError(f"this model (action={self.meta.get('action')!r}) needs the commanded action")
             return self.network_estimate(net, action)
-        return self.refine(net, action, self.pyramid(prev), self.pyramid(curr))
+        return self.refine(net, action, self.pyramid(prev), curr_pyramid or self.pyramid(curr))
+
+    def _helper(self) -> ThreadPoolExecutor:
+        """This estimator's one helper thread (started on first use; it ends with the estimator)."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cvo-pyramid")
+        return self._pool
 
     def _network_applies(self, action) -> bool:
         if self.mode == "learned":

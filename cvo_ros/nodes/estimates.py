@@ -90,6 +90,7 @@ class ModelSlot:
                 if sha256 is not None:
                     verify(path, sha256)
                 new = load_active(path, version=version, mode=self.mode)
+                new.estimator.warm_up()    # its first pair costs what every other does
             except Exception as err:  # noqa: BLE001 - reported through done(); the old model stays
                 with self._lock:
                     if self._wanted == wanted:

@@ -99,9 +99,29 @@ class VoNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS)
         self.recorder = open_recorder(p.record, self)  # outputs to an mcap bag (a no-op when record is "")
 
+        self.odom_pose = np.zeros(3)
+        self.odom_cov = np.zeros((3, 3))
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Condition()
+        self._stop = False
+        self._warm = threading.Event()
+        self._worker = threading.Thread(target=self._run_inference, name="vo-inference")
+        self._worker.start()
+        self._warm.wait()  # subscribed only once the first pair costs what every other does
+        try:
+            self._subscribe()
+        except BaseException:
+            self._stop_worker()
+            raise
+
+        t = p.topics
+        self.get_logger().info(f"estimating ({p.mode}) with {path} (model version 0); topics {t.rgb}, {t.depth} ({p.images}), "
+                               f"{t.action}; model updates from {self.model_dir} only")
+
+    def _subscribe(self) -> None:
         # Creation order is the executor's order among messages ready at once: the scene and the
         # action of a step are handled before that step's images.
-        t = p.topics
+        p, t = self.params, self.params.topics
         self.create_subscription(String, t.scene, self.on_scene, STREAM)
         self.create_subscription(TwistStamped, t.action, self.on_action, STREAM)
         self.create_subscription(CameraInfo, t.camera_info, self.on_camera_info, LATCHED)
@@ -109,16 +129,6 @@ class VoNode(Node):
         self.create_subscription(String, t.model_updated, self.on_model_updated, LATCHED)
         record_ground_truth(self, self.recorder, t.pose, STREAM)
         self.create_timer(p.diagnostics_period, self.publish_diagnostics)
-
-        self.odom_pose = np.zeros(3)
-        self.odom_cov = np.zeros((3, 3))
-        self._queue: collections.deque = collections.deque()
-        self._wake = threading.Condition()
-        self._stop = False
-        self._worker = threading.Thread(target=self._run_inference, name="vo-inference")
-        self._worker.start()
-        self.get_logger().info(f"estimating ({p.mode}) with {path} (model version 0); topics {t.rgb}, {t.depth} ({p.images}), "
-                               f"{t.action}; model updates from {self.model_dir} only")
 
     # -- input (executor thread) --------------------------------------------------------------
     def _frames(self, frames) -> None:
@@ -181,6 +191,12 @@ class VoNode(Node):
 
         if self.params.threads:
             torch.set_num_threads(self.params.threads)  # here only: no other thread of the node sets it
+        try:
+            self.slot.active.estimator.warm_up()
+        except Exception as err:  # noqa: BLE001 - each pair then reports its own failure
+            self.get_logger().error(f"warming up the estimator failed: {err!r}")
+        finally:
+            self._warm.set()
         while True:
             with self._wake:
                 while not self._queue and not self._stop:
@@ -264,12 +280,15 @@ class VoNode(Node):
         # Both threads end before the node's publishers and the ROS context go: the pair in
         # hand is still published, the waiting ones are dropped, a load in flight completes.
         self.slot.close()
+        self._stop_worker()
+        self.recorder.close()
+        return super().destroy_node()
+
+    def _stop_worker(self) -> None:
         with self._wake:
             self._stop = True
             self._wake.notify_all()
         self._worker.join()
-        self.recorder.close()
-        return super().destroy_node()
 
 
 def main(args=None) -> int:
