@@ -123,3 +123,34 @@ def test_an_action_free_stream_comes_out_better_than_zero_motion(tmp_path):
         assert overall[mode]["loss"] < 0.5 * overall["zero"]["loss"], mode
         assert overall["verification"][mode]["share"] > 0.8
 
+
+
+def test_hybrid_on_a_stream_equals_its_steps_done_one_after_the_other():
+    # estimate() builds the new frame's pyramid on a helper thread while the network runs, and
+    # caches both frames' inputs: the result must be what the steps give done in order.
+    from cvo_ros import geometry
+    from cvo_ros.types import Frame
+
+    rng = np.random.default_rng(0)
+    poses = [np.array([-1.2, -0.5, 0.3])]
+    steps = [(0.25, 0.0, 0.0), (0.0, 0.0, 0.5), (0.25, 0.0, 0.0), (0.0, 0.0, -0.5)]
+    for step in steps:
+        poses.append(geometry.compose(poses[-1], np.asarray(step) + rng.normal(0, (0.01, 0.01, 0.02))))
+    frames = []
+    for k, pose in enumerate(poses):
+        depth = pair(pose, (0.0, 0.0, 0.0))[0]
+        rgb = rng.integers(0, 255, depth.shape + (3,), dtype=np.uint8)
+        action = None if k == 0 else (Action.FORWARD if steps[k - 1][0] else
+                                      Action.LEFT if steps[k - 1][2] > 0 else Action.RIGHT)
+        frames.append(Frame(stamp=k, rgb=rgb, depth=depth, intrinsics=K, action=action, index=k))
+    streamed, stepwise = estimator("hybrid"), estimator("hybrid")
+    stepwise.model.load_state_dict(streamed.model.state_dict())
+    for prev, curr in zip(frames, frames[1:]):
+        out = streamed.estimate(prev, curr, curr.action)
+        net = stepwise.predict(prev, curr, curr.action)
+        ref = stepwise.refine(net, curr.action, stepwise.pyramid_stored(_mm(prev.depth), K),
+                              stepwise.pyramid_stored(_mm(curr.depth), K))
+        np.testing.assert_array_equal(out.network, net)
+        np.testing.assert_array_equal(out.delta, ref.delta)
+        np.testing.assert_array_equal(out.covariance, ref.covariance)
+        assert out.source == ref.source
