@@ -33,15 +33,15 @@ def load_active(path: str | Path, *, version: int, mode: str = "learned") -> Act
 
     Torch's thread count is not touched here: it is the inference thread's to set, once.
     """
-    from ..model import Estimator, load_checkpoint
+    from ..model import Estimator
 
     try:
-        model, meta = load_checkpoint(path)
+        estimator = Estimator.from_checkpoint(path, mode=mode)
     except CvoError:
         raise
     except Exception as err:  # noqa: BLE001 - torch raises many kinds for a bad file
         raise CheckpointError(f"cannot load checkpoint {path}: {err}") from err
-    return ActiveModel(Estimator(model, meta, mode=mode), dict(meta), int(version), str(path))
+    return ActiveModel(estimator, dict(estimator.meta), int(version), str(path))
 
 
 class ModelSlot:
