@@ -9,6 +9,8 @@ vo_node:
     images: both              # camera transports: both (each camera read from the first to arrive) | raw | compressed
     pair_all: false           # true: pair every consecutive frame (streams without action commands)
     threads: 1                # torch threads of the inference thread
+    switch_interval: 0.0005   # seconds: the process's GIL switch interval (Python's default 0.005); shorter keeps
+                              # the estimate from waiting up to that long behind the executor thread's Python
     covariance_scale: 1.0     # scales every published covariance (the estimator's own, calibrated per pair)
     max_queue: 100            # pairs waiting for inference; beyond it the oldest is dropped (and counted)
     max_invalid_depth: 0.5    # a depth image with a larger share of invalid (NaN) pixels is rejected

@@ -33,6 +33,7 @@ model load in flight, before the ROS context goes: the process exits 0.
 from __future__ import annotations
 
 import collections
+import sys
 import threading
 import time
 from pathlib import Path
@@ -82,6 +83,13 @@ class VoNode(Node):
         self.health = h.Health(NODE_NAME)
         if p.mode not in ESTIMATE_MODES:
             raise ConfigError(f"mode: expected one of {', '.join(ESTIMATE_MODES)}, got {p.mode!r}")
+        if not p.switch_interval > 0:
+            raise ConfigError(f"switch_interval: expected seconds > 0, got {p.switch_interval!r}")
+        # The process's own setting, made once here. The inference thread gives the GIL up in
+        # every numpy and torch call and then waits to get it back; at Python's 5 ms default it
+        # can wait that long behind the executor thread's message handling, several times a
+        # pair (bench/node_latency.py: hybrid p95 38 and 48 ms at 5 ms, 31 and 33 at 0.5 ms).
+        sys.setswitchinterval(p.switch_interval)
         for key in ("frames", "pairs", "estimates", "estimates_prior", "pairs_dropped", "pairs_failed",
                     "scene_changes", "stream_restarts", "model_updates", "verified", "unverified"):
             self.health.count(key, 0)  # present in /diagnostics from the start
