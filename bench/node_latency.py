@@ -19,6 +19,7 @@ pairs with nothing) with p95 latency <= forward + alignment + 5 ms (medians, in-
 random domain).
 
     .venv/bin/python bench/node_latency.py [--mode hybrid] [--seconds 10] [--hz 30] [--json FILE]
+        [--param KEY:=VALUE ...] [--no-learner]
 """
 
 from __future__ import annotations
@@ -256,6 +257,10 @@ class Feeder:
         self.node.destroy_node()
 
 
+def _verdict(ok) -> str:
+    return "not measured" if ok is None else "met" if ok else "NOT met"
+
+
 def _spawn(module, params, env, log):
     cmd = [sys.executable, "-m", module, "--ros-args"]
     for k, v in params.items():
@@ -282,7 +287,11 @@ def main() -> int:
     ap.add_argument("--hz", type=float, default=30.0)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--param", action="append", default=[], metavar="KEY:=VALUE",
+                    help="a further VO node parameter (repeatable), e.g. switch_interval:=0.005")
+    ap.add_argument("--no-learner", action="store_true", help="skip the run beside a training learner")
     args = ap.parse_args()
+    extra = dict(item.split(":=", 1) for item in args.param)
 
     os.environ.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(random.randint(100, 199)),
                       RMW_IMPLEMENTATION=os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp"))
@@ -300,7 +309,7 @@ def main() -> int:
 
     feeder = Feeder(frames, args.hz)
     vo = _spawn("cvo_ros.nodes.vo_node", {"checkpoint": checkpoint, "threads": 1, "mode": args.mode,
-                                           "images": "raw"}, env, tmp / "vo.log")
+                                           "images": "raw", **extra}, env, tmp / "vo.log")
     learner = None
     results = {"checkpoint": checkpoint, "mode": args.mode, "bag": args.bag, "hz": args.hz,
                "forward_ms": bare, "alignment_ms": align, "estimate_ms": whole, "estimate_paced_ms": paced}
@@ -311,19 +320,20 @@ def main() -> int:
         feeder.stream(1.0, "warmup")
         alone = feeder.stream(args.seconds, "bench_a")
         results["vo_alone"] = alone
-        learner = _spawn("cvo_ros.nodes.learner_node", {"checkpoint": checkpoint, "state_dir": tmp / "learner",
-                                                        "train.epochs": 100, "train.patience": 100,
-                                                        "train.threads": 1}, env,
-                         tmp / "learner.log")
-        if not feeder.wait_for(2):
-            raise RuntimeError("the learner node did not subscribe within 60 s")
-        time.sleep(1.0)
-        feeder.stream(4.0, "learn_me")               # the learner stores an apartment ...
-        training = feeder.stream(args.seconds, "bench_b")  # ... and trains on it while this one streams
-        log = (tmp / "learner.log").read_text()
-        results["vo_while_training"] = training
-        # The learner logs "model version 1 learned" when done: absent, it trained through the whole stream.
-        results["learner_trained_throughout"] = "model version 1 learned" not in log
+        if not args.no_learner:
+            learner = _spawn("cvo_ros.nodes.learner_node", {"checkpoint": checkpoint, "state_dir": tmp / "learner",
+                                                            "train.epochs": 100, "train.patience": 100,
+                                                            "train.threads": 1}, env,
+                             tmp / "learner.log")
+            if not feeder.wait_for(2):
+                raise RuntimeError("the learner node did not subscribe within 60 s")
+            time.sleep(1.0)
+            feeder.stream(4.0, "learn_me")               # the learner stores an apartment ...
+            training = feeder.stream(args.seconds, "bench_b")  # ... and trains on it while this one streams
+            log = (tmp / "learner.log").read_text()
+            results["vo_while_training"] = training
+            # The learner logs "model version 1 learned" when done: absent, it trained through the whole stream.
+            results["learner_trained_throughout"] = "model version 1 learned" not in log
     finally:
         _stop(vo)
         if learner is not None:
@@ -332,7 +342,7 @@ def main() -> int:
 
     fwd = bare["median"] + (align["median"] if args.mode != "learned" else 0.0)
     goal = fwd + 5.0
-    a, b = results["vo_alone"], results["vo_while_training"]
+    a, b = results["vo_alone"], results.get("vo_while_training")
     print(f"VO node alone at {a['publish_hz']:.1f} Hz published ({a['pair_hz']:.1f} Hz of pairs): {a['estimates']}/"
           f"{a['pairs']} pairs estimated, {a['estimate_hz']:.1f} Hz sustained; latency median {a['latency_ms'].get('median', float('nan')):.1f} ms, "
           f"p95 {a['latency_ms'].get('p95', float('nan')):.1f} ms (goal p95 <= {goal:.1f} ms = forward + alignment "
@@ -344,17 +354,18 @@ def main() -> int:
         results["node_overhead_ms"] = {"median": lat["median"] - paced["median"], "p95": lat["p95"] - paced["p95"]}
         print(f"inside the node (frame complete -> estimate published, its /diagnostics over its last 300 pairs): "
               f"p95 {a['in_node_p95_ms']:.1f} ms; the rest is DDS both ways and the executor's other messages")
-    print(f"VO node while the learner trains: {b['estimates']}/{b['pairs']} pairs, {b['estimate_hz']:.1f} Hz; "
-          f"latency median {b['latency_ms'].get('median', float('nan')):.1f} ms, p95 "
-          f"{b['latency_ms'].get('p95', float('nan')):.1f} ms (goal >= 15 Hz; learner trained throughout: "
-          f"{results['learner_trained_throughout']})")
+    if b is not None:
+        print(f"VO node while the learner trains: {b['estimates']}/{b['pairs']} pairs, {b['estimate_hz']:.1f} Hz; "
+              f"latency median {b['latency_ms'].get('median', float('nan')):.1f} ms, p95 "
+              f"{b['latency_ms'].get('p95', float('nan')):.1f} ms (goal >= 15 Hz; learner trained throughout: "
+              f"{results['learner_trained_throughout']})")
     results["goal_p95_ms"] = goal
     results["sustains_rate"] = bool(a["estimates"] == a["pairs"] and a["estimate_hz"] >= 0.97 * a["pair_hz"])
     results["meets_latency_goal"] = bool(a["latency_ms"].get("p95", 1e9) <= goal and results["sustains_rate"])
-    results["meets_training_goal"] = bool(b["estimate_hz"] >= 15.0)
+    results["meets_training_goal"] = None if b is None else bool(b["estimate_hz"] >= 15.0)
     print(f"goals: {args.hz:g} Hz {'met' if results['sustains_rate'] else 'NOT met'} (every pair, as fast as they came); "
           f"p95 + rate {'met' if results['meets_latency_goal'] else 'NOT met'}; "
-          f">= 15 Hz while training {'met' if results['meets_training_goal'] else 'NOT met'} (timings under load "
+          f">= 15 Hz while training {_verdict(results['meets_training_goal'])} (timings under load "
           f"from other processes are noisy)")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))

@@ -88,7 +88,8 @@ class VoNode(Node):
         # The process's own setting, made once here. The inference thread gives the GIL up in
         # every numpy and torch call and then waits to get it back; at Python's 5 ms default it
         # can wait that long behind the executor thread's message handling, several times a
-        # pair (bench/node_latency.py: hybrid p95 38 and 48 ms at 5 ms, 31 and 33 at 0.5 ms).
+        # pair. bench/node_latency.py, hybrid, four runs each, interleaved: p95 36, 36, 28 and
+        # 36 ms at 5 ms; 30, 30, 30 and 38 ms at 0.5 ms (the medians alike).
         sys.setswitchinterval(p.switch_interval)
         for key in ("frames", "pairs", "estimates", "estimates_prior", "pairs_dropped", "pairs_failed",
                     "scene_changes", "stream_restarts", "model_updates", "verified", "unverified"):
