@@ -267,7 +267,7 @@ def align(prev_depth: np.ndarray, curr_depth: np.ndarray, intrinsics: Intrinsics
     of ``intrinsics``; depth outside ``[depth_min, depth_max]`` is ignored.
     """
     kw = dict(strides=options.strides, depth_min=options.depth_min, depth_max=options.depth_max,
-              edge_jump=options.edge_jump, normal_radius=options.normal_radius)
+              edge_jump=options.edge_jump, normal_radius=options.normal_radius, max_points=options.max_points)
     return align_pyramids(build_pyramid(prev_depth, intrinsics, **kw), build_pyramid(curr_depth, intrinsics, **kw),
                           init, prior=prior, options=options)
 

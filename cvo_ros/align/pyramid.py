@@ -32,7 +32,9 @@ class Level:
     ``normals`` float32 (h, w, 3), NaN where unknown; ``depth`` float32 (h, w) metres (NaN
     invalid); ``fx, fy, cx, cy`` the level's pinhole intrinsics (pixel centres at integers);
     ``planes`` float32 (h * w, 5): per pixel ``(n_x, n_y, n_z, -n . p, depth)``, what an
-    association reads, gathered in one step (NaN where there is no normal).
+    association reads, gathered in one step (NaN where there is no normal); ``sources``
+    float32 (N, 3): the valid points thinned to at most ``max_points``, what this frame
+    contributes when it is the one aligned (made with the level, off an alignment's path).
     """
 
     stride: int
@@ -44,6 +46,8 @@ class Level:
     points: np.ndarray
     normals: np.ndarray
     planes: np.ndarray
+    sources: np.ndarray
+    max_points: int
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -51,11 +55,15 @@ class Level:
 
     def valid_points(self, max_points: int) -> np.ndarray:
         """The level's valid points (N, 3), thinned to at most ``max_points`` by a regular step."""
-        pts = self.points.reshape(-1, 3)
-        idx = np.flatnonzero(np.isfinite(pts[:, 0]))
-        if len(idx) > max_points:
-            idx = idx[np.linspace(0, len(idx) - 1, max_points).astype(np.int64)]
-        return pts[idx]
+        return self.sources if max_points == self.max_points else _thinned(self.points, max_points)
+
+
+def _thinned(points: np.ndarray, max_points: int) -> np.ndarray:
+    pts = points.reshape(-1, 3)
+    idx = np.flatnonzero(np.isfinite(pts[:, 0]))
+    if len(idx) > max_points:
+        idx = idx[np.linspace(0, len(idx) - 1, max_points).astype(np.int64)]
+    return pts[idx]
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,8 +148,10 @@ def _normals(x: np.ndarray, y: np.ndarray, z: np.ndarray, edge_jump: float, radi
 
 
 def build_pyramid(depth: np.ndarray, intrinsics: Intrinsics, *, strides=(8, 4, 2), depth_min: float = 0.1,
-                  depth_max: float = 10.0, edge_jump: float = 0.05, normal_radius: int = 1) -> Pyramid:
-    """The levels of ``depth`` (float metres, NaN invalid, or uint16 mm) at ``strides``.
+                  depth_max: float = 10.0, edge_jump: float = 0.05, normal_radius: int = 1,
+                  max_points: int = 1500) -> Pyramid:
+    """The levels of ``depth`` (float metres, NaN invalid, or uint16 mm) at ``strides``, each
+    with its valid points thinned to ``max_points``.
 
     ``intrinsics`` must describe ``depth``'s own resolution.
     """
@@ -170,5 +180,6 @@ def build_pyramid(depth: np.ndarray, intrinsics: Intrinsics, *, strides=(8, 4, 2
         planes[..., 3] = -(normals[..., 0] * px + normals[..., 1] * py + normals[..., 2] * pz)
         planes[..., 4] = z
         planes = planes.reshape(-1, 5)
-        levels.append(Level(s, fx, fy, cx, cy, z, points, normals, planes))
+        levels.append(Level(s, fx, fy, cx, cy, z, points, normals, planes, _thinned(points, max_points),
+                            int(max_points)))
     return Pyramid(tuple(reversed(levels)), width=d.shape[1], height=d.shape[0])

@@ -203,7 +203,7 @@ class Estimator:
         """A stored depth image (uint16 mm, at ``intrinsics``' resolution) -> its pyramid."""
         o = self.align_options
         return build_pyramid(depth_mm, intrinsics, strides=o.strides, depth_min=o.depth_min, depth_max=o.depth_max,
-                             edge_jump=o.edge_jump, normal_radius=o.normal_radius)
+                             edge_jump=o.edge_jump, normal_radius=o.normal_radius, max_points=o.max_points)
 
     # -- the network -------------------------------------------------------------------------
     def prepare(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
