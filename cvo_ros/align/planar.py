@@ -24,7 +24,8 @@ coarsest level pick the start, over yaw and then over the lateral translation: f
 confident, and so it does from a sideways slip the start knows nothing of (a forward step
 of the shipped bags that ended 0.2 m to the side: the network put it 0.13 m off, and the
 alignment then settled as far off the other way, to millimetres). Both searches span at most 3 sigma of the
-prior, so they only look where the prior allows the motion to be.
+prior, so they only look where the prior allows the motion to be, and move the start only
+for a clearly cheaper candidate (``search_margin``).
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ class AlignOptions:
     yaw_search_step: float = 0.02
     lateral_search: float = 0.2                           # half-width (m) of the coarse lateral search
     lateral_search_step: float = 0.02
+    search_margin: float = 0.05                           # a search moves the start only for a candidate this much cheaper
     covariance_scale: float = 10.0                        # kappa: how much ~10^4 correlated residuals overstate
     tolerance: float = 1e-4                               # step (m, rad) that ends a level
     max_step: float = 0.1                                 # largest Gauss-Newton step (m, rad)
@@ -161,13 +163,18 @@ def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, d
 def _search(target: Level, points: np.ndarray, x: np.ndarray, axis: int, half_width: float, step: float,
             o: AlignOptions) -> np.ndarray:
     """The start whose component ``axis`` (within ``half_width`` of ``x``'s, ``step`` apart)
-    gives the lowest truncated cost, the others kept."""
+    gives the lowest truncated cost, the others kept; ``x`` itself unless that cost is at least
+    ``search_margin`` (relative) below ``x``'s. At the coarsest level a start that is already
+    right competes with neighbours within the cost's noise: a hand-held turn of 1 degree,
+    started from zero motion, was moved 2 cm sideways and slid 6 cm from there."""
     if half_width <= 0 or len(points) == 0:
         return x
     k = max(int(np.ceil(half_width / step)), 1)
     candidates = np.repeat(x[None], 2 * k + 1, axis=0)
     candidates[:, axis] += np.linspace(-half_width, half_width, 2 * k + 1)
-    return candidates[int(np.argmin(_truncated_cost(target, points, candidates, o.depth_diff_max[0], o)))]
+    cost = _truncated_cost(target, points, candidates, o.depth_diff_max[0], o)
+    best = int(np.argmin(cost))
+    return candidates[best] if cost[best] < (1.0 - o.search_margin) * cost[k] else x
 
 
 def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:

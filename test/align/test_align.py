@@ -139,3 +139,25 @@ def test_a_sideways_slip_the_start_knows_nothing_of_is_found_by_the_lateral_sear
     alone = align(prev, curr, store.intrinsics, net, prior=Prior.from_sigma(net, sigma),
                   options=AlignOptions(lateral_search=0.0))
     assert not (alone.converged and np.all(np.abs(alone.delta - truth) < (0.01, 0.025, 0.005))), alone.delta
+
+
+def test_a_start_already_right_is_not_moved_by_a_search_within_the_cost_noise(tmp_path):
+    # A hand-held turn of 1 degree (the simulator's action-free stream, sensor noise and all),
+    # aligned from zero motion with no prior: the lateral search's best candidate, 2 cm off, was
+    # cheaper than the start only within the coarse cost's noise, and Gauss-Newton slid 6 cm
+    # from there. The start moves only for a candidate search_margin cheaper.
+    from cvo_ros.model.evaluate import native_size, pair_sources
+    from cvo_ros.sim.generate import handheld_bag
+
+    bag = handheld_bag(tmp_path / "handheld", seed=3, frames=61)
+    size = native_size([bag])
+    (_, _, stores, _), = pair_sources([bag], split="all", sizes=[size])
+    store = stores[size]
+    i = len(store) - 1                                      # frames 59 -> 60
+    truth = store.target[i].astype(np.float64)
+    assert abs(truth[2]) > 0.01 and np.all(np.abs(truth[:2]) < 0.005)
+    prev, curr = store.depth[store.prev[i]], store.depth[store.curr[i]]
+    kept = align(prev, curr, store.intrinsics, (0.0, 0.0, 0.0))
+    assert kept.converged and np.all(np.abs(kept.delta - truth) < (0.005, 0.01, 0.003)), kept.delta
+    moved = align(prev, curr, store.intrinsics, (0.0, 0.0, 0.0), options=AlignOptions(search_margin=0.0))
+    assert abs(moved.delta[1] - truth[1]) > 0.03
