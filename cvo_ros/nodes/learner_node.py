@@ -36,6 +36,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Bool, String
 
+from ..align import warm_up
 from . import health as h
 from .images import subscribe_images
 from .ingest import Ingest
@@ -59,6 +60,11 @@ class LearnerNode(Node):
         log = self.get_logger()
         self.store = SampleStore(p.state_dir)
         self.lifelong = Lifelong(p, log=log.info)
+        if p.train.supervision != "ground_truth":
+            # The labels' alignment kernels load now: compiling them, or loading them from
+            # their cache, holds the GIL for up to seconds, and once the node listens that
+            # would stall its executor while frames arrive (the demo lost one that way).
+            warm_up()
         self.ingest = Ingest(health=self.health, require_pose=p.train.supervision == "ground_truth", pair_all=p.pair_all,
                              max_invalid_depth=p.max_invalid_depth, log=log.warning)
         if self.store.current is not None:
