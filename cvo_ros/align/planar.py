@@ -23,9 +23,9 @@ coarsest level pick the start, over yaw and then over the lateral translation: f
 0.1 rad off, plain Gauss-Newton slides along walls into wrong minima and reports them as
 confident, and so it does from a sideways slip the start knows nothing of (a forward step
 of the shipped bags that ended 0.2 m to the side: the network put it 0.13 m off, and the
-alignment then settled as far off the other way, to millimetres). Both searches span at most 3 sigma of the
-prior, so they only look where the prior allows the motion to be, and move the start only
-for a clearly cheaper candidate (``search_margin``).
+alignment then settled as far off the other way, to millimetres). Both searches span at
+most 3 sigma of the prior, so they only look where the prior allows the motion to be, and
+move the start only for a clearly cheaper candidate (``search_margin``).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ class AlignOptions:
     yaw_search_step: float = 0.02
     lateral_search: float = 0.2                           # half-width (m) of the coarse lateral search
     lateral_search_step: float = 0.02
-    search_margin: float = 0.05                           # a search moves the start only for a candidate this much cheaper
+    search_margin: float = 0.05                           # relative: a search moves the start only this much cheaper
     covariance_scale: float = 10.0                        # kappa: how much ~10^4 correlated residuals overstate
     tolerance: float = 1e-4                               # step (m, rad) that ends a level
     max_step: float = 0.1                                 # largest Gauss-Newton step (m, rad)
@@ -74,6 +74,12 @@ class AlignOptions:
         for name in ("iteration_number_per_pyramid_level", "depth_diff_max"):
             if len(getattr(self, name)) != n:
                 raise ValueError(f"{name} needs one entry per stride ({n}), got {getattr(self, name)}")
+
+    def pyramid(self, depth: np.ndarray, intrinsics: Intrinsics) -> Pyramid:
+        """``depth``'s pyramid as these options align it (float metres or uint16 mm)."""
+        return build_pyramid(depth, intrinsics, strides=self.strides, depth_min=self.depth_min,
+                             depth_max=self.depth_max, edge_jump=self.edge_jump, normal_radius=self.normal_radius,
+                             max_points=self.max_points)
 
 
 @dataclass(frozen=True)
@@ -273,10 +279,8 @@ def align(prev_depth: np.ndarray, curr_depth: np.ndarray, intrinsics: Intrinsics
     Depths are float metres (NaN invalid) or uint16 millimetres (0 invalid) at the resolution
     of ``intrinsics``; depth outside ``[depth_min, depth_max]`` is ignored.
     """
-    kw = dict(strides=options.strides, depth_min=options.depth_min, depth_max=options.depth_max,
-              edge_jump=options.edge_jump, normal_radius=options.normal_radius, max_points=options.max_points)
-    return align_pyramids(build_pyramid(prev_depth, intrinsics, **kw), build_pyramid(curr_depth, intrinsics, **kw),
-                          init, prior=prior, options=options)
+    return align_pyramids(options.pyramid(prev_depth, intrinsics), options.pyramid(curr_depth, intrinsics), init,
+                          prior=prior, options=options)
 
 
 def warm_up() -> None:

@@ -28,8 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..align import (Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, build_pyramid,
-                     verify, warm_up)
+from ..align import Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, verify, warm_up
 from ..config import ESTIMATE_MODES as MODES
 from ..errors import CheckpointError
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres
@@ -156,7 +155,9 @@ class Estimator:
             if net is None:
                 raise ValueError(f"this model (action={self.meta.get('action')!r}) needs the commanded action")
             return self.network_estimate(net, action)
-        return self.refine(net, action, self.pyramid(prev), curr_pyramid or self.pyramid(curr))
+        if curr_pyramid is None:
+            curr_pyramid = self.pyramid(curr)
+        return self.refine(net, action, self.pyramid(prev), curr_pyramid)
 
     def _helper(self) -> ThreadPoolExecutor:
         """This estimator's one helper thread (started on first use; it ends with the estimator)."""
@@ -201,9 +202,7 @@ class Estimator:
 
     def pyramid_stored(self, depth_mm: np.ndarray, intrinsics: Intrinsics) -> Pyramid:
         """A stored depth image (uint16 mm, at ``intrinsics``' resolution) -> its pyramid."""
-        o = self.align_options
-        return build_pyramid(depth_mm, intrinsics, strides=o.strides, depth_min=o.depth_min, depth_max=o.depth_max,
-                             edge_jump=o.edge_jump, normal_radius=o.normal_radius, max_points=o.max_points)
+        return self.align_options.pyramid(depth_mm, intrinsics)
 
     # -- the network -------------------------------------------------------------------------
     def prepare(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
