@@ -5,6 +5,12 @@ level, looking along base x. One ``mjr_render`` fills the offscreen buffer; one
 ``mjr_readPixels`` reads colour and depth from it. Depth is read with ``mjDEPTH_ZEROFAR``
 (reversed z, better precision far away) and linearised with the near and far planes.
 OpenGL rows come bottom-up and are flipped.
+
+Geoms wholly outside the camera's view are culled before each frame (moved to a geom group
+the scene option hides). MuJoCo draws every geom it is given, and in software rendering
+(llvmpipe) each costs about 25 us whatever its size on screen, so an apartment of 228 boxes
+took 10 ms a frame with three quarters of them out of view; a geom that is culled would have
+drawn no pixel, so the images are the same.
 """
 
 from __future__ import annotations
@@ -20,6 +26,10 @@ from ..types import Intrinsics
 CAMERA_HEIGHT = 0.88
 HFOV_DEG = 70.0
 CAMERA_FRAME = "camera_optical"
+# The geom group that culled geoms go to: one MuJoCo's default scene option already hides.
+_CULLED_GROUP = 5
+# Slack on the view's half-angles, so that rounding never culls a geom at the image's edge.
+_CULL_SLACK = 1.02
 
 
 def camera_intrinsics(width: int, height: int, *, hfov_deg: float = HFOV_DEG, frame_id: str = CAMERA_FRAME) -> Intrinsics:
@@ -48,15 +58,30 @@ def _compile_with_images(mujoco, xml: str, images: dict):
     return spec.compile()
 
 
+def _geom_corners(mujoco, model, data) -> tuple[np.ndarray, np.ndarray]:
+    """Each geom's bounding box corners in the world, ``(ngeom, 8, 3)``, and which geoms are
+    never culled (planes: unbounded)."""
+    local = model.geom_aabb.reshape(-1, 2, 3)  # centre, half-size in the geom's frame
+    signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=np.float64)
+    corners = local[:, None, 0, :] + signs[None] * local[:, None, 1, :]
+    rot = data.geom_xmat.reshape(-1, 3, 3)
+    world = np.einsum("gij,gkj->gki", rot, corners) + data.geom_xpos[:, None, :]
+    return world, model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE
+
+
 class Renderer:
     """An offscreen renderer of one MJCF scene at ``width`` x ``height``. The texture files the
     scene names come from ``assets`` (name -> PNG bytes) when given, else from the images the
     scene carries (``scenes.MjcfScene``).
 
+    ``cull`` (default on) skips geoms wholly out of view; it assumes the scene's geoms never
+    move, as in the generated apartments (the camera is not a body).
+
     Owns an OpenGL context: create one per process, ``close()`` it (or use ``with``).
     """
 
-    def __init__(self, mjcf: str, *, width: int, height: int, assets: dict[str, bytes] | None = None):
+    def __init__(self, mjcf: str, *, width: int, height: int, assets: dict[str, bytes] | None = None,
+                 cull: bool = True):
         # The backend must be chosen before mujoco is imported; the caller may override it.
         os.environ.setdefault("MUJOCO_GL", "egl")
         try:
@@ -90,6 +115,13 @@ class Renderer:
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         self._cam.elevation = 0.0
         self._cam.distance = 1e-3
+        self.cull = bool(cull)
+        self._opt.geomgroup[_CULLED_GROUP] = 0
+        self._groups = self.model.geom_group.copy()
+        self._corners, self._always = _geom_corners(mujoco, self.model, self.data)
+        fovy = math.radians(float(self.model.vis.global_.fovy))
+        self._tan_y = math.tan(fovy / 2.0) * _CULL_SLACK
+        self._tan_x = math.tan(fovy / 2.0) * self.width / self.height * _CULL_SLACK
         self._rgb = np.empty((self.height, self.width, 3), dtype=np.uint8)
         self._depth = np.empty((self.height, self.width), dtype=np.float32)
         extent = self.model.stat.extent
@@ -112,6 +144,8 @@ class Renderer:
         # The free camera sits `distance` behind its lookat point: put the eye exactly on the pose.
         self._cam.lookat[:] = eye + fwd * self._cam.distance
         self._cam.azimuth = math.degrees(yaw)
+        if self.cull:
+            self.model.geom_group[:] = np.where(self._in_view(eye, yaw), self._groups, _CULLED_GROUP)
         mj.mjv_updateScene(self.model, self.data, self._opt, None, self._cam, mj.mjtCatBit.mjCAT_ALL, self._scene)
         mj.mjr_render(self._viewport, self._scene, self._ctx)
         mj.mjr_readPixels(self._rgb, self._depth, self._viewport, self._ctx)
@@ -121,6 +155,23 @@ class Renderer:
             depth = (self._d2 / (z + self._c2)).astype(np.float32)
         depth[z <= 0.0] = np.nan  # zero-far: nothing hit
         return rgb, depth
+
+    @property
+    def geoms_drawn(self) -> int:
+        """How many geoms the last frame drew."""
+        return int(self._scene.ngeom)
+
+    def _in_view(self, eye: np.ndarray, yaw: float) -> np.ndarray:
+        """Which geoms may show from a level camera at ``eye`` looking along ``yaw``: all but
+        those with every corner beyond one side of the view (or behind the near plane)."""
+        d = self._corners - eye
+        c, s = math.cos(yaw), math.sin(yaw)
+        z = d[..., 0] * c + d[..., 1] * s  # along the view
+        x = d[..., 1] * c - d[..., 0] * s  # to the left
+        y = d[..., 2]  # up
+        out = ((z < self.near).all(-1) | (x > z * self._tan_x).all(-1) | (-x > z * self._tan_x).all(-1)
+               | (y > z * self._tan_y).all(-1) | (-y > z * self._tan_y).all(-1))
+        return ~out | self._always
 
     def close(self) -> None:
         if getattr(self, "_gl", None) is not None:

@@ -101,3 +101,21 @@ def test_same_pose_renders_identically_and_apartments_look_different():
     assert np.array_equal(images[0][0], images[2][0])
     assert np.array_equal(images[0][1], images[2][1], equal_nan=True)
     assert np.abs(images[0][0].astype(int) - images[1][0].astype(int)).mean() > 10
+
+
+def test_culling_geoms_out_of_view_leaves_every_image_as_it_was():
+    apt = build_apartment(99, 1)
+    grid = OccupancyGrid.build(apt.footprints, apt.size)
+    free = np.argwhere(grid.largest_component())
+    rng = np.random.default_rng(5)
+    poses = [(*grid.centre(free[rng.integers(len(free))]), rng.uniform(-np.pi, np.pi)) for _ in range(12)]
+    scene = to_mjcf(apt, width=W, height=H)
+    with Renderer(scene, width=W, height=H) as culled, Renderer(scene, width=W, height=H, cull=False) as full:
+        drawn = []
+        for pose in poses:
+            (rgb_a, depth_a), (rgb_b, depth_b) = culled.render(pose), full.render(pose)
+            assert np.array_equal(rgb_a, rgb_b)
+            assert np.array_equal(depth_a, depth_b, equal_nan=True)
+            assert full.geoms_drawn == full.model.ngeom
+            drawn.append(culled.geoms_drawn)
+    assert np.mean(drawn) < 0.5 * len(apt.boxes)  # most of an apartment is out of any one view
