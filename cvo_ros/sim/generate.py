@@ -95,10 +95,11 @@ def _stats_dict(rec: Recording) -> dict:
     return out
 
 
-def simulate_apartment(job: ApartmentJob, *, progress=None) -> ApartmentResult:
+def simulate_apartment(job: ApartmentJob, *, progress=None, gl=None) -> ApartmentResult:
     """Generate, walk, render and record one apartment; returns its dataset entry.
 
-    ``progress()``, when given, is called after every frame written.
+    ``progress()``, when given, is called after every frame written; ``gl``: the OpenGL context
+    to render in (``render.gl_context``; default: one of its own).
     """
     from . import noise as sn
     from .episodes import plan_episodes
@@ -115,7 +116,8 @@ def simulate_apartment(job: ApartmentJob, *, progress=None) -> ApartmentResult:
     if bag.exists():
         shutil.rmtree(bag)
     bank = sn.NoiseBank(sensor_rng)
-    with Renderer(to_mjcf(apt, width=job.width, height=job.height), width=job.width, height=job.height) as renderer:
+    with Renderer(to_mjcf(apt, width=job.width, height=job.height), width=job.width, height=job.height,
+                  gl=gl) as renderer:
         rec = record_bag(
             bag, scene_id=job.apartment_id, episodes=episodes, render=renderer.render, intrinsics=intr,
             rgb_noise=bank.rgb if job.noise else None, depth_noise=bank.depth if job.noise else None,
@@ -163,12 +165,16 @@ def handheld_bag(path, *, seed: int, index: int = 0, frames: int = 60, width: in
 
 
 _PROGRESS = None  # a worker process's queue of finished-frame counts (set by _init_worker)
+_CONTEXTS = None  # a worker process's OpenGL contexts, kept from apartment to apartment
 _PROGRESS_EVERY = 10
 
 
 def _init_worker(queue) -> None:
-    global _PROGRESS
+    global _PROGRESS, _CONTEXTS
+    from .render import GLContexts
+
     _PROGRESS = queue
+    _CONTEXTS = GLContexts()  # freed with the process
     # Mesa's llvmpipe keeps its own rasteriser threads even with one worker per core: measured
     # here, LP_NUM_THREADS=0 (none) used more CPU per frame, not less.
 
@@ -181,7 +187,7 @@ def _worker(job: ApartmentJob) -> ApartmentResult:
         if done[0] % _PROGRESS_EVERY == 0 and _PROGRESS is not None:
             _PROGRESS.put(_PROGRESS_EVERY)
 
-    result = simulate_apartment(job, progress=tick)
+    result = simulate_apartment(job, progress=tick, gl=_CONTEXTS.get(job.width, job.height))
     if _PROGRESS is not None and done[0] % _PROGRESS_EVERY:
         _PROGRESS.put(done[0] % _PROGRESS_EVERY)
     return result
@@ -280,8 +286,12 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     results: dict[int, ApartmentResult] = {}
     try:
         if workers <= 1:
-            for job in jobs:
-                results[job.index] = simulate_apartment(job, progress=lambda: bar.update(1))
+            from .render import GLContexts
+
+            with GLContexts() as contexts:
+                for job in jobs:
+                    results[job.index] = simulate_apartment(job, progress=lambda: bar.update(1),
+                                                            gl=contexts.get(job.width, job.height))
         else:
             for job, res in zip(jobs, _run_parallel(jobs, min(workers, apartments), bar)):
                 results[job.index] = res

@@ -65,28 +65,18 @@ class OccupancyGrid:
         return i, j
 
     def largest_component(self) -> np.ndarray:
-        """The free cells ``bool (rows, cols)`` of the largest 8-connected region."""
-        free = self.free
-        labels = np.zeros(free.shape, dtype=np.int32)
-        best, best_size, label = None, 0, 0
-        for start in zip(*np.nonzero(free)):
-            if labels[start]:
-                continue
-            label += 1
-            stack, size = [start], 0
-            labels[start] = label
-            while stack:
-                i, j = stack.pop()
-                size += 1
-                for di, dj in _NEIGHBOURS:
-                    a, b = i + di, j + dj
-                    if 0 <= a < free.shape[0] and 0 <= b < free.shape[1] and free[a, b] and not labels[a, b]:
-                        labels[a, b] = label
-                        stack.append((a, b))
-            if size > best_size:
-                best, best_size = label, size
-        if best is None:
+        """The free cells ``bool (rows, cols)`` of the largest 8-connected region (of equal
+        largest ones, the first in row-major order)."""
+        import cv2
+
+        count, labels = cv2.connectedComponents(self.free.astype(np.uint8), connectivity=8)
+        sizes = np.bincount(labels.ravel(), minlength=count)
+        sizes[0] = 0  # label 0: the occupied cells
+        if not sizes.max():
             raise SimError("the apartment has no free space for the agent")
+        flat = labels.ravel()
+        largest = np.flatnonzero(sizes == sizes.max())
+        best = flat[np.flatnonzero(np.isin(flat, largest))[0]]
         return labels == best
 
 

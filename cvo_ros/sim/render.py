@@ -69,19 +69,59 @@ def _geom_corners(mujoco, model, data) -> tuple[np.ndarray, np.ndarray]:
     return world, model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE
 
 
+def gl_context(width: int, height: int):
+    """A new offscreen OpenGL context (``mujoco.GLContext``) for ``width`` x ``height`` images;
+    the caller frees it (``.free()``)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import mujoco
+
+        return mujoco.GLContext(int(width), int(height))
+    except Exception as err:  # an unknown MUJOCO_GL, no driver: mujoco raises bare RuntimeError / FatalError types
+        raise SimError(f"no OpenGL context for MUJOCO_GL={os.environ['MUJOCO_GL']}: {err}") from err
+
+
+class GLContexts:
+    """OpenGL contexts by image size, each made on first use and freed together (``close``,
+    or ``with``): what a process that renders apartment after apartment keeps."""
+
+    def __init__(self):
+        self._by_size: dict[tuple[int, int], object] = {}
+
+    def get(self, width: int, height: int):
+        key = (int(width), int(height))
+        if key not in self._by_size:
+            self._by_size[key] = gl_context(*key)
+        return self._by_size[key]
+
+    def close(self) -> None:
+        for gl in self._by_size.values():
+            gl.free()
+        self._by_size.clear()
+
+    def __enter__(self) -> GLContexts:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 class Renderer:
     """An offscreen renderer of one MJCF scene at ``width`` x ``height``. The texture files the
     scene names come from ``assets`` (name -> PNG bytes) when given, else from the images the
     scene carries (``scenes.MjcfScene``).
 
     ``cull`` (default on) skips geoms wholly out of view; it assumes the scene's geoms never
-    move, as in the generated apartments (the camera is not a body).
+    move, as in the generated apartments (the camera is not a body). ``gl``: an OpenGL context
+    (``gl_context``) to render in, which the caller keeps and frees; by default the renderer
+    makes its own. One context serves renderer after renderer: llvmpipe compiles its texture
+    shaders once per context, about 0.2 s of every new scene's set-up.
 
     Owns an OpenGL context: create one per process, ``close()`` it (or use ``with``).
     """
 
     def __init__(self, mjcf: str, *, width: int, height: int, assets: dict[str, bytes] | None = None,
-                 cull: bool = True):
+                 cull: bool = True, gl=None):
         # The backend must be chosen before mujoco is imported; the caller may override it.
         os.environ.setdefault("MUJOCO_GL", "egl")
         try:
@@ -100,11 +140,9 @@ class Renderer:
             raise SimError(f"invalid scene: {err}") from err
         self.data = mujoco.MjData(self.model)
         mujoco.mj_forward(self.model, self.data)
-        try:
-            self._gl = mujoco.GLContext(self.width, self.height)
-            self._gl.make_current()
-        except Exception as err:  # mujoco raises bare RuntimeError / FatalError types
-            raise SimError(f"no OpenGL context for MUJOCO_GL={os.environ['MUJOCO_GL']}: {err}") from err
+        self._owns_gl = gl is None
+        self._gl = gl_context(self.width, self.height) if gl is None else gl
+        self._gl.make_current()
         self._scene = mujoco.MjvScene(self.model, maxgeom=self.model.ngeom + 10)
         self._ctx = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
         self._ctx.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
@@ -176,7 +214,8 @@ class Renderer:
     def close(self) -> None:
         if getattr(self, "_gl", None) is not None:
             self._ctx.free()
-            self._gl.free()
+            if self._owns_gl:
+                self._gl.free()
             self._gl = None
 
     def __enter__(self) -> Renderer:

@@ -9,7 +9,7 @@ from cvo_ros import geometry
 from cvo_ros.sim.generate import build_apartment
 from cvo_ros.sim.motion import step
 from cvo_ros.sim.planner import OccupancyGrid
-from cvo_ros.sim.render import CAMERA_HEIGHT, Renderer, camera_intrinsics
+from cvo_ros.sim.render import CAMERA_HEIGHT, GLContexts, Renderer, camera_intrinsics
 from cvo_ros.sim.scenes import to_mjcf, vertical_fov_deg
 from cvo_ros.types import Action
 
@@ -119,3 +119,19 @@ def test_culling_geoms_out_of_view_leaves_every_image_as_it_was():
             assert full.geoms_drawn == full.model.ngeom
             drawn.append(culled.geoms_drawn)
     assert np.mean(drawn) < 0.5 * len(apt.boxes)  # most of an apartment is out of any one view
+
+
+def test_a_context_kept_from_scene_to_scene_renders_as_a_fresh_one():
+    a, b = build_apartment(4, 0), build_apartment(5, 1)
+    grid = OccupancyGrid.build(a.footprints, a.size)
+    free = np.argwhere(grid.largest_component())
+    pose = (*grid.centre(free[len(free) // 3]), 1.0)
+    with Renderer(to_mjcf(a, width=W, height=H), width=W, height=H) as r:
+        fresh = r.render(pose)
+    with GLContexts() as contexts:
+        for apt in (b, a):  # another scene's textures first, in the same context
+            with Renderer(to_mjcf(apt, width=W, height=H), width=W, height=H, gl=contexts.get(W, H)) as r:
+                kept = r.render(pose)
+        assert contexts.get(W, H) is contexts.get(W, H)
+    assert np.array_equal(fresh[0], kept[0])
+    assert np.array_equal(fresh[1], kept[1], equal_nan=True)
