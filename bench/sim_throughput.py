@@ -2,8 +2,9 @@
 
 Prints render-only milliseconds per frame (one large apartment), then full generation
 (walk, render, noise, encode, mcap+zstd write) with 1 and 2 worker processes, with the
-per-stage milliseconds per frame and the CPU time per frame (what the frame rate would be
-on idle cores: 1000 / CPU ms per core). Timings on a shared machine are noisy: compare
+per-stage milliseconds per frame, each apartment's scene set-up (layout, walk plan, textures,
+scene upload) and the CPU time per frame (what the frame rate would be on idle cores: 1000 /
+CPU ms per core). Timings on a shared machine are noisy: compare
 ratios measured within one run.
 
     .venv/bin/python bench/sim_throughput.py [--apartments 4] [--frames 150] [--width 341 --height 192]
@@ -101,7 +102,8 @@ def main(argv=None) -> int:
         stages = ", ".join(f"{k} {v:.2f}" for k, v in timings.per_frame_ms().items())
         print(f"workers {workers}: {frames} frames in {seconds:.1f} s = {frames / seconds:.0f} frames/s; "
               f"{cpu:.1f} CPU s = {1e3 * cpu / frames:.2f} CPU ms/frame, {cpu / seconds:.2f} cores busy "
-              f"({size / frames / 1e3:.0f} kB/frame on disk; ms/frame per worker: {stages})")
+              f"({size / frames / 1e3:.0f} kB/frame on disk; ms/frame per worker: {stages}; scene set-up "
+              f"{timings.setup_per_apartment_s():.2f} s per apartment)")
     print(f"speed-up with 2 workers: {results[2] / results[1]:.2f}x")
     return 0
 

@@ -12,6 +12,7 @@ import logging
 import multiprocessing as mp
 import os
 import shutil
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -107,6 +108,7 @@ def simulate_apartment(job: ApartmentJob, *, progress=None, gl=None) -> Apartmen
     from .render import Renderer, camera_intrinsics
     from .scenes import to_mjcf
 
+    start = time.perf_counter()
     apt = build_apartment(job.seed, job.index, name=job.apartment_id, style=job.style)
     write_map(apt, Path(job.out) / MAPS_FOLDER)
     _, motion_rng, sensor_rng = apartment_streams(job.seed, job.index)
@@ -118,11 +120,14 @@ def simulate_apartment(job: ApartmentJob, *, progress=None, gl=None) -> Apartmen
     bank = sn.NoiseBank(sensor_rng)
     with Renderer(to_mjcf(apt, width=job.width, height=job.height), width=job.width, height=job.height,
                   gl=gl) as renderer:
+        setup = time.perf_counter() - start
         rec = record_bag(
             bag, scene_id=job.apartment_id, episodes=episodes, render=renderer.render, intrinsics=intr,
             rgb_noise=bank.rgb if job.noise else None, depth_noise=bank.depth if job.noise else None,
             compressed=job.compressed, jpeg_quality=job.jpeg_quality, on_frame=progress,
         )
+    rec.timings.setup += setup
+    rec.timings.apartments += 1
     # The split has its own stream, so that it does not depend on how many samples the walk drew.
     split_rng = np.random.default_rng([int(job.seed), int(job.index), SPLIT_STREAM])
     split = ds.split_episodes(rec.pairs_per_episode, split_rng)

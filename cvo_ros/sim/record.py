@@ -32,17 +32,24 @@ JPEG_QUALITY = 75
 
 @dataclass
 class Timings:
-    """Seconds spent per stage, to see where generation time goes."""
+    """Seconds spent per stage, to see where generation time goes: per frame (render, noise,
+    encode, write) and per apartment (``setup``: layout, map, walk plan, textures and the scene
+    made ready to render)."""
 
     render: float = 0.0
     noise: float = 0.0
     encode: float = 0.0
     write: float = 0.0
     frames: int = 0
+    setup: float = 0.0
+    apartments: int = 0
 
     def add(self, other: Timings) -> None:
-        for name in ("render", "noise", "encode", "write", "frames"):
+        for name in ("render", "noise", "encode", "write", "frames", "setup", "apartments"):
             setattr(self, name, getattr(self, name) + getattr(other, name))
+
+    def setup_per_apartment_s(self) -> float:
+        return self.setup / max(self.apartments, 1)
 
     def per_frame_ms(self) -> dict[str, float]:
         n = max(self.frames, 1)

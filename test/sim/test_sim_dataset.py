@@ -134,8 +134,13 @@ def test_actuation_noise_apart_from_sensor_noise(tmp_path):
 
 
 def test_parallel_workers_give_the_same_data(small, tmp_path):
+    from cvo_ros.sim.record import Timings
+
+    timings = Timings()
     generate_dataset(tmp_path / "par", apartments=2, frames_per_apartment=FRAMES, seed=3, width=W, height=H,
-                     held_out=1, workers=2, progress=False)
+                     held_out=1, workers=2, progress=False, timings=timings)
+    assert (timings.apartments, timings.frames) == (2, 2 * FRAMES)
+    assert 0 < timings.setup_per_apartment_s() and timings.render > 0
     serial, par = load_dataset(small), load_dataset(tmp_path / "par")
     assert serial.statistics == par.statistics
     assert [a.split for a in serial.apartments] == [a.split for a in par.apartments]
