@@ -8,9 +8,9 @@ OpenGL rows come bottom-up and are flipped.
 
 Geoms wholly outside the camera's view are culled before each frame (moved to a geom group
 the scene option hides). MuJoCo draws every geom it is given, and in software rendering
-(llvmpipe) each costs about 25 us whatever its size on screen, so an apartment of 228 boxes
-took 10 ms a frame with three quarters of them out of view; a geom that is culled would have
-drawn no pixel, so the images are the same.
+(llvmpipe) each costs about 25 us whatever its size on screen: an apartment of 228 boxes, three
+quarters of them out of any one view, took 12.7 ms a frame, and takes 7.7 ms culled. A geom
+that is culled would have drawn no pixel, so the images are the same.
 """
 
 from __future__ import annotations
@@ -117,7 +117,8 @@ class Renderer:
     makes its own. One context serves renderer after renderer: llvmpipe compiles its texture
     shaders once per context, about 0.2 s of every new scene's set-up.
 
-    Owns an OpenGL context: create one per process, ``close()`` it (or use ``with``).
+    ``close()`` it (or use ``with``): that frees its scene and, unless it was given one, its
+    OpenGL context.
     """
 
     def __init__(self, mjcf: str, *, width: int, height: int, assets: dict[str, bytes] | None = None,
