@@ -4,8 +4,8 @@ Prints render-only milliseconds per frame (one large apartment), then full gener
 (walk, render, noise, encode, mcap+zstd write) with 1 and 2 worker processes, with the
 per-stage milliseconds per frame, each apartment's scene set-up (layout, walk plan, textures,
 scene upload) and the CPU time per frame (what the frame rate would be on idle cores: 1000 /
-CPU ms per core). Timings on a shared machine are noisy: compare
-ratios measured within one run.
+CPU ms per core). Timings on a shared machine are noisy: compare ratios measured within one
+run.
 
     .venv/bin/python bench/sim_throughput.py [--apartments 4] [--frames 150] [--width 341 --height 192]
 """
