@@ -7,7 +7,9 @@ scene upload) and the CPU time per frame (what the frame rate would be on idle c
 CPU ms per core). Timings on a shared machine are noisy: compare ratios measured within one
 run.
 
-    .venv/bin/python bench/sim_throughput.py [--apartments 4] [--frames 150] [--width 341 --height 192]
+    .venv/bin/python bench/sim_throughput.py [--apartments 4] [--frames 500] [--width 341 --height 192]
+
+The defaults are `cvo sim`'s own (4 apartments x 500 frames).
 """
 
 from __future__ import annotations
@@ -59,11 +61,17 @@ def render_only(width: int, height: int, frames: int) -> tuple[float, float, int
 
 
 def main(argv=None) -> int:
+    from cvo_ros.sim.command import add_arguments as add_sim_arguments
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--apartments", type=int, default=4)
-    parser.add_argument("--frames", type=int, default=150, help="frames per apartment")
-    parser.add_argument("--width", type=int, default=341)
-    parser.add_argument("--height", type=int, default=192)
+    # By default the data set `cvo sim` makes when given no sizes: what a user gets.
+    sim = argparse.ArgumentParser(add_help=False)
+    add_sim_arguments(sim)
+    parser.add_argument("--apartments", type=int, default=sim.get_default("apartments"))
+    parser.add_argument("--frames", type=int, default=sim.get_default("frames_per_apartment"),
+                        help="frames per apartment")
+    parser.add_argument("--width", type=int, default=sim.get_default("width"))
+    parser.add_argument("--height", type=int, default=sim.get_default("height"))
     parser.add_argument("--compressed", action="store_true")
     args = parser.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
