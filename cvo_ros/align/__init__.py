@@ -1,4 +1,4 @@
-"""Planar RGB-D alignment and its verification (numpy only).
+"""Planar RGB-D alignment and its verification (numpy, with numba kernels for the inner loops).
 
 Public API::
 

@@ -1,5 +1,5 @@
 """The alignment's inner loops, compiled (numba): projective association, point-to-plane
-linearisation and the truncated cost of candidate starts.
+linearisation, the truncated cost of candidate starts, and the pyramid's levels.
 
 Each loop visits a level's source points once and accumulates what the Gauss-Newton step
 needs, so one linearisation of ~1500 points costs tens of microseconds where the same work
@@ -116,3 +116,132 @@ def truncated_cost(planes, h, w, fx, fy, cx, cy, points, candidates, depth_diff_
             total += min(r * r / _variance(qx, planes[k, 4], noise_a, noise_b), 9.0)
         out[m] = total / points.shape[0]
     return out
+
+
+# -- pyramid levels ------------------------------------------------------------------------------
+# The same float32 arithmetic, in the same order, as whole-array numpy would do it (constants
+# rounded to float32 first, as numpy rounds a Python float met with a float32 array), so that
+# a level is the same to the bit whichever way it is computed; one pass per level instead of
+# ~40 temporaries. ``nogil``: the VO node builds a new frame's pyramid while the network runs.
+
+
+@njit(cache=True, nogil=True)
+def block_stats(depth, depth_min, depth_max, factor):
+    """A depth image (float32 metres, NaN invalid) -> (sum, count, min, max) of its ``factor``
+    x ``factor`` blocks, float32: depths outside ``[depth_min, depth_max]`` are invalid; sums
+    and counts add in row-major order of the block, min / max skip invalid depths (NaN where a
+    block has none)."""
+    h, w = depth.shape[0] // factor, depth.shape[1] // factor
+    lo_ok, hi_ok = np.float32(depth_min), np.float32(depth_max)
+    t = np.zeros((h, w), np.float32)
+    c = np.zeros((h, w), np.float32)
+    lo = np.full((h, w), np.float32(np.inf), np.float32)
+    hi = np.full((h, w), np.float32(-np.inf), np.float32)
+    # Streaming over the input rows adds each block's pixels in its row-major order.
+    for r in range(h * factor):
+        i = r // factor
+        for q in range(w * factor):
+            d = depth[r, q]
+            if d >= lo_ok and d <= hi_ok:
+                j = q // factor
+                t[i, j] += d
+                c[i, j] += np.float32(1.0)
+                lo[i, j] = min(lo[i, j], d)
+                hi[i, j] = max(hi[i, j], d)
+    for i in range(h):
+        for j in range(w):
+            if c[i, j] == 0:
+                lo[i, j] = hi[i, j] = np.float32(np.nan)
+    return t, c, lo, hi
+
+
+@njit(cache=True, nogil=True)
+def reduce_blocks(total, count, low, high, factor):
+    """Block statistics of ``factor`` x ``factor`` blocks: sums and counts added in row-major
+    order of the block, min / max skipping NaN (a block with no valid depth stays NaN)."""
+    h, w = total.shape[0] // factor, total.shape[1] // factor
+    t = np.empty((h, w), np.float32)
+    c = np.empty((h, w), np.float32)
+    lo = np.empty((h, w), np.float32)
+    hi = np.empty((h, w), np.float32)
+    for i in range(h):
+        for j in range(w):
+            i0, j0 = i * factor, j * factor
+            st, sc, sl, sh = total[i0, j0], count[i0, j0], low[i0, j0], high[i0, j0]
+            for di in range(factor):
+                for dj in range(factor):
+                    if di or dj:
+                        st += total[i0 + di, j0 + dj]
+                        sc += count[i0 + di, j0 + dj]
+                        v = low[i0 + di, j0 + dj]
+                        if sl != sl or v < sl:
+                            sl = v
+                        v = high[i0 + di, j0 + dj]
+                        if sh != sh or v > sh:
+                            sh = v
+            t[i, j], c[i, j], lo[i, j], hi[i, j] = st, sc, sl, sh
+    return t, c, lo, hi
+
+
+@njit(cache=True, nogil=True)
+def level_depth(total, count, low, high, stride, edge_jump):
+    """Mean depth of each block, NaN where under half its pixels are valid or its depths spread
+    more than ``edge_jump`` times the mean (a depth edge)."""
+    h, w = total.shape
+    z = np.empty((h, w), np.float32)
+    jump = np.float32(edge_jump)
+    need = stride * stride
+    for i in range(h):
+        for j in range(w):
+            c = count[i, j]
+            m = total[i, j] / (c if c > np.float32(1.0) else np.float32(1.0))
+            if c * np.float32(2.0) >= need and high[i, j] - low[i, j] <= jump * m:
+                z[i, j] = m
+            else:
+                z[i, j] = np.float32(np.nan)
+    return z
+
+
+@njit(cache=True, nogil=True)
+def level_geometry(z, fx, fy, cx, cy, edge_jump, radius):
+    """A level's depth (h, w) -> points (h, w, 3) in the level frame, normals (h, w, 3) from
+    central differences ``radius`` pixels wide (towards the camera; NaN at the border, across
+    a depth edge or without depth) and plane rows (h * w, 5) ``(n, -n . p, depth)``."""
+    h, w = z.shape
+    fcx, fcy, ffx, ffy = np.float32(cx), np.float32(cy), np.float32(fx), np.float32(fy)
+    points = np.empty((h, w, 3), np.float32)
+    for i in range(h):
+        v = (np.float32(i) - fcy) / ffy
+        for j in range(w):
+            u = (np.float32(j) - fcx) / ffx
+            d = z[i, j]
+            points[i, j, 0], points[i, j, 1], points[i, j, 2] = d, -u * d, -v * d
+    normals = np.full((h, w, 3), np.float32(np.nan), np.float32)
+    k = radius
+    reach_scale = np.float32(4.0 * k * edge_jump)
+    for i in range(k, h - k):
+        for j in range(k, w - k):
+            x, y, zz = points[i, j, 0], points[i, j, 1], points[i, j, 2]
+            ux = points[i, j + k, 0] - points[i, j - k, 0]
+            uy = points[i, j + k, 1] - points[i, j - k, 1]
+            uz = points[i, j + k, 2] - points[i, j - k, 2]
+            vx = points[i + k, j, 0] - points[i - k, j, 0]
+            vy = points[i + k, j, 1] - points[i - k, j, 1]
+            vz = points[i + k, j, 2] - points[i - k, j, 2]
+            ncx, ncy, ncz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+            norm = np.float32(math.sqrt(np.float64(ncx * ncx + ncy * ncy + ncz * ncz)))
+            r = reach_scale * x
+            reach = r * r
+            if ux * ux + uy * uy + uz * uz < reach and vx * vx + vy * vy + vz * vz < reach and norm > 0:
+                sign = -1.0 if ncx * x + ncy * y + ncz * zz > 0 else 1.0
+                scale = np.float32(sign / np.float64(norm))
+                normals[i, j, 0], normals[i, j, 1], normals[i, j, 2] = ncx * scale, ncy * scale, ncz * scale
+    planes = np.empty((h * w, 5), np.float32)
+    for i in range(h):
+        for j in range(w):
+            row = i * w + j
+            n0, n1, n2 = normals[i, j, 0], normals[i, j, 1], normals[i, j, 2]
+            planes[row, 0], planes[row, 1], planes[row, 2] = n0, n1, n2
+            planes[row, 3] = -(n0 * points[i, j, 0] + n1 * points[i, j, 1] + n2 * points[i, j, 2])
+            planes[row, 4] = z[i, j]
+    return points, normals, planes

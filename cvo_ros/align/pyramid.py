@@ -9,7 +9,8 @@ Each level averages the valid depths of ``stride`` x ``stride`` blocks of the in
 A block whose depths spread more than ``edge_jump`` times its mean straddles a depth edge:
 it is left invalid rather than averaged into a surface that is not there. Normals come from
 cross products of the level's neighbouring points (central differences), oriented towards
-the camera; a pixel next to an invalid or a discontinuous neighbour has none.
+the camera; a pixel next to an invalid or a discontinuous neighbour has none. The per-pixel
+work is compiled (``kernels``: block statistics, level depth, points / normals / planes).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..types import Intrinsics, millimetres_to_metres
+from . import kernels
 
 # Optical (x right, y down, z forward) -> level frame (x forward, y left, z up).
 LEVEL_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -81,70 +83,12 @@ class Pyramid:
         raise KeyError(f"no pyramid level of stride {stride} (have {[lv.stride for lv in self.levels]})")
 
 
-def depth_metres(depth: np.ndarray, *, depth_min: float, depth_max: float) -> np.ndarray:
-    """float32 metres with NaN outside ``[depth_min, depth_max]`` (uint16 input is millimetres, 0 invalid)."""
+def depth_metres(depth: np.ndarray) -> np.ndarray:
+    """A depth image as float32 metres, NaN invalid (uint16 input is millimetres, 0 invalid)."""
     d = np.asarray(depth)
     if d.ndim != 2:
         raise ValueError(f"expected a depth image (H, W), got shape {d.shape}")
-    d = millimetres_to_metres(d) if d.dtype == np.uint16 else d.astype(np.float32, copy=True)
-    with np.errstate(invalid="ignore"):
-        d[~((d >= depth_min) & (d <= depth_max))] = np.nan
-    return d
-
-
-def _reduce(stats, factor: int):
-    """Block statistics (sum, count, min, max) of ``factor`` x ``factor`` blocks of finer ones.
-
-    Min and max skip NaN (``fmin`` / ``fmax``): a block with no valid depth stays NaN."""
-    total, count, lo, hi = stats
-    h, w = total.shape[0] // factor, total.shape[1] // factor
-
-    def part(a, di, dj):
-        return a[di: h * factor: factor, dj: w * factor: factor]
-
-    out = [part(a, 0, 0).copy() for a in stats]
-    for di in range(factor):  # strided views: much faster than reducing a reshaped copy
-        for dj in range(factor):
-            if di or dj:
-                out[0] += part(total, di, dj)
-                out[1] += part(count, di, dj)
-                np.fmin(out[2], part(lo, di, dj), out=out[2])
-                np.fmax(out[3], part(hi, di, dj), out=out[3])
-    return tuple(out)
-
-
-def _level_depth(stats, stride: int, edge_jump: float) -> np.ndarray:
-    total, count, lo, hi = stats
-    z = total / np.maximum(count, 1)
-    ok = (count * 2 >= stride * stride) & (hi - lo <= edge_jump * z)
-    return np.where(ok, z, np.nan).astype(np.float32)
-
-
-def _normals(x: np.ndarray, y: np.ndarray, z: np.ndarray, edge_jump: float, radius: int = 1) -> np.ndarray:
-    """Normals (h, w, 3) from central differences ``radius`` pixels wide, towards the camera."""
-    n = np.full(x.shape + (3,), np.nan, np.float32)
-    k = int(radius)
-    inner = (slice(k, -k), slice(k, -k))
-
-    def du(a):
-        return a[k:-k, 2 * k:] - a[k:-k, : -2 * k]
-
-    def dv(a):
-        return a[2 * k:, k:-k] - a[: -2 * k, k:-k]
-
-    ux, uy, uz, vx, vy, vz = du(x), du(y), du(z), dv(x), dv(y), dv(z)
-    cx, cy, cz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-    norm = np.sqrt(cx * cx + cy * cy + cz * cz)
-    # Neighbours further apart than a depth edge allows belong to different surfaces.
-    reach = (4.0 * k * edge_jump * x[inner]) ** 2
-    smooth = (ux * ux + uy * uy + uz * uz < reach) & (vx * vx + vy * vy + vz * vz < reach) & (norm > 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        toward = cx * x[inner] + cy * y[inner] + cz * z[inner] > 0
-        scale = np.where(smooth, np.where(toward, -1.0, 1.0) / norm, np.nan).astype(np.float32)
-    n[k:-k, k:-k, 0] = cx * scale
-    n[k:-k, k:-k, 1] = cy * scale
-    n[k:-k, k:-k, 2] = cz * scale
-    return n
+    return millimetres_to_metres(d) if d.dtype == np.uint16 else d.astype(np.float32, copy=False)
 
 
 def build_pyramid(depth: np.ndarray, intrinsics: Intrinsics, *, strides=(8, 4, 2), depth_min: float = 0.1,
@@ -155,31 +99,23 @@ def build_pyramid(depth: np.ndarray, intrinsics: Intrinsics, *, strides=(8, 4, 2
 
     ``intrinsics`` must describe ``depth``'s own resolution.
     """
-    d = depth_metres(depth, depth_min=depth_min, depth_max=depth_max)
+    d = depth_metres(depth)
     if (intrinsics.width, intrinsics.height) != (d.shape[1], d.shape[0]):
         raise ValueError(f"intrinsics are for {intrinsics.width}x{intrinsics.height}, depth is "
                          f"{d.shape[1]}x{d.shape[0]}")
-    valid = np.isfinite(d)
-    full = (np.where(valid, d, 0.0), valid.astype(np.float32), d, d)   # sum, count, min, max (NaN: none)
-    levels, stats, done = [], full, 1
+    d = np.ascontiguousarray(d)
+    levels, stats, done = [], None, 1
     for s in sorted({int(s) for s in strides}):  # fine to coarse, each level from the previous one
-        stats = _reduce(stats, s // done) if s % done == 0 else _reduce(full, s)
+        if stats is not None and s % done == 0:
+            stats = kernels.reduce_blocks(*stats, s // done)
+        else:
+            stats = kernels.block_stats(d, float(depth_min), float(depth_max), s)
         done = s
-        z = _level_depth(stats, s, edge_jump)
-        h, w = z.shape
+        z = kernels.level_depth(*stats, s, float(edge_jump))
         fx, fy = intrinsics.fx / s, intrinsics.fy / s
         # Block (i, j) is centred on input pixel s * j + (s - 1) / 2.
         cx, cy = (intrinsics.cx - (s - 1) / 2.0) / s, (intrinsics.cy - (s - 1) / 2.0) / s
-        u = (np.arange(w, dtype=np.float32) - np.float32(cx)) / np.float32(fx)
-        v = (np.arange(h, dtype=np.float32) - np.float32(cy)) / np.float32(fy)
-        px, py, pz = z, -u[None, :] * z, -v[:, None] * z   # forward = optical z, left = -x, up = -y
-        points = np.stack([px, py, pz], axis=-1)
-        normals = _normals(px, py, pz, edge_jump, normal_radius)
-        planes = np.empty((h, w, 5), np.float32)
-        planes[..., :3] = normals
-        planes[..., 3] = -(normals[..., 0] * px + normals[..., 1] * py + normals[..., 2] * pz)
-        planes[..., 4] = z
-        planes = planes.reshape(-1, 5)
+        points, normals, planes = kernels.level_geometry(z, fx, fy, cx, cy, float(edge_jump), int(normal_radius))
         levels.append(Level(s, fx, fy, cx, cy, z, points, normals, planes, _thinned(points, max_points),
                             int(max_points)))
     return Pyramid(tuple(reversed(levels)), width=d.shape[1], height=d.shape[0])

@@ -23,7 +23,6 @@ pyramids are cached the same way, so each frame of a stream is prepared once.
 from __future__ import annotations
 
 import threading
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,9 +98,9 @@ class Estimator:
                 raise CheckpointError(f"model is {size[0]}x{size[1]} but meta says {self.width}x{self.height}")
         self._prepared = _LastTwo()
         self._pyramids = _LastTwo()
+        self._depths = _LastTwo()
         self._input = None
         self._lock = threading.Lock()
-        self._pool: ThreadPoolExecutor | None = None
 
     @classmethod
     def from_checkpoint(cls, path, *, mode: str = "learned", device: str = "cpu", **expect) -> Estimator:
@@ -139,31 +138,17 @@ class Estimator:
     # -- the pipeline ------------------------------------------------------------------------
     def estimate(self, prev: Frame, curr: Frame, action: Action | int | None = None) -> Estimate:
         """One pair through this estimator's mode."""
-        net = curr_pyramid = None
+        # One thread, in turn: the new frame's pyramid (under a millisecond, compiled) costs
+        # less than handing it to another core, whose idle wake-up on a virtual machine
+        # measured slower than the work (paced at 30 Hz: 17.6 against 19.9 ms a pair).
+        net = None
         if self.mode != "geometric" and self._network_applies(action):
-            if self.mode == "hybrid":
-                # The new frame's pyramid is built on another core while the network runs:
-                # both release the GIL for most of their work.
-                pending = self._helper().submit(self.pyramid, curr)
-                try:
-                    net = self.predict(prev, curr, action)
-                finally:
-                    curr_pyramid = pending.result()
-            else:
-                net = self.predict(prev, curr, action)
+            net = self.predict(prev, curr, action)
         if self.mode == "learned":
             if net is None:
                 raise ValueError(f"this model (action={self.meta.get('action')!r}) needs the commanded action")
             return self.network_estimate(net, action)
-        if curr_pyramid is None:
-            curr_pyramid = self.pyramid(curr)
-        return self.refine(net, action, self.pyramid(prev), curr_pyramid)
-
-    def _helper(self) -> ThreadPoolExecutor:
-        """This estimator's one helper thread (started on first use; it ends with the estimator)."""
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cvo-pyramid")
-        return self._pool
+        return self.refine(net, action, self.pyramid(prev), self.pyramid(curr))
 
     def _network_applies(self, action) -> bool:
         if self.mode == "learned":
@@ -198,7 +183,11 @@ class Estimator:
     # -- alignment inputs --------------------------------------------------------------------
     def pyramid(self, frame: Frame) -> Pyramid:
         """``frame``'s alignment pyramid (cached for the last two frames)."""
-        return self._pyramids.get(frame, lambda: self.pyramid_stored(_depth_mm(frame.depth), _intrinsics(frame)))
+        return self._pyramids.get(frame, lambda: self.pyramid_stored(self._depth_mm(frame), _intrinsics(frame)))
+
+    def _depth_mm(self, frame: Frame) -> np.ndarray:
+        """``frame``'s depth in stored form (uint16 mm), made once for the network and the alignment."""
+        return self._depths.get(frame, lambda: _depth_mm(frame.depth))
 
     def pyramid_stored(self, depth_mm: np.ndarray, intrinsics: Intrinsics) -> Pyramid:
         """A stored depth image (uint16 mm, at ``intrinsics``' resolution) -> its pyramid."""
@@ -207,7 +196,7 @@ class Estimator:
     # -- the network -------------------------------------------------------------------------
     def prepare(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
         """``frame`` in stored form at the model resolution (cached for the last two frames)."""
-        return self._prepared.get(frame, lambda: prepare_frame(frame.rgb, frame.depth, width=self.width,
+        return self._prepared.get(frame, lambda: prepare_frame(frame.rgb, self._depth_mm(frame), width=self.width,
                                                                height=self.height))
 
     def predict(self, prev: Frame, curr: Frame, action: Action | int | None = None) -> np.ndarray:

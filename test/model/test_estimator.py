@@ -126,8 +126,8 @@ def test_an_action_free_stream_comes_out_better_than_zero_motion(tmp_path):
 
 
 def test_hybrid_on_a_stream_equals_its_steps_done_one_after_the_other():
-    # estimate() builds the new frame's pyramid on a helper thread while the network runs, and
-    # caches both frames' inputs: the result must be what the steps give done in order.
+    # estimate() caches each frame's stored depth, network input and pyramid for the next pair:
+    # the result must be what the steps give done one by one on fresh inputs.
     from cvo_ros import geometry
     from cvo_ros.types import Frame
 
