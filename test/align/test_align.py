@@ -110,6 +110,33 @@ def test_pyramid_levels_points_and_normals():
         build_pyramid(depth[:, :-1], K)
 
 
+def test_pyramid_blocks_average_valid_depths_and_drop_sparse_blocks_and_edges():
+    depth = np.full((K.height, K.width), 2.0, np.float32)
+    blocks = {  # stride-2 block (0, j) -> its four depths, row-major
+        0: [2.0, 2.0, np.nan, np.nan],   # half valid: kept
+        1: [2.0, np.nan, np.nan, np.nan],  # under half: dropped
+        2: [2.0, 2.0, 2.0, 11.0],         # beyond depth_max: that pixel is invalid
+        3: [2.0, 2.0, 2.0, 0.05],         # under depth_min: likewise
+        4: [1.0, 1.0, 3.0, 3.0],          # spread 2 m > edge_jump x mean: a depth edge
+        5: [2.0, 2.01, 2.0, 2.01],        # spread 1 cm: a surface
+    }
+    for j, values in blocks.items():
+        depth[0:2, 2 * j:2 * j + 2] = np.reshape(values, (2, 2))
+    pyr = build_pyramid(depth, K, strides=(4, 2), depth_min=0.1, depth_max=10.0, edge_jump=0.05)
+    z = pyr.level(2).depth[0, :6]
+    assert np.isnan(z[[1, 4]]).all()
+    np.testing.assert_array_equal(z[[0, 2, 3]], 2.0)
+    assert z[5] == pytest.approx(2.005, abs=1e-6)
+    # The next level adds up the finer blocks' sums and counts: blocks (0, 0), (0, 1) and the
+    # 2 x 2 m blocks below them hold 2 + 1 + 4 + 4 valid depths.
+    assert pyr.level(4).depth[0, 0] == pytest.approx(2.0, abs=1e-6)
+    assert np.isnan(pyr.level(4).depth[0, 2])  # blocks 4 and 5 of level 2: the edge again
+    # A uint16 image is millimetres, 0 invalid: the same levels.
+    mm = np.where(np.isfinite(depth), np.rint(np.nan_to_num(depth) * 1000), 0).astype(np.uint16)
+    same = build_pyramid(mm, K, strides=(4, 2), depth_min=0.1, depth_max=10.0, edge_jump=0.05)
+    np.testing.assert_array_equal(same.level(2).depth[0, :5], z[:5])
+
+
 def test_options_are_checked():
     with pytest.raises(ValueError, match="coarse to fine"):
         AlignOptions(strides=(2, 4, 8))
