@@ -142,14 +142,19 @@ def declare(node, cls, *, read_only: bool = False, refuse_unknown: bool = False)
     parameter, ``strategy`` -> ``strategy.name``, must not leave the old one without effect).
     """
     from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.parameter import Parameter
 
     values = {}
+    overrides = node._parameter_overrides  # rclpy has no public view of the -p / file values
     for name, default in defaults(cls).items():
+        given = overrides.get(name)
+        if isinstance(default, float) and given is not None and given.type_ == Parameter.Type.INTEGER:
+            # `-p switch_interval:=1` means 1.0: rclpy would refuse an integer for a double parameter.
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
         values[name] = node.declare_parameter(name, default, ParameterDescriptor(read_only=read_only)).value
     if refuse_unknown:
         # rclpy has no public list of the overrides it was given; QoS overrides are declared later.
-        unknown = sorted(n for n in node._parameter_overrides
-                         if not node.has_parameter(n) and not n.startswith("qos_overrides."))
+        unknown = sorted(n for n in overrides if not node.has_parameter(n) and not n.startswith("qos_overrides."))
         if unknown:
             raise ConfigError(f"unknown parameters {unknown} (known: {', '.join(values)})")
     return build(cls, values)

@@ -190,8 +190,11 @@ def test_parameters_are_the_offline_sections_read_only_and_checked(tmp_path, ros
     base = {"checkpoint": ckpt, "state_dir": tmp_path / "state"}
     try:
         node = _start_in_process({**base, "strategy.name": "ewc", "strategy.ewc_lambda": 0.75, "train.lr": 1e-3,
+                                  "strategy.lwf_alpha": 1,  # an integer where a float is declared
                                   "strategy.options": '"{fisher_batches: 2}"'})  # quoted: a string
-        assert node.params.strategy == StrategyConfig(name="ewc", ewc_lambda=0.75, options={"fisher_batches": 2})
+        assert node.params.strategy == StrategyConfig(name="ewc", ewc_lambda=0.75, lwf_alpha=1.0,
+                                                      options={"fisher_batches": 2})
+        assert isinstance(node.params.strategy.lwf_alpha, float)
         assert node.lifelong.strategy == "ewc" and node.lifelong.learner.train_config.lr == 1e-3
         # Read once: a later set is refused rather than reported as done and ignored.
         result = node.set_parameters([Parameter("strategy.name", value="naive")])[0]
