@@ -4,7 +4,9 @@ Batch 1 at 341 x 192 (``--width/--height``), eval mode under inference_mode, 1 a
 threads. The pipeline starts from a ``types.Frame`` pair at the camera resolution (uint8 RGB,
 float32 metres depth) and includes preprocessing, packing and the forward; each new frame is
 prepared once (the previous one is cached, as in a stream). The bare figure feeds a ready
-float tensor. The two alternate call by call so that load from other processes hits both alike.
+float tensor to the forward the Estimator runs after ``warm_up`` (traced); the module's own
+(eager) forward is timed beside it. The three alternate call by call so that load from other
+processes hits them alike.
 """
 
 from __future__ import annotations
@@ -44,28 +46,35 @@ def main() -> None:
     print(f"inference latency, batch 1, {w}x{h}, action={args.action}, {args.iters} pairs x {args.rounds} rounds")
     for threads in args.threads:
         torch.set_num_threads(threads)
+        estimator.warm_up()
         with torch.inference_mode():
             for _ in range(5):
                 model(x, a)
-        bare, pipe = [], []
+                estimator.forward(x, a)
+        eager, bare, pipe = [], [], []
         for _ in range(args.rounds):
-            estimator._cache = []
-            tb = tp = 0.0
-            # Interleaved call by call, so that load from other processes hits both alike.
+            te = tb = tp = 0.0
+            # Interleaved call by call, so that load from other processes hits all alike.
             for p in pairs:
                 t0 = time.perf_counter()
                 with torch.inference_mode():
                     model(x, a)
                 t1 = time.perf_counter()
-                estimator.predict(p.prev, p.curr, p.action)
+                with torch.inference_mode():
+                    estimator.forward(x, a)
                 t2 = time.perf_counter()
-                tb += t1 - t0
-                tp += t2 - t1
+                estimator.predict(p.prev, p.curr, p.action)
+                t3 = time.perf_counter()
+                te += t1 - t0
+                tb += t2 - t1
+                tp += t3 - t2
+            eager.append(te / len(pairs) * 1e3)
             bare.append(tb / len(pairs) * 1e3)
             pipe.append(tp / len(pairs) * 1e3)
-        b, q = statistics.median(bare), statistics.median(pipe)
+        e, b, q = statistics.median(eager), statistics.median(bare), statistics.median(pipe)
         print(f"threads {threads}: bare forward {b:6.2f} ms, Estimator {q:6.2f} ms per pair, "
-              f"overhead {100 * (q / b - 1):+5.1f} % (min {min(bare):.2f} / {min(pipe):.2f} ms)")
+              f"overhead {100 * (q / b - 1):+5.1f} % (min {min(bare):.2f} / {min(pipe):.2f} ms); "
+              f"the module's eager forward {e:6.2f} ms")
 
 
 if __name__ == "__main__":

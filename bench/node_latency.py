@@ -3,7 +3,7 @@
 Three figures, measured in one run so that load from other processes hits all of them:
 
 1. in this process, on the frames of a shipped bag: the bare forward pass (batch 1, 1 thread,
-   eval, inference_mode), the alignment (``hybrid``: pyramid of the new frame, alignment,
+   eval, inference_mode, traced as the node's Estimator runs it), the alignment (``hybrid``: pyramid of the new frame, alignment,
    verification) and the whole Estimator in ``--mode``, back to back; then the whole Estimator
    again, paced at --hz as the node is: on an otherwise idle virtual machine the same work
    measures slower when the core sleeps between frames, and the node's own overhead is its
@@ -71,6 +71,7 @@ def pipeline_timings(checkpoint, frames, mode, hz):
 
     torch.set_num_threads(1)
     est = Estimator.from_checkpoint(checkpoint, mode=mode)
+    est.warm_up()  # as the node does: the forward below is then the one the node runs (traced)
     hybrid = Estimator(est.model, est.meta, mode="hybrid")
     pairs = [(a, b) for a, b in zip(frames, frames[1:]) if b.action is not None]
     x = torch.rand(1, 8, est.height, est.width)
@@ -78,10 +79,10 @@ def pipeline_timings(checkpoint, frames, mode, hz):
     bare, align, whole = [], [], []
     with torch.inference_mode():
         for _ in range(5):
-            est.model(x, act)
+            est.forward(x, act)
         for prev, curr in pairs:
             t = time.perf_counter()
-            est.model(x, act)
+            est.forward(x, act)
             bare.append(time.perf_counter() - t)
             net = hybrid.predict(prev, curr, curr.action)
             p = hybrid.pyramid(prev)

@@ -91,6 +91,7 @@ class Estimator:
         self.verify_options = verify_options
         self.device = device
         self.model = None if model is None else model.to(device).eval()
+        self._forward = self.model
         if model is not None:
             self.width, self.height = int(self.meta["width"]), int(self.meta["height"])
             size = (getattr(model, "width", self.width), getattr(model, "height", self.height))
@@ -122,14 +123,23 @@ class Estimator:
         return cls(model, meta, mode=mode, device=device, **options)
 
     def warm_up(self) -> None:
-        """Pay now what a stream's first pair would: the network's first forward pass and the
-        alignment's compiled kernels (a live node calls this before its first frame)."""
+        """Pay now what a stream's first pair would: the network's first forward passes (and
+        its tracing, see ``forward``) and the alignment's compiled kernels (a live node calls
+        this before its first frame)."""
         if self.model is not None:
+            self._forward = _traced(self.model, self.height, self.width, self.device)
             zeros_rgb = np.zeros((1, self.height, self.width, 3), np.uint8)
             zeros_depth = np.zeros((1, self.height, self.width), np.uint16)
-            self.predict_stored(zeros_rgb, zeros_depth, zeros_rgb, zeros_depth, np.ones(1, np.int64))
+            for _ in range(2):  # the graph executor optimises a traced forward on its second call
+                self.predict_stored(zeros_rgb, zeros_depth, zeros_rgb, zeros_depth, np.ones(1, np.int64))
         if self.mode != "learned":
             warm_up()
+
+    def forward(self, x, action):
+        """The network on a packed batch ``x`` (B, 8, h, w) and action ids (B,): after
+        ``warm_up``, its traced forward (the same results to the bit, without the Python of
+        each module's call: at batch 1 on one thread 7.3 against 10.7 ms), else the module."""
+        return self._forward(x, action)
 
     @property
     def uses_action(self) -> bool:
@@ -239,7 +249,7 @@ class Estimator:
             with torch.inference_mode():
                 if self.device != "cpu":
                     x, act = x.to(self.device), act.to(self.device)
-                out = self.model(x, act)
+                out = self._forward(x, act)
             return out.float().cpu().numpy().astype(np.float64)
 
     def predict_store(self, store, *, batch_size: int = 64, progress: bool = False) -> np.ndarray:
@@ -296,6 +306,33 @@ class Estimator:
                 net = None
             out.append(self.refine(net, action, pyramid(int(align_store.prev[i])), pyramid(int(align_store.curr[i]))))
         return out
+
+
+def _traced(model, height: int, width: int, device: str):
+    """``model``'s forward traced by TorchScript on batches at ``width`` x ``height``, or the
+    model itself where tracing fails or gives anything but the module's own results (checked
+    on every action id, in a batch and alone). The trace shares the module's parameters, so
+    it follows their updates. ``torch.jit.trace`` is deprecated in favour of ``torch.compile``,
+    which compiles C++ for tens of seconds where a node wants to start in one; torch is pinned."""
+    import warnings
+
+    import torch
+
+    gen = torch.Generator().manual_seed(0)
+    x = torch.rand(4, 8, height, width, generator=gen).to(device)
+    action = torch.arange(4).to(device)
+    try:
+        with warnings.catch_warnings(), torch.inference_mode():
+            warnings.simplefilter("ignore")  # the deprecation, and GroupNorm's batch-size check
+            traced = torch.jit.trace(model, (x, action))
+            for _ in range(3):  # the checks run the executor's optimised graph too
+                same = torch.equal(traced(x, action), model(x, action)) and torch.equal(
+                    traced(x[:1], action[:1]), model(x[:1], action[:1]))
+                if not same:
+                    return model
+    except Exception:  # noqa: BLE001 - the module itself is always right
+        return model
+    return traced
 
 
 def _depth_mm(depth: np.ndarray) -> np.ndarray:

@@ -82,6 +82,27 @@ def test_learned_is_the_network_alone():
     np.testing.assert_allclose(np.diag(out.covariance), np.square(NET_SIGMA))
 
 
+@pytest.mark.parametrize("action", ["channel", "none", "embedding"])
+def test_warm_up_traces_the_forward_and_changes_no_estimate(action):
+    import torch
+
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 255, (6, 20, 40, 3), dtype=np.uint8)
+    depth = rng.integers(300, 5000, (6, 20, 40), dtype=np.uint16)
+    ids = np.array([0, 1, 2, 3, 1, 2])
+    est = Estimator(build_model(40, 20, action, seed=0), {"width": 40, "height": 20, "action": action})
+    before = est.predict_stored(rgb[:3], depth[:3], rgb[3:], depth[3:], ids[:3])
+    alone = est.predict_stored(rgb[:1], depth[:1], rgb[3:4], depth[3:4], ids[:1])
+    est.warm_up()
+    assert isinstance(est._forward, torch.jit.ScriptModule)
+    np.testing.assert_array_equal(est.predict_stored(rgb[:3], depth[:3], rgb[3:], depth[3:], ids[:3]), before)
+    np.testing.assert_array_equal(est.predict_stored(rgb[:1], depth[:1], rgb[3:4], depth[3:4], ids[:1]), alone)
+    # The trace shares the module's weights: an update to them is an update to it.
+    with torch.no_grad():
+        next(est.model.parameters()).add_(0.5)
+    assert not np.array_equal(est.predict_stored(rgb[:3], depth[:3], rgb[3:], depth[3:], ids[:3]), before)
+
+
 def test_modes_are_checked():
     with pytest.raises(ValueError, match="mode"):
         Estimator(None, {}, mode="magic")
