@@ -313,7 +313,8 @@ def _traced(model, height: int, width: int, device: str):
     model itself where tracing fails or gives anything but the module's own results (checked
     on every action id, in a batch and alone). The trace shares the module's parameters, so
     it follows their updates. ``torch.jit.trace`` is deprecated in favour of ``torch.compile``,
-    which compiles C++ for tens of seconds where a node wants to start in one; torch is pinned."""
+    which first generates and compiles C++ where a node wants to start in a second; torch is
+    pinned, and a torch without the tracer leaves the module in place."""
     import warnings
 
     import torch
