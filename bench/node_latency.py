@@ -3,11 +3,11 @@
 Three figures, measured in one run so that load from other processes hits all of them:
 
 1. in this process, on the frames of a shipped bag: the bare forward pass (batch 1, 1 thread,
-   eval, inference_mode, traced as the node's Estimator runs it), the alignment (``hybrid``: pyramid of the new frame, alignment,
-   verification) and the whole Estimator in ``--mode``, back to back; then the whole Estimator
-   again, paced at --hz as the node is: on an otherwise idle virtual machine the same work
-   measures slower when the core sleeps between frames, and the node's own overhead is its
-   latency less this paced figure;
+   eval, inference_mode, traced as the node's Estimator runs it), the alignment (``hybrid``:
+   pyramid of the new frame, alignment, verification) and the whole Estimator in ``--mode``,
+   back to back; then the whole Estimator again, paced at --hz as the node is: on an
+   otherwise idle virtual machine the same work measures slower when the core sleeps between
+   frames, and the node's own overhead is its latency less this paced figure;
 2. the VO node as its own process in ``--mode``, fed those frames live at --hz (default 30)
    by a publisher here: the end-to-end latency from publishing a frame's last message
    (rgb/image) to receiving its cvo/displacement, and the sustained estimate rate;

@@ -119,10 +119,10 @@ def truncated_cost(planes, h, w, fx, fy, cx, cy, points, candidates, depth_diff_
 
 
 # -- pyramid levels ------------------------------------------------------------------------------
-# The same float32 arithmetic, in the same order, as whole-array numpy would do it (constants
-# rounded to float32 first, as numpy rounds a Python float met with a float32 array), so that
-# a level is the same to the bit whichever way it is computed; one pass per level instead of
-# ~40 temporaries (1.7 -> 0.9 ms a frame at 341 x 192). ``nogil``: the VO node's executor runs meanwhile.
+# float32 throughout, each constant rounded to float32 first and each sum taken in the order
+# of the whole-array numpy code these loops replaced, so that the levels (and every figure made
+# from them) stayed the same to the bit; one pass per level instead of ~40 temporaries (1.7 ->
+# 0.9 ms a frame at 341 x 192). ``nogil``: the VO node's executor runs meanwhile.
 
 
 @njit(cache=True, nogil=True)

@@ -43,7 +43,8 @@ def depth_edges(depth: np.ndarray, *, jump: float = EDGE_JUMP) -> np.ndarray:
     """``bool (H, W)``: pixels whose 4-neighbour differs by more than ``jump`` times their depth."""
     d = np.nan_to_num(depth, nan=0.0)
     edge = np.zeros(d.shape, dtype=bool)
-    for a, b, edge_a, edge_b in ((d[1:], d[:-1], edge[1:], edge[:-1]), (d[:, 1:], d[:, :-1], edge[:, 1:], edge[:, :-1])):
+    for a, b, edge_a, edge_b in ((d[1:], d[:-1], edge[1:], edge[:-1]),
+                                 (d[:, 1:], d[:, :-1], edge[:, 1:], edge[:, :-1])):
         near = np.minimum(a, b)
         np.maximum(near, np.float32(1e-3), out=near)
         near *= np.float32(jump)
