@@ -42,6 +42,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 
+# The VO node's timing windows in /diagnostics: a pair's latency (frame complete -> estimate
+# published) and its stages.
+STAGES = ("latency", "queue_wait", "estimate", "publish")
+
+
 def _ms(values):
     v = np.asarray(values, dtype=np.float64) * 1e3
     if not v.size:
@@ -237,7 +242,8 @@ class Feeder:
         end = time.perf_counter()
         time.sleep(1.5)  # the last estimates, and a /diagnostics message after them
         with self.lock:
-            inside = float(self.diagnostics.get("vo_node", {}).get("latency_p95_ms", "nan"))
+            vo = self.diagnostics.get("vo_node", {})
+            inside = {stage: {s: float(vo.get(f"{stage}_{s}_ms", "nan")) for s in ("mean", "p95")} for stage in STAGES}
             lat = [self.got[s] - self.sent[s] for s in paired if s in self.got]
             arrived = [self.got[s] for s in paired if s in self.got]
         pairs = len(paired)
@@ -245,7 +251,7 @@ class Feeder:
         # An episode's first frame pairs with nothing: pairs come slower than frames.
         return {"frames": len(stamps), "pairs": pairs, "estimates": len(lat), "publish_hz": len(stamps) / (end - start),
                 "pair_hz": pairs / (end - start), "estimate_hz": len(lat) / span if arrived else 0.0,
-                "latency_ms": _ms(lat), "in_node_p95_ms": inside}
+                "latency_ms": _ms(lat), "in_node_ms": inside}
 
     def close(self):
         import rclpy
@@ -353,8 +359,11 @@ def main() -> int:
         print(f"the node's own overhead (its latency less the same Estimator's time paced at {args.hz:g} Hz in this "
               f"process): median {lat['median'] - paced['median']:.1f} ms, p95 {lat['p95'] - paced['p95']:.1f} ms")
         results["node_overhead_ms"] = {"median": lat["median"] - paced["median"], "p95": lat["p95"] - paced["p95"]}
-        print(f"inside the node (frame complete -> estimate published, its /diagnostics over its last 300 pairs): "
-              f"p95 {a['in_node_p95_ms']:.1f} ms; the rest is DDS both ways and the executor's other messages")
+        inside = a["in_node_ms"]
+        stages = ", ".join(f"{k.replace('_', ' ')} {v['mean']:.1f} / {v['p95']:.1f}" for k, v in inside.items())
+        print(f"inside the node (its /diagnostics over its last 300 pairs, mean / p95 ms): {stages}; the rest of the "
+              f"mean, {lat['mean'] - inside['latency']['mean']:.1f} ms, is DDS both ways, the image messages' "
+              f"conversion and checks, and the executor's other messages")
     if b is not None:
         print(f"VO node while the learner trains: {b['estimates']}/{b['pairs']} pairs, {b['estimate_hz']:.1f} Hz; "
               f"latency median {b['latency_ms'].get('median', float('nan')):.1f} ms, p95 "

@@ -23,21 +23,27 @@ UNKNOWN_ACTION = "unknown_action"
 BAD_MESSAGE = "bad_message"            # anything else the decoders refuse
 SCENE_DURING_TRAINING = "scene_change_during_training"
 
+LATENCY = "latency"  # the timing window every node reports
+
 
 @dataclass
 class Health:
-    """Counters and a latency window, safe to update from several threads."""
+    """Counters, values and windows of recent timings, safe to update from several threads.
+
+    A timing window keeps its last ``latency_window`` durations; ``latency`` is the one every
+    node has (its end-to-end time per item), the VO node adds the stages of a pair to it.
+    """
 
     name: str
     counts: collections.Counter = field(default_factory=collections.Counter)
     bad: collections.Counter = field(default_factory=collections.Counter)
     values: dict = field(default_factory=dict)
     latency_window: int = 300
-    _latencies: collections.deque = field(default=None, repr=False)
+    _timings: dict = field(default=None, repr=False)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def __post_init__(self):
-        self._latencies = collections.deque(maxlen=self.latency_window)
+        self._timings = {LATENCY: collections.deque(maxlen=self.latency_window)}
 
     def count(self, key: str, n: int = 1) -> None:
         with self._lock:
@@ -51,28 +57,47 @@ class Health:
         with self._lock:
             self.values[key] = value
 
-    def latency(self, seconds: float) -> None:
+    def time(self, **seconds: float) -> None:
+        """Durations into their windows (each made on first use), all at once: a snapshot sees
+        all of them or none, so that the stages of one item always add up to its total."""
         with self._lock:
-            self._latencies.append(seconds)
+            for key, value in seconds.items():
+                window = self._timings.get(key)
+                if window is None:
+                    window = self._timings[key] = collections.deque(maxlen=self.latency_window)
+                window.append(value)
+
+    def latency(self, seconds: float) -> None:
+        self.time(**{LATENCY: seconds})
+
+    def timing_ms(self, key: str = LATENCY) -> tuple[float, float, float]:
+        """Mean, p95 and max of the ``key`` window in milliseconds (NaN when empty or unknown)."""
+        with self._lock:
+            ms = np.array(self._timings.get(key, ()), dtype=np.float64) * 1e3
+        return _stats(ms)
 
     def latency_ms(self) -> tuple[float, float, float]:
-        """Mean, p95 and max of the recent latencies in milliseconds (NaN when none)."""
-        with self._lock:
-            lat = np.array(self._latencies, dtype=np.float64) * 1e3
-        if lat.size == 0:
-            return (float("nan"),) * 3
-        return float(lat.mean()), float(np.percentile(lat, 95)), float(lat.max())
+        return self.timing_ms(LATENCY)
 
     def snapshot(self) -> dict[str, str]:
-        """Every counter and value as strings (a DiagnosticStatus's key/value pairs)."""
-        mean, p95, worst = self.latency_ms()
+        """Every counter, value and timing window as strings (a DiagnosticStatus's key/value
+        pairs); a window ``key`` gives ``key_mean_ms``, ``key_p95_ms`` and ``key_max_ms``."""
         with self._lock:
             out = {k: str(v) for k, v in sorted(self.counts.items())}
             out.update({f"bad.{k}": str(v) for k, v in sorted(self.bad.items())})
             out["bad.total"] = str(sum(self.bad.values()))
             out.update({k: str(v) for k, v in sorted(self.values.items())})
-        out.update({"latency_mean_ms": f"{mean:.2f}", "latency_p95_ms": f"{p95:.2f}", "latency_max_ms": f"{worst:.2f}"})
+            windows = {k: np.array(v, dtype=np.float64) * 1e3 for k, v in sorted(self._timings.items())}
+        for key, ms in windows.items():
+            mean, p95, worst = _stats(ms)
+            out.update({f"{key}_mean_ms": f"{mean:.2f}", f"{key}_p95_ms": f"{p95:.2f}", f"{key}_max_ms": f"{worst:.2f}"})
         return out
+
+
+def _stats(ms: np.ndarray) -> tuple[float, float, float]:
+    if ms.size == 0:
+        return (float("nan"),) * 3
+    return float(ms.mean()), float(np.percentile(ms, 95)), float(ms.max())
 
 
 def to_diagnostics(health: Health, stamp, *, hardware_id: str = "cvo_ros"):

@@ -21,6 +21,10 @@ motion (the calibrated mean step, else the commanded step) is published in its p
 with a covariance about the size of a step (``estimates_prior``), so that ``odom`` has no
 silent gap and whoever fuses it sees how little to trust that step.
 
+Latency in ``/diagnostics`` (mean, p95, max in ms over the last 300 pairs): ``latency`` from
+a frame complete to its estimate published, and its stages ``queue_wait`` (until the inference
+thread takes the pair), ``estimate`` and ``publish``.
+
 Recording: with ``record`` set to a new bag folder, the node also writes what it publishes, the
 model updates it hears and the ground truth it sees to that mcap bag (``nodes.record``).
 
@@ -217,6 +221,7 @@ class VoNode(Node):
 
     def _estimate(self, pair: Pair, received: float) -> None:
         active = self.slot.active  # read once: this pair is computed wholly by this model
+        start = time.perf_counter()
         try:
             estimate = active.estimator.estimate(pair.prev, pair.curr, pair.action)
             d = np.asarray(estimate.delta, dtype=np.float64).reshape(3)
@@ -235,8 +240,12 @@ class VoNode(Node):
             self.health.count(f"estimates_v{active.version}")
             self.health.count("verified" if estimate.verified else "unverified")
             self.health.count(f"source_{estimate.source}")
+        estimated = time.perf_counter()
         self.publish_estimate(pair, d, covariance * self.params.covariance_scale)
-        self.health.latency(time.perf_counter() - received)
+        published = time.perf_counter()
+        # The stages of the latency, so that /diagnostics shows where a slow pair lost its time.
+        self.health.time(queue_wait=start - received, estimate=estimated - start, publish=published - estimated,
+                         latency=published - received)
 
     def publish_estimate(self, pair: Pair, d: np.ndarray, covariance: np.ndarray) -> None:
         """``d`` (3,) with its covariance (3, 3) of (x, y, yaw); infinite where unknown."""

@@ -61,6 +61,10 @@ def test_every_pair_gets_one_estimate_equal_to_offline(tmp_path, ros_env, compre
         assert diag["mode"] == mode and diag["verified"] == str(verified)
         assert diag["model_version"] == "0" and diag["bad.total"] == "0"
         assert diag["pairs_dropped"] == "0" and diag["pairs_failed"] == "0"
+        # Every pair's latency is its queue wait, estimate and publish: their means add up.
+        stages = [float(diag[f"{k}_mean_ms"]) for k in ("queue_wait", "estimate", "publish")]
+        assert all(v >= 0 for v in stages) and stages[1] > 0
+        assert float(diag["latency_mean_ms"]) == pytest.approx(sum(stages), abs=0.02)
         transport = "compressed" if compressed else "raw"
         assert diag["rgb_transport"] == transport and diag["depth_transport"] == transport
         # odom integrates the estimates of one stream.
