@@ -72,6 +72,15 @@ def save_checkpoint(path, model, *, meta: dict | None = None, half: bool = False
     return path
 
 
+def _load_reason(err: Exception) -> str:
+    """``torch.load``'s reason in one line. A refusal of its weights-only unpickler comes
+    wrapped in advice to load the file with arbitrary code execution allowed: a checkpoint of
+    this project never needs that, and a file that needs it is not one."""
+    text = str(err).split("WeightsUnpickler error:", 1)[-1]
+    line = next((line.strip() for line in text.splitlines() if line.strip()), type(err).__name__)
+    return line.split(". ", 1)[0]  # the reason; what follows is advice
+
+
 def _read(path):
     import pickle
     import zipfile
@@ -84,7 +93,7 @@ def _read(path):
     try:
         doc = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError) as err:
-        raise CheckpointError(f"{path}: not a readable checkpoint: {err}") from err
+        raise CheckpointError(f"{path}: not a readable checkpoint ({_load_reason(err)})") from err
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a cvo_ros checkpoint (no {FORMAT!r} header)")
     version = doc.get("version")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 import torch
@@ -52,6 +54,12 @@ def test_unfit_checkpoints_say_why(tmp_path):
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="not a readable checkpoint"):
         load_checkpoint(tmp_path / "junk.pt")
+    # A pickle that only unsafe loading would read: one line of reason, no advice to load it so.
+    torch.save({"weights": torch.zeros(2), "object": Fraction(1, 3)}, tmp_path / "unsafe.pt")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint") as err:
+        load_checkpoint(tmp_path / "unsafe.pt")
+    assert "\n" not in str(err.value) and "Fraction" in str(err.value)
+    assert "weights_only" not in str(err.value) and "safe_globals" not in str(err.value)
     torch.save({"weights": torch.zeros(2)}, tmp_path / "other.pt")
     with pytest.raises(CheckpointError, match="not a cvo_ros checkpoint"):
         load_checkpoint(tmp_path / "other.pt")
