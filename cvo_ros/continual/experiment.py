@@ -159,13 +159,19 @@ def supervised(config: ExperimentConfig, model, meta: dict, data: SequenceData, 
 
 
 # -- models -------------------------------------------------------------------------------
-def fresh_model(config: ExperimentConfig):
-    """The initial model of every run of ``config`` (seeded) and its checkpoint metadata."""
+def fresh_model(config: ExperimentConfig, data: SequenceData | None = None):
+    """The initial model of every run of ``config`` (seeded) and its checkpoint metadata; a
+    warped-input model takes the camera of ``data``'s first apartment."""
     from ..model import build_model
     from ..model.checkpoint import model_meta
 
     m = config.model
-    model = build_model(m.width, m.height, action=m.action, backbone=m.backbone, seed=config.train.seed)
+    camera = data.stores[data.ids[0]]["train"].intrinsics if data is not None and data.ids else None
+    try:
+        model = build_model(m.width, m.height, action=m.action, backbone=m.backbone, input=m.input, camera=camera,
+                            seed=config.train.seed)
+    except ValueError as err:  # a combination the network refuses (warped input without the action, ...)
+        raise ConfigError(f"model: {err}") from err
     if m.init is None:
         return model, model_meta(model)
     from ..model.checkpoint import load_initial
@@ -208,7 +214,7 @@ def scratch_losses(config: ExperimentConfig, data: SequenceData, *, cache_dir=No
     for apt in data.ids:
         if apt in done:
             continue
-        model, meta = fresh_model(config)
+        model, meta = fresh_model(config, data)
         stores, _ = supervised(config, model, meta, data, apt)
         trainer = Trainer(model, config=config.train, progress=progress)
         fit = trainer.fit(stores["train"], stores["val"])
@@ -252,7 +258,7 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
     from . import distributed
 
     world = distributed.current()
-    model, meta = fresh_model(config)
+    model, meta = fresh_model(config, data)
     learner = ContinualLearner(model, meta, train=config.train, strategy=config.strategy, progress=progress)
     tests = data.split("test")
     loss_matrix, mae = [], {c: [] for c in COMPONENTS}
@@ -328,7 +334,7 @@ def run_joint(config: ExperimentConfig, data: SequenceData, *, progress: bool = 
     opts = config.strategy.options
     train_cfg = dataclasses.replace(config.train, **{k: opts[k] for k in ("batch_size", "epochs", "patience", "lr")
                                                     if k in opts})
-    model, meta = fresh_model(config)
+    model, meta = fresh_model(config, data)
     learner = ContinualLearner(model, meta, train=train_cfg,
                                strategy=dataclasses.replace(config.strategy, name="naive"), progress=progress)
     labelled = [supervised(config, learner.model, learner.checkpoint_meta(), data, a) for a in data.ids]

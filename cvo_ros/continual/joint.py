@@ -24,7 +24,7 @@ import numpy as np
 
 from ..config import ExperimentConfig, save_config, to_dict
 from ..dataset import load_dataset
-from ..errors import DatasetError
+from ..errors import ConfigError, DatasetError
 from ..model.data import PairStore, load_apartments
 from ..model.evaluate import action_prior, combine, evaluate_store, format_table, prior_to_meta, report_json
 from ..model.metrics import COMPONENTS, predict
@@ -78,7 +78,11 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
              (train.resident_bytes + val.resident_bytes) / 1e6)
 
     # The Trainer sets train.threads; the weights start where every run of this seed starts.
-    model = build_model(m.width, m.height, m.action, m.backbone, seed=config.train.seed)
+    try:
+        model = build_model(m.width, m.height, m.action, m.backbone, input=m.input, camera=train.intrinsics,
+                            seed=config.train.seed)
+    except ValueError as err:  # a combination the network refuses (warped input without the action, ...)
+        raise ConfigError(f"model: {err}") from err
     started_from = None
     if init is not None:
         from ..model.checkpoint import load_initial

@@ -15,6 +15,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import CheckpointError
+from ..types import Intrinsics
 from .network import ACTION_MODES, BACKBONES, build_model
 
 FORMAT = "cvo_ros.checkpoint"
@@ -46,8 +47,12 @@ def model_meta(model) -> dict:
     """The meta a checkpoint needs to rebuild ``model`` (a ``VONet``)."""
     from .preprocess import NORMALISATION
 
-    return {"width": model.width, "height": model.height, "action": model.action_mode,
-            "backbone": model.backbone, "channels": model.in_channels, "normalisation": NORMALISATION}
+    meta = {"width": model.width, "height": model.height, "action": model.action_mode,
+            "backbone": model.backbone, "input": model.input, "channels": model.in_channels,
+            "normalisation": NORMALISATION}
+    if model.input == "warped":
+        meta["camera"] = [float(v) for v in model.camera]  # fx, fy, cx, cy at the model's resolution
+    return meta
 
 
 def save_checkpoint(path, model, *, meta: dict | None = None, half: bool = False) -> Path:
@@ -129,8 +134,13 @@ def load_checkpoint(path, *, width: int | None = None, height: int | None = None
             raise CheckpointError(f"{path}: checkpoint has {key}={meta[key]!r}, but {value!r} was requested "
                                   f"(it was trained at {meta['width']}x{meta['height']}, action={meta['action']!r})")
     try:
-        model = build_model(int(meta["width"]), int(meta["height"]), meta["action"], meta["backbone"])
-    except ValueError as err:
+        width, height = int(meta["width"]), int(meta["height"])
+        camera = meta.get("camera")
+        if camera is not None:
+            camera = Intrinsics(width, height, *(float(v) for v in camera))
+        model = build_model(width, height, meta["action"], meta["backbone"], input=meta.get("input", "frames"),
+                            camera=camera)
+    except (ValueError, TypeError) as err:
         raise CheckpointError(f"{path}: cannot build the model its meta describes: {err}") from err
     if "channels" in meta and int(meta["channels"]) != model.in_channels:
         raise CheckpointError(f"{path}: meta says {meta['channels']} input channels, the model takes {model.in_channels}")
@@ -159,6 +169,9 @@ def load_initial(model, path, *, drop_action_plane: bool = False) -> tuple[dict,
     dropping = drop_action_plane and model.action_mode == "none"
     start, meta = load_checkpoint(path, width=model.width, height=model.height, backbone=model.backbone,
                                   action="channel" if dropping else model.action_mode)
+    if meta.get("input", "frames") != model.input:
+        raise CheckpointError(f"{path}: checkpoint has input={meta.get('input', 'frames')!r}, the model to start "
+                              f"has input={model.input!r}")
     state = start.state_dict()
     model.load_state_dict(without_plane(state) if dropping else state)
     return meta, str(path) + (" (action plane dropped)" if dropping else "")

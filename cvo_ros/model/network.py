@@ -5,6 +5,12 @@ Top down: ``VONet`` = ``Encoder`` (a GroupNorm ResNet at half width) -> ``Compre
 -> ``Head`` (dropout, 512 hidden, dropout, 3 outputs). The action enters either as one more
 constant input plane (``action="channel"``) or as a learned embedding concatenated to the
 flattened features (``action="embedding"``). ``build_model`` is the one public factory.
+
+``input="warped"`` adds four planes: frame k-1 re-projected into frame k's view as if the robot
+had moved exactly as commanded (through frame k's depth, ``warp_previous``), so that the
+network sees what the step did differently, a few pixels, rather than the whole step (a turn
+moves the image by about a third of its width). It needs the action and the camera the model
+was trained for (``VONet.set_camera``; the checkpoint keeps it).
 """
 
 from __future__ import annotations
@@ -14,7 +20,10 @@ import math
 import torch
 from torch import nn
 
+from ..types import FORWARD_STEP_M, TURN_STEP_RAD, Intrinsics
+
 ACTION_MODES = ("none", "channel", "embedding")
+INPUTS = ("frames", "warped")
 BACKBONES = ("resnet18", "resnet50")
 GROUPS = 16               # GroupNorm groups in the encoder
 BASE_WIDTH = 32           # half of ResNet's 64
@@ -30,6 +39,12 @@ RESNET50_WIDTH = 64       # the paper's ResNet-50 runs at full width (see compre
 # The constant input plane per action id: stop and forward 0, left -1, right +1 (the mapping of
 # the paper's code, so that an action-channel model reads the action as that code fed it).
 ACTION_PLANE = (0.0, 0.0, -1.0, 1.0)
+
+# Each action id's commanded step (dx, dy, dyaw) for the warped input; the spare id moves not.
+NOMINAL_STEP = ((0.0, 0.0, 0.0), (FORWARD_STEP_M, 0.0, 0.0), (0.0, 0.0, TURN_STEP_RAD), (0.0, 0.0, -TURN_STEP_RAD),
+                (0.0, 0.0, 0.0))
+WARPED_CHANNELS = 4       # [rgb, depth] of frame k-1 seen from frame k's commanded pose
+DEPTH_MIN_M, DEPTH_SPAN_M = 0.1, 9.9  # the packed depth planes' normalisation (preprocess.NORMALISATION)
 
 
 def compression_channels(width: int, height: int) -> int:
@@ -148,19 +163,59 @@ class Head(nn.Module):
         return self.net(f)
 
 
+def warp_previous(x: torch.Tensor, step: torch.Tensor, camera: torch.Tensor) -> torch.Tensor:
+    """Frame k-1's colour and depth planes of ``x`` (B, 8, H, W, packed) as frame k would see
+    them had the robot moved by ``step`` (B, 3) (dx, dy, dyaw) -> (B, 4, H, W).
+
+    Each pixel of frame k goes back to 3-D through its depth, moves by ``step`` into frame k-1
+    (level camera on the robot's vertical axis, REP-103 axes) and reads frame k-1 there
+    (nearest pixel); its depth is given as frame k would measure it, so that a step done as
+    commanded leaves colour and depth alike where the views overlap. A pixel with no depth, one
+    that lands outside frame k-1 or on its holes, or behind the camera, is 0 in all four planes
+    (what an invalid depth is in the packed input). ``camera``: (fx, fy, cx, cy) in pixels.
+    """
+    _, _, h, w = x.shape
+    fx, fy, cx, cy = camera[0], camera[1], camera[2], camera[3]
+    z = x[:, 7] * DEPTH_SPAN_M + DEPTH_MIN_M
+    j = torch.arange(w, dtype=x.dtype, device=x.device).view(1, 1, w)
+    i = torch.arange(h, dtype=x.dtype, device=x.device).view(1, h, 1)
+    left = -(j - cx) * z / fx   # the level frame: x forward (the depth), y left, z up
+    up = -(i - cy) * z / fy
+    dx, dy, yaw = (step[:, k].to(x.dtype).view(-1, 1, 1) for k in range(3))
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    forward = c * z - s * left + dx
+    lateral = s * z + c * left + dy
+    seen = (x[:, 7] > 0) & (forward > DEPTH_MIN_M)
+    forward = torch.where(seen, forward, torch.ones_like(forward))
+    u = fx * (-lateral) / forward + cx
+    v = fy * (-up) / forward + cy
+    grid = torch.stack([2.0 * u / (w - 1) - 1.0, 2.0 * v / (h - 1) - 1.0], dim=-1)
+    out = nn.functional.grid_sample(x[:, :4], grid, mode="nearest", padding_mode="zeros", align_corners=True)
+    hit = seen & (out[:, 3] > 0)
+    depth = out[:, 3] * DEPTH_SPAN_M + DEPTH_MIN_M - (forward - z)
+    out = torch.cat([out[:, :3], ((depth - DEPTH_MIN_M) / DEPTH_SPAN_M).clamp(0.0, 1.0).unsqueeze(1)], dim=1)
+    return out * hit.unsqueeze(1).to(x.dtype)
+
+
 class VONet(nn.Module):
     """Displacement of frame k in frame k-1 from an RGB-D pair (and the commanded action)."""
 
-    def __init__(self, width: int, height: int, *, action: str = "none", backbone: str = "resnet18"):
+    def __init__(self, width: int, height: int, *, action: str = "none", backbone: str = "resnet18",
+                 input: str = "frames"):
         super().__init__()
         if action not in ACTION_MODES:
             raise ValueError(f"action must be one of {ACTION_MODES}, got {action!r}")
         if backbone not in BACKBONES:
             raise ValueError(f"backbone must be one of {BACKBONES}, got {backbone!r}")
+        if input not in INPUTS:
+            raise ValueError(f"input must be one of {INPUTS}, got {input!r}")
+        if input == "warped" and action == "none":
+            raise ValueError("input='warped' re-projects by the commanded step: it needs an action input")
         if width < 1 or height < 1:
             raise ValueError(f"resolution must be positive, got {width}x{height}")
-        self.width, self.height, self.action_mode, self.backbone = width, height, action, backbone
-        self.in_channels = IMAGE_CHANNELS + (1 if action == "channel" else 0)
+        self.width, self.height, self.action_mode, self.backbone, self.input = width, height, action, backbone, input
+        self.in_channels = (IMAGE_CHANNELS + (WARPED_CHANNELS if input == "warped" else 0)
+                            + (1 if action == "channel" else 0))
         if backbone == "resnet18":
             self.encoder = Encoder(self.in_channels, block=BasicBlock, layers=(2, 2, 2, 2), base=BASE_WIDTH)
         else:
@@ -174,11 +229,22 @@ class VONet(nn.Module):
             features += EMBEDDING_DIM
         self.head = Head(features)
         self.register_buffer("action_plane", torch.tensor(ACTION_PLANE + (0.0,)), persistent=False)
+        if input == "warped":
+            self.register_buffer("nominal_step", torch.tensor(NOMINAL_STEP), persistent=False)
+            self.register_buffer("camera", torch.zeros(4))  # (fx, fy, cx, cy): in the state dict
+
+    def set_camera(self, intrinsics: Intrinsics) -> None:
+        """The camera a warped-input model re-projects with, at the model's resolution."""
+        k = intrinsics.resized(self.width, self.height)
+        self.camera.copy_(torch.tensor([k.fx, k.fy, k.cx, k.cy]))
 
     def forward(self, x: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
         """x: float (B, 8, H, W); action: long (B,) action ids -> float (B, 3) (dx, dy, dyaw)."""
         if self.action_mode != "none" and action is None:
             raise ValueError(f"a model with action={self.action_mode!r} needs the action ids")
+        if self.input == "warped":
+            step = self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)]
+            x = torch.cat([x, warp_previous(x, step, self.camera)], dim=1)
         if self.action_mode == "channel":
             plane = self.action_plane[action.clamp(0, len(ACTION_PLANE))]
             plane = plane.to(x.dtype).view(-1, 1, 1, 1).expand(-1, 1, x.shape[2], x.shape[3])
@@ -190,17 +256,25 @@ class VONet(nn.Module):
 
 
 def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18", *,
-                seed: int | None = None) -> VONet:
+                input: str = "frames", camera: Intrinsics | None = None, seed: int | None = None) -> VONet:
     """The VO network for ``width`` x ``height`` inputs; see ``VONet.forward`` for shapes.
 
+    ``input``: "frames" (the paper's) or "warped" (see the module doc), which needs ``camera``:
+    the intrinsics of the frames it will see (at any resolution: they are scaled to the model's).
     ``seed``: the initial weights are those torch's generator seeded with it gives (the
     caller's generator state is left as it was); None draws from the current state."""
+    if input == "warped" and camera is None:
+        raise ValueError("input='warped' needs the camera's intrinsics")
     if seed is None:
-        return VONet(width, height, action=action, backbone=backbone)
-    from .seeding import torch_seeded
+        model = VONet(width, height, action=action, backbone=backbone, input=input)
+    else:
+        from .seeding import torch_seeded
 
-    with torch_seeded(seed):
-        return VONet(width, height, action=action, backbone=backbone)
+        with torch_seeded(seed):
+            model = VONet(width, height, action=action, backbone=backbone, input=input)
+    if camera is not None and input == "warped":
+        model.set_camera(camera)
+    return model
 
 
 def drop_action_plane(state: dict) -> dict:

@@ -82,15 +82,19 @@ def test_learned_is_the_network_alone():
     np.testing.assert_allclose(np.diag(out.covariance), np.square(NET_SIGMA))
 
 
-@pytest.mark.parametrize("action", ["channel", "none", "embedding"])
-def test_warm_up_traces_the_forward_and_changes_no_estimate(action):
+@pytest.mark.parametrize("action, input", [("channel", "frames"), ("none", "frames"), ("embedding", "frames"),
+                                           ("channel", "warped")])
+def test_warm_up_traces_the_forward_and_changes_no_estimate(action, input):
     import torch
+
+    from cvo_ros.types import Intrinsics
 
     rng = np.random.default_rng(1)
     rgb = rng.integers(0, 255, (6, 20, 40, 3), dtype=np.uint8)
     depth = rng.integers(300, 5000, (6, 20, 40), dtype=np.uint16)
     ids = np.array([0, 1, 2, 3, 1, 2])
-    est = Estimator(build_model(40, 20, action, seed=0), {"width": 40, "height": 20, "action": action})
+    model = build_model(40, 20, action, input=input, camera=Intrinsics.from_hfov(40, 20, 79.0), seed=0)
+    est = Estimator(model, {"width": 40, "height": 20, "action": action})
     before = est.predict_stored(rgb[:3], depth[:3], rgb[3:], depth[3:], ids[:3])
     alone = est.predict_stored(rgb[:1], depth[:1], rgb[3:4], depth[3:4], ids[:1])
     est.warm_up()

@@ -84,3 +84,86 @@ def test_drop_action_plane_keeps_what_the_forward_plane_computed():
         torch.testing.assert_close(none(x), channel(x, forward))
     with pytest.raises(ValueError, match="input channels"):
         drop_action_plane(none.state_dict())
+
+
+# -- the warped input -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def rendered_steps():
+    """Noise-free renders at 128 x 72: (camera, [(prev, curr, action id)]) for a forward step and
+    both turns, each from three poses of a walk, taken exactly as commanded."""
+    import math
+
+    import numpy as np
+
+    from cvo_ros import geometry
+    from cvo_ros.model.preprocess import prepare_frame
+    from cvo_ros.sim.episodes import plan_episodes
+    from cvo_ros.sim.generate import apartment_streams, build_apartment
+    from cvo_ros.sim.noise import clip_depth
+    from cvo_ros.sim.render import Renderer, camera_intrinsics
+    from cvo_ros.sim.scenes import to_mjcf
+
+    apt = build_apartment(5, 0)
+    _, motion, _ = apartment_streams(5, 0)
+    poses = np.concatenate([ep.poses for ep in plan_episodes(apt, motion, frames=40, noise=False)])
+    w, h = 128, 72
+    steps = {1: (0.25, 0.0, 0.0), 2: (0.0, 0.0, math.radians(30)), 3: (0.0, 0.0, -math.radians(30))}
+    with Renderer(to_mjcf(apt, width=w, height=h), width=w, height=h) as renderer:
+        def frame(pose):
+            rgb, depth = renderer.render(pose)
+            return prepare_frame(rgb, clip_depth(depth), width=w, height=h)
+
+        pairs = [(frame(start), frame(geometry.compose(start, d)), a) for start in poses[[3, 17, 31]]
+                 for a, d in steps.items()]
+    return camera_intrinsics(w, h), pairs
+
+
+def test_warped_previous_frame_matches_the_current_one_after_the_commanded_step(rendered_steps):
+    from cvo_ros.model.network import NOMINAL_STEP, warp_previous
+    from cvo_ros.model.preprocess import pack
+
+    camera, pairs = rendered_steps
+    cam = torch.tensor([camera.fx, camera.fy, camera.cx, camera.cy])
+    for (rgb0, d0), (rgb1, d1), action in pairs:
+        x = pack(rgb0[None], d0[None], rgb1[None], d1[None])
+        for step, should_match in ((NOMINAL_STEP[action], True), ((0.0, 0.0, 0.0), False)):
+            warped = warp_previous(x, torch.tensor([step]), cam)[0]
+            hit = warped[3] > 0
+            colour = (warped[:3] - x[0, 4:7]).abs().mean(0)[hit]
+            depth = (warped[3] - x[0, 7]).abs()[hit] * 9.9  # metres
+            share = float(hit.float().mean())
+            if should_match:  # a turn keeps about half the view, a step forward most of it
+                assert share > (0.7 if action == 1 else 0.35), (action, share)
+                assert float(colour.median()) < 0.02 and float(depth.median()) < 0.03, (action, colour.median())
+            else:
+                assert float(colour.median()) > 0.04 or float(depth.median()) > 0.05, action
+        # No depth in frame k: nothing to re-project.
+        blind = x.clone()
+        blind[:, 7] = 0
+        assert not warp_previous(blind, torch.tensor([NOMINAL_STEP[action]]), cam).any()
+
+
+def test_a_warped_input_model_needs_the_action_and_the_camera_and_keeps_it(tmp_path):
+    from cvo_ros.errors import CheckpointError
+    from cvo_ros.model import load_checkpoint, save_checkpoint
+    from cvo_ros.model.checkpoint import load_initial
+    from cvo_ros.types import Intrinsics
+
+    camera = Intrinsics.from_hfov(341, 192, 79.0)
+    with pytest.raises(ValueError, match="action"):
+        build_model(64, 32, "none", input="warped", camera=camera)
+    with pytest.raises(ValueError, match="camera"):
+        build_model(64, 32, "channel", input="warped")
+    model = build_model(64, 32, "channel", input="warped", camera=camera, seed=0).eval()
+    assert model.in_channels == 8 + 4 + 1
+    k = camera.resized(64, 32)
+    assert model.camera.tolist() == pytest.approx([k.fx, k.fy, k.cx, k.cy])
+    x, action = torch.rand(2, 8, 32, 64), torch.tensor([1, 3])
+    path = save_checkpoint(tmp_path / "warped.pt", model)
+    back, meta = load_checkpoint(path)
+    assert meta["input"] == "warped" and meta["camera"] == pytest.approx([k.fx, k.fy, k.cx, k.cy])
+    with torch.no_grad():
+        torch.testing.assert_close(back(x, action), model(x, action), rtol=0, atol=0)
+    frames = build_model(64, 32, "channel")
+    with pytest.raises(CheckpointError, match="input='warped'"):
+        load_initial(frames, path)

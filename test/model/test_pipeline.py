@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from cvo_ros.bagio import iter_pairs, read_frames
-from cvo_ros.errors import CheckpointError
+from cvo_ros.errors import CheckpointError, ConfigError
 from cvo_ros.config import load_config, save_config, with_overrides
 from cvo_ros.model import Estimator, PairStore, load_apartment, load_checkpoint
 from cvo_ros.model.data import load_apartments
@@ -123,16 +123,42 @@ def test_train_then_eval(dataset, tmp_path):
     assert started == str(out / "model.pt") + " (action plane dropped)"
 
 
+def test_a_warped_input_model_trains_on_the_data_sets_camera_and_evaluates_alike(dataset, tmp_path):
+    config = with_overrides(load_config(CONFIG_DIR / "train_tiny.yaml"), data={"path": str(dataset.root)},
+                            model={"input": "warped"}, train={"epochs": 1})
+    save_config(config, tmp_path / "cfg.yaml")
+    out = tmp_path / "run"
+    assert main(["train", str(tmp_path / "cfg.yaml"), "--out", str(out), "--no-progress"]) == 0
+    model, meta = load_checkpoint(out / "model.pt")
+    camera = load_apartment(dataset, "apt_000", width=W, height=H)["train"].intrinsics
+    assert meta["input"] == "warped" and model.in_channels == 8 + 4 + 1
+    assert meta["camera"] == pytest.approx([camera.fx, camera.fy, camera.cx, camera.cy])
+    report = tmp_path / "eval.json"
+    assert main(["eval", str(out / "model.pt"), str(dataset.root), "--json", str(report), "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    doc = json.loads(report.read_text())
+    assert doc["apartments"]["apt_000"]["learned"]["loss"] == pytest.approx(
+        summary["apartments"]["apt_000"]["learned"]["loss"], rel=1e-4)
+    # The warped input needs the action: a configuration without it is refused before training.
+    save_config(with_overrides(config, model={"action": "none"}), tmp_path / "none.yaml")
+    with pytest.raises(ConfigError, match="action"):
+        main(["train", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "none"), "--no-progress"])
+
+
 def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
     with pytest.raises(CheckpointError, match="no such checkpoint"):
         main(["eval", str(tmp_path / "none.pt"), str(dataset.root)])
 
 
-@pytest.mark.parametrize("name", ["train_joint.yaml", "train_joint_noaction.yaml", "train_tiny.yaml"])
+@pytest.mark.parametrize("name", ["train_joint.yaml", "train_joint_noaction.yaml", "train_joint_warped.yaml",
+                                  "train_tiny.yaml"])
 def test_shipped_training_configurations_load(name):
     """A key the dataclasses do not know would only fail after minutes of data generation."""
     from cvo_ros.model.network import build_model
+    from cvo_ros.types import Intrinsics
 
     cfg = load_config(CONFIG_DIR / name)
     assert cfg.data.apartments - cfg.data.held_out >= 1 and cfg.train.epochs >= 1
-    build_model(cfg.model.width, cfg.model.height, action=cfg.model.action, backbone=cfg.model.backbone)
+    m = cfg.model
+    build_model(m.width, m.height, action=m.action, backbone=m.backbone, input=m.input,
+                camera=Intrinsics.from_hfov(cfg.data.width, cfg.data.height, 79.0))
