@@ -353,7 +353,8 @@ def evaluate_checkpoint(checkpoint, data, *, split: str = "test", apartments=Non
     doc = report_json(reports, overall=overall, targets=targets, checkpoint=str(checkpoint), split=split,
                       data=[str(d) for d in data], modes=list(modes), action_prior=prior_to_meta(prior),
                       calibration=learned.calibration.to_meta(),
-                      model={k: learned.meta.get(k) for k in ("width", "height", "action", "backbone", "version")})
+                      model={**{k: learned.meta.get(k) for k in ("width", "height", "action", "backbone", "version")},
+                             "input": learned.model.input})
     if trajectories is not None:
         episodes = trajectory_report([(r, s[model_size]) for r, (_, _, s) in zip(reports, tests)], tracks,
                                      folder=trajectories, maps=[map_of(data, r.apartment) for r in reports],

@@ -137,6 +137,7 @@ def test_a_warped_input_model_trains_on_the_data_sets_camera_and_evaluates_alike
     assert main(["eval", str(out / "model.pt"), str(dataset.root), "--json", str(report), "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     doc = json.loads(report.read_text())
+    assert doc["model"]["input"] == "warped"
     assert doc["apartments"]["apt_000"]["learned"]["loss"] == pytest.approx(
         summary["apartments"]["apt_000"]["learned"]["loss"], rel=1e-4)
     # The warped input needs the action: a configuration without it is refused before training.
