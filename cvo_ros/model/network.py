@@ -168,11 +168,13 @@ def warp_previous(x: torch.Tensor, step: torch.Tensor, camera: torch.Tensor) -> 
     them had the robot moved by ``step`` (B, 3) (dx, dy, dyaw) -> (B, 4, H, W).
 
     Each pixel of frame k goes back to 3-D through its depth, moves by ``step`` into frame k-1
-    (level camera on the robot's vertical axis, REP-103 axes) and reads frame k-1 there
-    (nearest pixel); its depth is given as frame k would measure it, so that a step done as
-    commanded leaves colour and depth alike where the views overlap. A pixel with no depth, one
-    that lands outside frame k-1 or on its holes, or behind the camera, is 0 in all four planes
-    (what an invalid depth is in the packed input). ``camera``: (fx, fy, cx, cy) in pixels.
+    (level camera on the robot's vertical axis, REP-103 axes) and reads frame k-1 there,
+    bilinearly: the motion left over from the commanded step is a pixel or less at the model's
+    resolution, and reading the nearest pixel would bury it in half a pixel of rounding. Its
+    depth is given as frame k would measure it, so that a step done as commanded leaves colour
+    and depth alike where the views overlap. A pixel with no depth, one that lands outside frame
+    k-1 or next to its holes, or behind the camera, is 0 in all four planes (what an invalid
+    depth is in the packed input). ``camera``: (fx, fy, cx, cy) in pixels.
     """
     _, _, h, w = x.shape
     fx, fy, cx, cy = camera[0], camera[1], camera[2], camera[3]
@@ -190,8 +192,10 @@ def warp_previous(x: torch.Tensor, step: torch.Tensor, camera: torch.Tensor) -> 
     u = fx * (-lateral) / forward + cx
     v = fy * (-up) / forward + cy
     grid = torch.stack([2.0 * u / (w - 1) - 1.0, 2.0 * v / (h - 1) - 1.0], dim=-1)
-    out = nn.functional.grid_sample(x[:, :4], grid, mode="nearest", padding_mode="zeros", align_corners=True)
-    hit = seen & (out[:, 3] > 0)
+    out = nn.functional.grid_sample(x[:, :4], grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    valid = nn.functional.grid_sample((x[:, 3:4] > 0).to(x.dtype), grid, mode="bilinear", padding_mode="zeros",
+                                      align_corners=True)
+    hit = seen & (valid[:, 0] > 0.999)  # all four neighbours have depth: a hole's 0 would pull it near
     depth = out[:, 3] * DEPTH_SPAN_M + DEPTH_MIN_M - (forward - z)
     out = torch.cat([out[:, :3], ((depth - DEPTH_MIN_M) / DEPTH_SPAN_M).clamp(0.0, 1.0).unsqueeze(1)], dim=1)
     return out * hit.unsqueeze(1).to(x.dtype)

@@ -143,6 +143,24 @@ def test_warped_previous_frame_matches_the_current_one_after_the_commanded_step(
         assert not warp_previous(blind, torch.tensor([NOMINAL_STEP[action]]), cam).any()
 
 
+@pytest.mark.parametrize("pixels", [0.3, 0.6])
+def test_the_warp_resolves_motion_below_a_pixel(pixels):
+    """What is left of a step after the commanded one is about a pixel at the model's size: a
+    turn by a fraction of a pixel must move the warped image by that fraction, not by 0 or 1."""
+    from cvo_ros.model.network import DEPTH_MIN_M, DEPTH_SPAN_M, warp_previous
+
+    h, w, f = 36, 64, 50.0
+    cam = torch.tensor([f, f, (w - 1) / 2, (h - 1) / 2])
+    ramp = torch.linspace(0.0, 1.0, w).expand(h, w)   # frame k-1's colour: one grey level a column
+    x = torch.zeros(1, 8, h, w)
+    x[0, :3] = ramp
+    x[0, 3] = x[0, 7] = (2.0 - DEPTH_MIN_M) / DEPTH_SPAN_M  # a wall 2 m away, depth everywhere
+    warped = warp_previous(x, torch.tensor([[0.0, 0.0, pixels / f]]), cam)[0]
+    centre = warped[0, :, w // 2 - 8: w // 2 + 8]     # a turn shifts the image centre by f * yaw
+    shift = (centre - ramp[:, w // 2 - 8: w // 2 + 8]).abs() * (w - 1)
+    assert float(shift.median()) == pytest.approx(pixels, abs=0.03)
+
+
 def test_a_warped_input_model_needs_the_action_and_the_camera_and_keeps_it(tmp_path):
     from cvo_ros.errors import CheckpointError
     from cvo_ros.model import load_checkpoint, save_checkpoint
