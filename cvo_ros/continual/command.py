@@ -103,8 +103,6 @@ def run(args) -> int:
 
     from ..sim import ensure_dataset
     from . import distributed
-    from .experiment import run_experiment, run_suite
-    from .report import compare_report, performance_table
 
     world = distributed.init_from_env()
     try:

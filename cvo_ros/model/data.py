@@ -456,7 +456,6 @@ class _StoreBuilder:
 
     def build(self) -> PairStore:
         w, h = self.width, self.height
-        r = self.rows
         if isinstance(self.rgb, FrameWriter):
             self.rgb.close()
             self.depth.close()
