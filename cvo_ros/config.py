@@ -49,8 +49,8 @@ class ModelConfig:
     height: int = 192
     action: Literal["none", "channel", "embedding"] = "none"
     backbone: Literal["resnet18", "resnet50"] = "resnet18"
-    # frames: the paper's input; warped: frame k-1 also re-projected by the commanded step into
-    # frame k's view (needs an action input; the camera comes from the training data).
+    # frames: the paper's input; warped: frame k-1 also re-projected into frame k's view by the
+    # commanded step (without the action: by each step there is); the camera comes from the data.
     input: Literal["frames", "warped"] = "frames"
     # A checkpoint every model of an experiment starts from (the sequence, scratch, joint)
     # instead of random weights; an action="channel" one may start an action="none" model.

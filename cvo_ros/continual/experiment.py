@@ -170,7 +170,7 @@ def fresh_model(config: ExperimentConfig, data: SequenceData | None = None):
     try:
         model = build_model(m.width, m.height, action=m.action, backbone=m.backbone, input=m.input, camera=camera,
                             seed=config.train.seed)
-    except ValueError as err:  # a combination the network refuses (warped input without the action, ...)
+    except ValueError as err:  # a combination the network refuses (a warped input without a camera, ...)
         raise ConfigError(f"model: {err}") from err
     if m.init is None:
         return model, model_meta(model)

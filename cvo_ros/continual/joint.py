@@ -81,7 +81,7 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     try:
         model = build_model(m.width, m.height, m.action, m.backbone, input=m.input, camera=train.intrinsics,
                             seed=config.train.seed)
-    except ValueError as err:  # a combination the network refuses (warped input without the action, ...)
+    except ValueError as err:  # a combination the network refuses (a warped input without a camera, ...)
         raise ConfigError(f"model: {err}") from err
     started_from = None
     if init is not None:

@@ -167,6 +167,9 @@ def load_initial(model, path, *, drop_action_plane: bool = False) -> tuple[dict,
     from .network import drop_action_plane as without_plane
 
     dropping = drop_action_plane and model.action_mode == "none"
+    if dropping and model.input != "frames":
+        raise CheckpointError(f"{path}: the action plane can be dropped only from a frames-input model (a warped "
+                              "model without the action warps by every step: its stem takes other planes)")
     start, meta = load_checkpoint(path, width=model.width, height=model.height, backbone=model.backbone,
                                   action="channel" if dropping else model.action_mode)
     if meta.get("input", "frames") != model.input:

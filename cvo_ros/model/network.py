@@ -9,8 +9,10 @@ flattened features (``action="embedding"``). ``build_model`` is the one public f
 ``input="warped"`` adds four planes: frame k-1 re-projected into frame k's view as if the robot
 had moved exactly as commanded (through frame k's depth, ``warp_previous``), so that the
 network sees what the step did differently, a few pixels, rather than the whole step (a turn
-moves the image by about a third of its width). It needs the action and the camera the model
-was trained for (``VONet.set_camera``; the checkpoint keeps it).
+moves the image by about a third of its width). With the action, frame k-1 is warped by the
+commanded step; without it, by each step the robot can be commanded (forward, left, right: 12
+planes), so that the network sees which one the frames agree with and then what is left of it.
+It needs the camera the model was trained for (``VONet.set_camera``; the checkpoint keeps it).
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ ACTION_PLANE = (0.0, 0.0, -1.0, 1.0)
 NOMINAL_STEP = ((0.0, 0.0, 0.0), (FORWARD_STEP_M, 0.0, 0.0), (0.0, 0.0, TURN_STEP_RAD), (0.0, 0.0, -TURN_STEP_RAD),
                 (0.0, 0.0, 0.0))
 WARPED_CHANNELS = 4       # [rgb, depth] of frame k-1 seen from frame k's commanded pose
+HYPOTHESES = (1, 2, 3)    # the action ids a model without the action warps by: forward, left, right
 DEPTH_MIN_M, DEPTH_SPAN_M = 0.1, 9.9  # the packed depth planes' normalisation (preprocess.NORMALISATION)
 
 
@@ -213,13 +216,11 @@ class VONet(nn.Module):
             raise ValueError(f"backbone must be one of {BACKBONES}, got {backbone!r}")
         if input not in INPUTS:
             raise ValueError(f"input must be one of {INPUTS}, got {input!r}")
-        if input == "warped" and action == "none":
-            raise ValueError("input='warped' re-projects by the commanded step: it needs an action input")
         if width < 1 or height < 1:
             raise ValueError(f"resolution must be positive, got {width}x{height}")
         self.width, self.height, self.action_mode, self.backbone, self.input = width, height, action, backbone, input
-        self.in_channels = (IMAGE_CHANNELS + (WARPED_CHANNELS if input == "warped" else 0)
-                            + (1 if action == "channel" else 0))
+        warps = 0 if input != "warped" else 1 if action != "none" else len(HYPOTHESES)
+        self.in_channels = IMAGE_CHANNELS + WARPED_CHANNELS * warps + (1 if action == "channel" else 0)
         if backbone == "resnet18":
             self.encoder = Encoder(self.in_channels, block=BasicBlock, layers=(2, 2, 2, 2), base=BASE_WIDTH)
         else:
@@ -247,8 +248,11 @@ class VONet(nn.Module):
         if self.action_mode != "none" and action is None:
             raise ValueError(f"a model with action={self.action_mode!r} needs the action ids")
         if self.input == "warped":
-            step = self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)]
-            x = torch.cat([x, warp_previous(x, step, self.camera)], dim=1)
+            if self.action_mode == "none":
+                steps = [self.nominal_step[h].expand(x.shape[0], 3) for h in HYPOTHESES]
+            else:
+                steps = [self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)]]
+            x = torch.cat([x, *(warp_previous(x, step, self.camera) for step in steps)], dim=1)
         if self.action_mode == "channel":
             plane = self.action_plane[action.clamp(0, len(ACTION_PLANE))]
             plane = plane.to(x.dtype).view(-1, 1, 1, 1).expand(-1, 1, x.shape[2], x.shape[3])

@@ -83,7 +83,7 @@ def test_learned_is_the_network_alone():
 
 
 @pytest.mark.parametrize("action, input", [("channel", "frames"), ("none", "frames"), ("embedding", "frames"),
-                                           ("channel", "warped")])
+                                           ("channel", "warped"), ("none", "warped")])
 def test_warm_up_traces_the_forward_and_changes_no_estimate(action, input):
     import torch
 

@@ -161,15 +161,13 @@ def test_the_warp_resolves_motion_below_a_pixel(pixels):
     assert float(shift.median()) == pytest.approx(pixels, abs=0.03)
 
 
-def test_a_warped_input_model_needs_the_action_and_the_camera_and_keeps_it(tmp_path):
+def test_a_warped_input_model_needs_the_camera_and_keeps_it(tmp_path):
     from cvo_ros.errors import CheckpointError
     from cvo_ros.model import load_checkpoint, save_checkpoint
     from cvo_ros.model.checkpoint import load_initial
     from cvo_ros.types import Intrinsics
 
     camera = Intrinsics.from_hfov(341, 192, 79.0)
-    with pytest.raises(ValueError, match="action"):
-        build_model(64, 32, "none", input="warped", camera=camera)
     with pytest.raises(ValueError, match="camera"):
         build_model(64, 32, "channel", input="warped")
     model = build_model(64, 32, "channel", input="warped", camera=camera, seed=0).eval()
@@ -185,3 +183,27 @@ def test_a_warped_input_model_needs_the_action_and_the_camera_and_keeps_it(tmp_p
     frames = build_model(64, 32, "channel")
     with pytest.raises(CheckpointError, match="input='warped'"):
         load_initial(frames, path)
+    blind = build_model(64, 32, "none", input="warped", camera=camera)
+    with pytest.raises(CheckpointError, match="frames-input"):
+        load_initial(blind, path, drop_action_plane=True)
+
+
+def test_a_warped_input_model_without_the_action_sees_frame_k_minus_1_moved_by_every_step():
+    from cvo_ros.model.network import HYPOTHESES, NOMINAL_STEP, warp_previous
+    from cvo_ros.types import Intrinsics
+
+    camera = Intrinsics.from_hfov(64, 32, 79.0)
+    model = build_model(64, 32, "none", input="warped", camera=camera, seed=0).eval()
+    assert model.in_channels == 8 + 4 * 3
+    seen = []
+    model.encoder.stem[0].register_forward_hook(lambda module, args, out: seen.append(args[0]))
+    x = torch.rand(2, 8, 32, 64)
+    x[:, [3, 7]] = 0.2 + 0.1 * x[:, [3, 7]]  # depth everywhere
+    with torch.no_grad():
+        model(x)
+    stem_input = seen[0]
+    torch.testing.assert_close(stem_input[:, :8], x, rtol=0, atol=0)
+    for i, h in enumerate(HYPOTHESES):
+        step = torch.tensor([NOMINAL_STEP[h]] * 2)
+        torch.testing.assert_close(stem_input[:, 8 + 4 * i: 12 + 4 * i], warp_previous(x, step, model.camera),
+                                   rtol=0, atol=0)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from cvo_ros.bagio import iter_pairs, read_frames
-from cvo_ros.errors import CheckpointError, ConfigError
+from cvo_ros.errors import CheckpointError
 from cvo_ros.config import load_config, save_config, with_overrides
 from cvo_ros.model import Estimator, PairStore, load_apartment, load_checkpoint
 from cvo_ros.model.data import load_apartments
@@ -140,10 +140,11 @@ def test_a_warped_input_model_trains_on_the_data_sets_camera_and_evaluates_alike
     assert doc["model"]["input"] == "warped"
     assert doc["apartments"]["apt_000"]["learned"]["loss"] == pytest.approx(
         summary["apartments"]["apt_000"]["learned"]["loss"], rel=1e-4)
-    # The warped input needs the action: a configuration without it is refused before training.
+    # Without the action, the model warps frame k-1 by each step there is.
     save_config(with_overrides(config, model={"action": "none"}), tmp_path / "none.yaml")
-    with pytest.raises(ConfigError, match="action"):
-        main(["train", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "none"), "--no-progress"])
+    assert main(["train", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "none"), "--no-progress"]) == 0
+    blind, meta = load_checkpoint(tmp_path / "none" / "model.pt")
+    assert meta["input"] == "warped" and meta["action"] == "none" and blind.in_channels == 8 + 4 * 3
 
 
 def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
@@ -152,6 +153,7 @@ def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["train_joint.yaml", "train_joint_noaction.yaml", "train_joint_warped.yaml",
+                                  "train_joint_warped_noaction.yaml",
                                   "train_tiny.yaml"])
 def test_shipped_training_configurations_load(name):
     """A key the dataclasses do not know would only fail after minutes of data generation."""
