@@ -6,10 +6,10 @@ Top down: ``VONet`` = ``Encoder`` (a GroupNorm ResNet at half width) -> ``Compre
 constant input plane (``action="channel"``) or as a learned embedding concatenated to the
 flattened features (``action="embedding"``). ``build_model`` is the one public factory.
 
-``input="warped"`` adds four planes: frame k-1 re-projected into frame k's view as if the robot
-had moved exactly as commanded (through frame k's depth, ``warp_previous``), so that the
-network sees what the step did differently, a few pixels, rather than the whole step (a turn
-moves the image by about a third of its width). With the action, frame k-1 is warped by the
+``input="warped"`` adds frame k-1 re-projected into frame k's view (four planes: colour, depth)
+as if the robot had moved exactly as commanded (through frame k's depth, ``warp_previous``), so
+that the network sees what the step did differently, a few pixels, rather than the whole step (a
+turn moves the image by about a third of its width). With the action, frame k-1 is warped by the
 commanded step; without it, by each step the robot can be commanded (forward, left, right: 12
 planes), so that the network sees which one the frames agree with and then what is left of it.
 It needs the camera the model was trained for (``VONet.set_camera``; the checkpoint keeps it).
