@@ -9,9 +9,9 @@ Public API::
     result.delta, result.covariance, result.inlier_fraction, result.converged
 """
 
-from .planar import Alignment, AlignOptions, Prior, align, align_pyramids, warm_up
+from .planar import Alignment, AlignOptions, Prior, align, align_pyramids, frame_costs, warm_up
 from .pyramid import LEVEL_FROM_OPTICAL, Level, Pyramid, build_pyramid
 from .verify import Verdict, VerifyOptions, mahalanobis2, verify
 
 __all__ = ["LEVEL_FROM_OPTICAL", "AlignOptions", "Alignment", "Level", "Prior", "Pyramid", "Verdict", "VerifyOptions", "align", "align_pyramids",
-           "build_pyramid", "mahalanobis2", "verify", "warm_up"]
+           "build_pyramid", "frame_costs", "mahalanobis2", "verify", "warm_up"]

@@ -25,7 +25,11 @@ confident, and so it does from a sideways slip the start knows nothing of (a for
 of the shipped bags that ended 0.2 m to the side: the network put it 0.13 m off, and the
 alignment then settled as far off the other way, to millimetres). Both searches span at
 most 3 sigma of the prior, so they only look where the prior allows the motion to be, and
-move the start only for a clearly cheaper candidate (``search_margin``).
+move the start only for a clearly cheaper candidate (``search_margin``). The coarsest level's
+Gauss-Newton then also runs from 2 sigma either side of the searched start (``lateral_restart``
+at most), and a side run is kept only when it ends clearly cheaper: with the forward and yaw
+components a few centimetres and degrees off as well, the slip's basin is too narrow for a 1-D
+search to see, but Gauss-Newton started beside it falls in.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ class AlignOptions:
     lateral_search: float = 0.2                           # half-width (m) of the coarse lateral search
     lateral_search_step: float = 0.02
     search_margin: float = 0.05                           # relative: a search moves the start only this much cheaper
+    lateral_restart: float = 0.2                          # (m) coarse Gauss-Newton also from the start +- min(this, 2 sigma) sideways
     covariance_scale: float = 10.0                        # kappa: how much ~10^4 correlated residuals overstate
     tolerance: float = 1e-4                               # step (m, rad) that ends a level
     max_step: float = 0.1                                 # largest Gauss-Newton step (m, rad)
@@ -217,6 +222,32 @@ def _inverse(info: np.ndarray) -> np.ndarray:
     return np.maximum(cov, cov.T)
 
 
+def _gauss_newton(target: Level, points: np.ndarray, x: np.ndarray, iters: int, diff: float, prior: Prior | None,
+                  o: AlignOptions, step: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """At most ``iters`` Gauss-Newton steps on one level from ``x`` -> (estimate, last step, steps);
+    ``step`` is the last step before this level's (returned when none is taken)."""
+    x = np.array(x, np.float64)
+    last, iterations = None, 0
+    for _ in range(int(iters)):
+        system = _linearise(target, points, x, diff, o)
+        if system.count < 3:
+            break
+        info, _ = _posterior(system, prior, o)
+        grad = system.gradient / (o.covariance_scale * system.scale())
+        if prior is not None:
+            grad = grad + prior.information @ (x - prior.mean)
+        last, step = step, _clamp(_solve(info, -grad), o.max_step)
+        x = x + step
+        iterations += 1
+        if np.max(np.abs(step)) < o.tolerance:
+            break
+    if last is not None and np.all(np.isfinite(last)) and float(step @ last) < 0:
+        # Projective association can flip between two pixel assignments, and Gauss-Newton
+        # then hops between their two optima: the midpoint is the estimate both support.
+        x, step = x - step / 2, step / 2
+    return x, step, iterations
+
+
 def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = None,
                    options: AlignOptions = AlignOptions()) -> Alignment:
     """Align ``curr`` to ``prev`` (both built with ``options``) from ``init`` (3,)."""
@@ -226,28 +257,26 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     coarse, coarse_points = prev.level(o.strides[0]), curr.level(o.strides[0]).valid_points(o.max_points)
     x = _search(coarse, coarse_points, x, 2, min(o.yaw_search, 3.0 * float(sigma[2])), o.yaw_search_step, o)
     x = _search(coarse, coarse_points, x, 1, min(o.lateral_search, 3.0 * float(sigma[1])), o.lateral_search_step, o)
-    iterations, step = 0, np.full(3, np.inf)
-    for stride, iters, diff in zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max):
-        target = prev.level(stride)
-        points = coarse_points if stride == o.strides[0] else curr.level(stride).valid_points(o.max_points)
-        last = None
-        for _ in range(int(iters)):
-            system = _linearise(target, points, x, diff, o)
-            if system.count < 3:
-                break
-            info, _ = _posterior(system, prior, o)
-            grad = system.gradient / (o.covariance_scale * system.scale())
-            if prior is not None:
-                grad = grad + prior.information @ (x - prior.mean)
-            last, step = step, _clamp(_solve(info, -grad), o.max_step)
-            x = x + step
-            iterations += 1
-            if np.max(np.abs(step)) < o.tolerance:
-                break
-        if last is not None and np.all(np.isfinite(last)) and float(step @ last) < 0:
-            # Projective association can flip between two pixel assignments, and Gauss-Newton
-            # then hops between their two optima: the midpoint is the estimate both support.
-            x, step = x - step / 2, step / 2
+    levels = list(zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max))
+    _, iters, diff = levels[0]
+    searched, none = x, np.full(3, np.inf)
+    x, step, iterations = _gauss_newton(coarse, coarse_points, searched, iters, diff, prior, o, none)
+    offset = min(o.lateral_restart, 2.0 * float(sigma[1]))
+    if offset > 0 and len(coarse_points):
+        # A slip the start knows nothing of can sit in a basin the 1-D search cannot see while
+        # the other two components are still off; Gauss-Newton from a start beside it finds it.
+        starts = [searched + (0.0, side * offset, 0.0) for side in (-1.0, 1.0)]
+        runs = [_gauss_newton(coarse, coarse_points, start, iters, diff, prior, o, none) for start in starts]
+        iterations += sum(r[2] for r in runs)
+        cost = _truncated_cost(coarse, coarse_points, np.stack([x] + [r[0] for r in runs]), o.depth_diff_max[0], o)
+        best = int(np.argmin(cost))
+        if best and cost[best] < (1.0 - o.search_margin) * cost[0]:
+            x, step = runs[best - 1][0], runs[best - 1][1]
+    points = coarse_points
+    for stride, iters, diff in levels[1:]:
+        points = curr.level(stride).valid_points(o.max_points)
+        x, step, n = _gauss_newton(prev.level(stride), points, x, iters, diff, prior, o, step)
+        iterations += n
     # The figures at the solution, on the finest level.
     final = _linearise(prev.level(o.strides[-1]), points, x, o.depth_diff_max[-1], o)
     info, data = _posterior(final, prior, o)
@@ -270,6 +299,15 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     return Alignment(delta=x, covariance=cov, data_covariance=data_cov, inlier_fraction=float(fraction),
                      points=final.count, iterations=iterations, converged=not reason, degenerate=degenerate,
                      residual_sigma=float(np.sqrt(final.chi2 / max(final.count - 3, 1))), reason=reason)
+
+
+def frame_costs(prev: Pyramid, curr: Pyramid, candidates, options: AlignOptions = AlignOptions()) -> np.ndarray:
+    """How badly each candidate displacement (K, 3) explains the frames -> (K,): the mean
+    truncated cost (``_truncated_cost``) of frame k's points on the finest level."""
+    o = options
+    points = curr.level(o.strides[-1]).valid_points(o.max_points)
+    return _truncated_cost(prev.level(o.strides[-1]), points, np.asarray(candidates, np.float64).reshape(-1, 3),
+                           o.depth_diff_max[-1], o)
 
 
 def align(prev_depth: np.ndarray, curr_depth: np.ndarray, intrinsics: Intrinsics, init, *,

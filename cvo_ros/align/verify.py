@@ -6,6 +6,14 @@ lies within the reference's uncertainty: the squared Mahalanobis distance
 ``(delta - reference)^T Sigma_ref^-1 (delta - reference)`` is at most ``gate`` (a chi-square
 quantile with 3 degrees of freedom; components the reference knows nothing about, with an
 infinite sigma, do not count).
+
+Beyond the gate, an alignment is still accepted when the frames refute the reference: at the
+solution its truncated cost (``planar.frame_costs``) is at most ``refute_ratio`` of the cost at
+the reference, and at least ``refute_min_inlier_fraction`` of frame k agrees. A forward step
+into a wall moves the robot a few centimetres where the network and the action's mean say 0.25
+m; the alignment finds the stop, and a gate centred on either start would throw it away. On
+the shipped bags every alignment the gate rejected was such a pair, and right to a millimetre.
+A corrupted alignment explains the frames worse than the reference, not better: it stays out.
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ class VerifyOptions:
     min_inlier_fraction: float = 0.2
     gate: float = CHI2_3DOF_999
     reject_degenerate: bool = True
+    refute_ratio: float = 0.5               # cost at the solution / cost at the reference, at most
+    refute_min_inlier_fraction: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -31,6 +41,7 @@ class Verdict:
     accepted: bool
     mahalanobis2: float     # squared distance to the reference (0 when the reference is uninformative)
     reason: str = ""        # why it was rejected ("" when accepted)
+    refuted: bool = False   # accepted beyond the gate: the frames refute the reference
 
 
 def mahalanobis2(delta, reference, sigma) -> float:
@@ -41,8 +52,11 @@ def mahalanobis2(delta, reference, sigma) -> float:
     return float(np.sum((d[known] / sigma[known]) ** 2))
 
 
-def verify(alignment: Alignment, reference, reference_sigma, *, options: VerifyOptions = VerifyOptions()) -> Verdict:
-    """Accept or reject ``alignment`` against ``reference`` (3,) with per-component ``reference_sigma``."""
+def verify(alignment: Alignment, reference, reference_sigma, *, costs: tuple[float, float] | None = None,
+           options: VerifyOptions = VerifyOptions()) -> Verdict:
+    """Accept or reject ``alignment`` against ``reference`` (3,) with per-component ``reference_sigma``;
+    ``costs``: the frames' truncated costs at the solution and at the reference (without them the
+    gate has the last word)."""
     m2 = mahalanobis2(alignment.delta, reference, reference_sigma)
     if not np.all(np.isfinite(alignment.delta)):
         return Verdict(False, m2, "not finite")
@@ -53,5 +67,8 @@ def verify(alignment: Alignment, reference, reference_sigma, *, options: VerifyO
     if alignment.inlier_fraction < options.min_inlier_fraction:
         return Verdict(False, m2, f"inlier fraction {alignment.inlier_fraction:.2f} < {options.min_inlier_fraction}")
     if m2 > options.gate:
+        if (costs is not None and costs[0] <= options.refute_ratio * costs[1]
+                and alignment.inlier_fraction >= options.refute_min_inlier_fraction):
+            return Verdict(True, m2, refuted=True)
         return Verdict(False, m2, f"Mahalanobis distance^2 {m2:.1f} > {options.gate}")
     return Verdict(True, m2)

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..align import Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, verify, warm_up
+from ..align import (Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, frame_costs,
+                     verify, warm_up)
 from ..config import ESTIMATE_MODES as MODES
 from ..errors import CheckpointError
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres
@@ -180,7 +181,9 @@ class Estimator:
             sigma = self.calibration.network(action) if (net is not None and i == 0) else spread
             alignment = align_pyramids(prev, curr, start, prior=Prior.from_sigma(start, sigma),
                                        options=self.align_options)
-            verdict = verify(alignment, start, sigma, options=self.verify_options)
+            costs = frame_costs(prev, curr, np.stack([alignment.delta, start]), self.align_options)
+            verdict = verify(alignment, start, sigma, costs=(float(costs[0]), float(costs[1])),
+                             options=self.verify_options)
             if verdict.accepted:
                 scale = np.diag(self.calibration.alignment_scale)
                 return Estimate(alignment.delta, scale @ alignment.covariance @ scale, True, "alignment", net,

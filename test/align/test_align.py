@@ -32,9 +32,10 @@ def test_a_yaw_far_off_is_found_by_the_search():
     prev, curr = pair((-1.2, -0.5, 0.3), delta)
     result = align(prev, curr, K, (0.0, 0.0, math.radians(30) - 0.25))
     assert result.converged and abs(result.delta[2] - delta[2]) < 2e-3
-    # Without the searches (either one alone finds it: yaw and lateral motion look alike).
+    # Without the searches and the lateral restarts (any one alone finds it: yaw and lateral
+    # motion look alike).
     narrow = align(prev, curr, K, (0.0, 0.0, math.radians(30) - 0.25),
-                   options=AlignOptions(yaw_search=0.0, lateral_search=0.0))
+                   options=AlignOptions(yaw_search=0.0, lateral_search=0.0, lateral_restart=0.0))
     assert abs(narrow.delta[2] - delta[2]) > abs(result.delta[2] - delta[2])
 
 
@@ -91,6 +92,33 @@ def test_verification_rejects_corrupted_alignments():
     assert verify(replace(good, delta=good.delta + (0.0, 0.3, 0.0)), delta, (np.inf,) * 3).accepted
 
 
+def test_an_alignment_beyond_the_gate_is_accepted_only_when_the_frames_refute_the_reference():
+    from dataclasses import replace
+
+    from cvo_ros.align import frame_costs
+
+    delta = np.array([0.25, 0.0, 0.0])
+    prev, curr = pair((-1.2, -0.5, 0.3), delta)
+    p, c = build_pyramid(prev, K), build_pyramid(curr, K)
+    good = align(prev, curr, K, delta + 0.01)
+    sigma = (0.05, 0.06, 0.04)
+
+    def verdict(alignment, reference):
+        costs = frame_costs(p, c, np.stack([alignment.delta, reference]))
+        return verify(alignment, reference, sigma, costs=(float(costs[0]), float(costs[1])))
+
+    # The robot stopped against a wall, the reference says it went 0.25 m on: the frames refute it.
+    stalled = np.array([0.0, 0.0, 0.0])
+    refuted = verdict(good, stalled)
+    assert refuted.accepted and refuted.refuted and refuted.mahalanobis2 > 16.27
+    # Without the costs, or with too little of frame k agreeing, the gate has the last word.
+    assert not verify(good, stalled, sigma).accepted
+    assert not verdict(replace(good, inlier_fraction=0.3), stalled).accepted
+    # A corrupted alignment explains the frames worse than a right reference, not better.
+    corrupted = verdict(replace(good, delta=good.delta + (0.0, 0.3, 0.0)), delta)
+    assert not corrupted.accepted and not corrupted.refuted and "Mahalanobis" in corrupted.reason
+
+
 def test_pyramid_levels_points_and_normals():
     depth = np.full((K.height, K.width), 2.0, np.float32)
     depth[:, :8] = np.nan
@@ -144,10 +172,17 @@ def test_options_are_checked():
         AlignOptions(strides=(8, 4), iteration_number_per_pyramid_level=(1, 2, 3))
 
 
-def test_a_sideways_slip_the_start_knows_nothing_of_is_found_by_the_lateral_search():
+# The network's estimate of it and its error: the shipped model, and a warped-input model whose
+# estimate the lateral search alone cannot bring into the right basin (yaw and forward are off too).
+SLIP_STARTS = [((0.285, -0.068, -0.036), (0.043, 0.062, 0.034)), ((0.237, -0.074, -0.053), (0.050, 0.058, 0.036))]
+
+
+@pytest.mark.parametrize("net, sigma", SLIP_STARTS)
+def test_a_sideways_slip_the_start_knows_nothing_of_is_found_by_the_lateral_search_or_restarts(net, sigma):
     # A forward step of the shipped bags that ended 0.2 m to the side (sensor noise and all):
-    # from the network's estimate (0.13 m off) and under its prior, Gauss-Newton alone does not
-    # find it; the coarse lateral search starts it in the right basin.
+    # from the network's estimate (0.12 to 0.13 m off) and under its prior, Gauss-Newton alone
+    # does not find it; the lateral restarts start it in the right basin, and so does the coarse
+    # lateral search from the first start.
     from pathlib import Path
 
     from cvo_ros.model.evaluate import native_size, pair_sources
@@ -159,13 +194,16 @@ def test_a_sideways_slip_the_start_knows_nothing_of_is_found_by_the_lateral_sear
     i = 11
     truth = store.target[i].astype(np.float64)
     assert int(store.action[i]) == 1 and truth[1] < -0.15          # the pair this test is about
-    net, sigma = (0.285, -0.068, -0.036), (0.043, 0.062, 0.034)    # the network's estimate and its error
     prev, curr = store.depth[store.prev[i]], store.depth[store.curr[i]]
-    found = align(prev, curr, store.intrinsics, net, prior=Prior.from_sigma(net, sigma))
-    assert found.converged and np.all(np.abs(found.delta - truth) < (0.01, 0.025, 0.005)), found.delta
-    alone = align(prev, curr, store.intrinsics, net, prior=Prior.from_sigma(net, sigma),
-                  options=AlignOptions(lateral_search=0.0))
-    assert not (alone.converged and np.all(np.abs(alone.delta - truth) < (0.01, 0.025, 0.005))), alone.delta
+
+    def right(options=AlignOptions()):
+        r = align(prev, curr, store.intrinsics, net, prior=Prior.from_sigma(net, sigma), options=options)
+        return r.converged and np.all(np.abs(r.delta - truth) < (0.01, 0.025, 0.005))
+
+    assert right()
+    assert right(AlignOptions(lateral_search=0.0))
+    assert not right(AlignOptions(lateral_search=0.0, lateral_restart=0.0))
+    assert right(AlignOptions(lateral_restart=0.0)) == (net == SLIP_STARTS[0][0])
 
 
 def test_a_start_already_right_is_not_moved_by_a_search_within_the_cost_noise(tmp_path):

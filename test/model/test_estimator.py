@@ -53,11 +53,37 @@ def test_a_network_far_off_gets_a_second_opinion_from_the_motion_prior(scene):
     p, c = est.pyramid_stored(_mm(prev), K), est.pyramid_stored(_mm(curr), K)
     out = est.refine(delta + (0.0, 0.4, 0.3), Action.FORWARD, p, c)
     assert out.verified and out.source == "alignment" and np.all(np.abs(out.delta - delta) < 3e-3)
-    # Neither start near the truth: the network's estimate, unverified, with the network's variance.
+    assert not out.verdict.refuted
+
+
+def test_frames_that_refute_both_starts_are_published_beyond_the_gate(scene):
+    # Neither start near the truth (a left turn commanded: its mean is no motion here), but the
+    # alignment finds the motion and explains the frames far better than either start does.
+    delta, prev, curr = scene
+    est = estimator("hybrid")
+    p, c = est.pyramid_stored(_mm(prev), K), est.pyramid_stored(_mm(curr), K)
+    out = est.refine(delta + (0.0, 0.4, 0.3), Action.LEFT, p, c)
+    assert out.verified and out.verdict.refuted and out.verdict.mahalanobis2 > est.verify_options.gate
+    assert np.all(np.abs(out.delta - delta) < 3e-3)
+    # With the refutation switched off the gate has the last word: the network's estimate,
+    # unverified, with the network's variance.
+    from dataclasses import replace
+
+    est.verify_options = replace(est.verify_options, refute_ratio=0.0)
     lost = est.refine(delta + (0.0, 0.4, 0.3), Action.LEFT, p, c)
     assert not lost.verified and lost.source == "network"
     np.testing.assert_allclose(lost.delta, delta + (0.0, 0.4, 0.3))
     np.testing.assert_allclose(np.diag(lost.covariance), np.square(NET_SIGMA))
+
+
+def test_frames_that_do_not_overlap_publish_the_networks_estimate(scene):
+    delta, prev, _ = scene
+    _, away = pair((-1.2, -0.5, 0.3 + np.pi), delta)     # frame k looks the other way
+    est = estimator("hybrid")
+    out = est.refine(delta, Action.FORWARD, est.pyramid_stored(_mm(prev), K), est.pyramid_stored(_mm(away), K))
+    assert not out.verified and out.source == "network"
+    np.testing.assert_allclose(out.delta, delta)
+    np.testing.assert_allclose(np.diag(out.covariance), np.square(NET_SIGMA))
 
 
 def test_geometric_aligns_from_the_motion_prior_or_from_zero(scene):
