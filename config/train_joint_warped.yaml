@@ -2,7 +2,10 @@
 # --out runs/joint_warped`): the network also sees frame k-1 re-projected into frame k's view by
 # the commanded step (through frame k's depth), so that it measures what the step did
 # differently (a few pixels) instead of the whole step (a turn moves the image by about a third
-# of its width). Same data, budget and seed as the joint baseline; the camera comes from the data.
+# of its width), and outputs that difference (the network adds the commanded step). Same data,
+# budget and seed as the joint baseline; the camera comes from the data. No dropout: at this
+# budget the model is still under-fitted when the schedule ends (its training loss, dropout on,
+# stayed above its validation loss), and dropout only slowed it.
 name: joint_warped
 data:
   path: data/sim11_g2
@@ -20,6 +23,7 @@ model:
   action: channel
   backbone: resnet18
   input: warped
+  dropout: 0.0
 train:
   lr: 5.0e-4
   lr_schedule: cosine

@@ -52,6 +52,7 @@ class ModelConfig:
     # frames: the paper's input; warped: frame k-1 also re-projected into frame k's view by the
     # commanded step (without the action: by each step there is); the camera comes from the data.
     input: Literal["frames", "warped"] = "frames"
+    dropout: float = 0.2              # the head's (the paper's); 0 where a budget leaves the model under-fitted
     # A checkpoint every model of an experiment starts from (the sequence, scratch, joint)
     # instead of random weights; an action="channel" one may start an action="none" model.
     init: str | None = None

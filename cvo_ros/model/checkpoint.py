@@ -3,7 +3,7 @@
 The file is a ``torch.save`` of ``{"format": "cvo_ros.checkpoint", "version": N, "meta": {...},
 "state_dict": {...}}`` holding only tensors, numbers, strings, lists and dicts, so that it
 loads with ``torch.load(weights_only=True)``. ``meta`` holds: width, height, action, backbone,
-channels, normalisation, trained_on, version (the model's own version, e.g. a learner's
+channels, normalisation, dropout, input (and a warped input's camera and output), trained_on, version (the model's own version, e.g. a learner's
 update counter), val_mae / val_rmse per component, action_prior, and anything a caller adds.
 Weights may be stored as float16 (``half=True``) to halve the file; they load back as float32.
 """
@@ -16,11 +16,14 @@ from pathlib import Path
 
 from ..errors import CheckpointError
 from ..types import Intrinsics
-from .network import ACTION_MODES, BACKBONES, build_model
+from .network import ACTION_MODES, BACKBONES, DROPOUT, build_model
 
 FORMAT = "cvo_ros.checkpoint"
 FORMAT_VERSION = 1
 REQUIRED_META = ("width", "height", "action", "backbone")
+# meta["output"] of a warped-input model with the action: it outputs the correction to the
+# commanded step (the step is added inside the network). Earlier ones output the whole step.
+CORRECTION = "step_correction"
 
 
 def plain(value):
@@ -52,6 +55,9 @@ def model_meta(model) -> dict:
             "normalisation": NORMALISATION}
     if model.input == "warped":
         meta["camera"] = [float(v) for v in model.camera]  # fx, fy, cx, cy at the model's resolution
+        if model.action_mode != "none":
+            meta["output"] = CORRECTION
+    meta["dropout"] = model.dropout
     return meta
 
 
@@ -138,8 +144,11 @@ def load_checkpoint(path, *, width: int | None = None, height: int | None = None
         camera = meta.get("camera")
         if camera is not None:
             camera = Intrinsics(width, height, *(float(v) for v in camera))
+        if meta.get("input") == "warped" and meta["action"] != "none" and meta.get("output") != CORRECTION:
+            raise ValueError("a warped-input model with the action now adds its output to the commanded step, "
+                             "and this one was trained before it did: train it again")
         model = build_model(width, height, meta["action"], meta["backbone"], input=meta.get("input", "frames"),
-                            camera=camera)
+                            camera=camera, dropout=float(meta.get("dropout", DROPOUT)))
     except (ValueError, TypeError) as err:
         raise CheckpointError(f"{path}: cannot build the model its meta describes: {err}") from err
     if "channels" in meta and int(meta["channels"]) != model.in_channels:

@@ -10,8 +10,10 @@ flattened features (``action="embedding"``). ``build_model`` is the one public f
 as if the robot had moved exactly as commanded (through frame k's depth, ``warp_previous``), so
 that the network sees what the step did differently, a few pixels, rather than the whole step (a
 turn moves the image by about a third of its width). With the action, frame k-1 is warped by the
-commanded step; without it, by each step the robot can be commanded (forward, left, right: 12
-planes), so that the network sees which one the frames agree with and then what is left of it.
+commanded step, and the network's output is added to that step: it says what the step did
+differently, not the whole step. Without it, by each step the robot can be commanded (forward,
+left, right: 12 planes), so that the network sees which one the frames agree with and then what
+is left of it.
 It needs the camera the model was trained for (``VONet.set_camera``; the checkpoint keeps it).
 """
 
@@ -151,11 +153,11 @@ class Compression(nn.Module):
 
 
 class Head(nn.Module):
-    def __init__(self, features: int):
+    def __init__(self, features: int, dropout: float = DROPOUT):
         super().__init__()
         self.net = nn.Sequential(
-            nn.Dropout(DROPOUT), nn.Linear(features, HIDDEN), nn.ReLU(inplace=True),
-            nn.Dropout(DROPOUT), nn.Linear(HIDDEN, 3),
+            nn.Dropout(dropout), nn.Linear(features, HIDDEN), nn.ReLU(inplace=True),
+            nn.Dropout(dropout), nn.Linear(HIDDEN, 3),
         )
         # A small, well-conditioned start for the regression output (Zhao et al.).
         nn.init.orthogonal_(self.net[-1].weight)
@@ -208,7 +210,7 @@ class VONet(nn.Module):
     """Displacement of frame k in frame k-1 from an RGB-D pair (and the commanded action)."""
 
     def __init__(self, width: int, height: int, *, action: str = "none", backbone: str = "resnet18",
-                 input: str = "frames"):
+                 input: str = "frames", dropout: float = DROPOUT):
         super().__init__()
         if action not in ACTION_MODES:
             raise ValueError(f"action must be one of {ACTION_MODES}, got {action!r}")
@@ -218,6 +220,9 @@ class VONet(nn.Module):
             raise ValueError(f"input must be one of {INPUTS}, got {input!r}")
         if width < 1 or height < 1:
             raise ValueError(f"resolution must be positive, got {width}x{height}")
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {dropout}")
+        self.dropout = float(dropout)
         self.width, self.height, self.action_mode, self.backbone, self.input = width, height, action, backbone, input
         warps = 0 if input != "warped" else 1 if action != "none" else len(HYPOTHESES)
         self.in_channels = IMAGE_CHANNELS + WARPED_CHANNELS * warps + (1 if action == "channel" else 0)
@@ -232,7 +237,7 @@ class VONet(nn.Module):
         if action == "embedding":
             self.embedding = nn.Embedding(EMBEDDING_ACTIONS, EMBEDDING_DIM)
             features += EMBEDDING_DIM
-        self.head = Head(features)
+        self.head = Head(features, dropout)
         self.register_buffer("action_plane", torch.tensor(ACTION_PLANE + (0.0,)), persistent=False)
         if input == "warped":
             self.register_buffer("nominal_step", torch.tensor(NOMINAL_STEP), persistent=False)
@@ -260,26 +265,32 @@ class VONet(nn.Module):
         f = self.compression(self.encoder(x))
         if self.embedding is not None:
             f = torch.cat([f, self.embedding(action.clamp(0, EMBEDDING_ACTIONS - 1))], dim=1)
-        return self.head(f)
+        out = self.head(f)
+        if self.input == "warped" and self.action_mode != "none":
+            # It sees what the step did differently from the command: it says that, on top of the command.
+            out = out + self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)].to(out.dtype)
+        return out
 
 
 def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18", *,
-                input: str = "frames", camera: Intrinsics | None = None, seed: int | None = None) -> VONet:
+                input: str = "frames", camera: Intrinsics | None = None, seed: int | None = None,
+                dropout: float = DROPOUT) -> VONet:
     """The VO network for ``width`` x ``height`` inputs; see ``VONet.forward`` for shapes.
 
     ``input``: "frames" (the paper's) or "warped" (see the module doc), which needs ``camera``:
     the intrinsics of the frames it will see (at any resolution: they are scaled to the model's).
     ``seed``: the initial weights are those torch's generator seeded with it gives (the
-    caller's generator state is left as it was); None draws from the current state."""
+    caller's generator state is left as it was); None draws from the current state. ``dropout``:
+    the head's (the paper's 0.2 by default; it only acts in training)."""
     if input == "warped" and camera is None:
         raise ValueError("input='warped' needs the camera's intrinsics")
     if seed is None:
-        model = VONet(width, height, action=action, backbone=backbone, input=input)
+        model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout)
     else:
         from .seeding import torch_seeded
 
         with torch_seeded(seed):
-            model = VONet(width, height, action=action, backbone=backbone, input=input)
+            model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout)
     if camera is not None and input == "warped":
         model.set_camera(camera)
     return model

@@ -62,6 +62,20 @@ def test_bad_options_are_refused():
         build_model(64, 32, "plane")
     with pytest.raises(ValueError, match="backbone"):
         build_model(64, 32, backbone="vgg")
+    with pytest.raises(ValueError, match="dropout"):
+        build_model(64, 32, dropout=1.0)
+
+
+def test_dropout_acts_in_training_only_and_zero_turns_it_off():
+    x, action = torch.rand(4, 8, 32, 64), torch.tensor([1, 2, 3, 1])
+    for dropout, differs in ((0.2, True), (0.0, False)):
+        model = build_model(64, 32, "channel", seed=0, dropout=dropout).train()
+        with torch.no_grad():
+            a, b = model(x, action), model(x, action)
+        assert bool((a != b).any()) == differs
+        model.eval()
+        with torch.no_grad():
+            torch.testing.assert_close(model(x, action), model(x, action), rtol=0, atol=0)
 
 
 def test_last_layer_starts_orthogonal_with_zero_bias():
@@ -186,6 +200,30 @@ def test_a_warped_input_model_needs_the_camera_and_keeps_it(tmp_path):
     blind = build_model(64, 32, "none", input="warped", camera=camera)
     with pytest.raises(CheckpointError, match="frames-input"):
         load_initial(blind, path, drop_action_plane=True)
+
+
+def test_a_warped_input_model_with_the_action_outputs_the_correction_to_the_commanded_step(tmp_path):
+    from cvo_ros.errors import CheckpointError
+    from cvo_ros.model import load_checkpoint, save_checkpoint
+    from cvo_ros.model.network import NOMINAL_STEP
+    from cvo_ros.types import Intrinsics
+
+    camera = Intrinsics.from_hfov(64, 32, 79.0)
+    x, action = torch.rand(4, 8, 32, 64), torch.tensor([0, 1, 2, 3])
+    for input, added in (("warped", torch.tensor([NOMINAL_STEP[a] for a in action.tolist()])), ("frames", 0.0)):
+        model = build_model(64, 32, "channel", input=input, camera=camera, seed=0).eval()
+        with torch.no_grad():
+            model.head.net[-1].weight.zero_()
+            model.head.net[-1].bias.copy_(torch.tensor([0.01, -0.02, 0.03]))
+            torch.testing.assert_close(model(x, action), torch.tensor([0.01, -0.02, 0.03]).expand(4, 3) + added)
+    # A warped checkpoint from before (its output was the whole step) is refused, not misread.
+    path = save_checkpoint(tmp_path / "warped.pt", model := build_model(64, 32, "channel", input="warped",
+                                                                          camera=camera, seed=0))
+    doc = torch.load(path, weights_only=True)
+    del doc["meta"]["output"]
+    torch.save(doc, path)
+    with pytest.raises(CheckpointError, match="train it again"):
+        load_checkpoint(path)
 
 
 def test_a_warped_input_model_without_the_action_sees_frame_k_minus_1_moved_by_every_step():
