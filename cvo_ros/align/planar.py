@@ -259,14 +259,14 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     x = _search(coarse, coarse_points, x, 1, min(o.lateral_search, 3.0 * float(sigma[1])), o.lateral_search_step, o)
     levels = list(zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max))
     _, iters, diff = levels[0]
-    searched, none = x, np.full(3, np.inf)
-    x, step, iterations = _gauss_newton(coarse, coarse_points, searched, iters, diff, prior, o, none)
+    searched, no_step = x, np.full(3, np.inf)
+    x, step, iterations = _gauss_newton(coarse, coarse_points, searched, iters, diff, prior, o, no_step)
     offset = min(o.lateral_restart, 2.0 * float(sigma[1]))
     if offset > 0 and len(coarse_points):
         # A slip the start knows nothing of can sit in a basin the 1-D search cannot see while
         # the other two components are still off; Gauss-Newton from a start beside it finds it.
         starts = [searched + (0.0, side * offset, 0.0) for side in (-1.0, 1.0)]
-        runs = [_gauss_newton(coarse, coarse_points, start, iters, diff, prior, o, none) for start in starts]
+        runs = [_gauss_newton(coarse, coarse_points, start, iters, diff, prior, o, no_step) for start in starts]
         iterations += sum(r[2] for r in runs)
         cost = _truncated_cost(coarse, coarse_points, np.stack([x] + [r[0] for r in runs]), o.depth_diff_max[0], o)
         best = int(np.argmin(cost))
