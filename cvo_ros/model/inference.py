@@ -170,13 +170,21 @@ class Estimator:
         return Estimate(np.asarray(net, np.float64), _diag(self.calibration.network(action)), False, "network", net)
 
     def refine(self, net: np.ndarray | None, action, prev: Pyramid, curr: Pyramid) -> Estimate:
-        """Align, verify, and choose what to publish (``hybrid`` / ``geometric``)."""
+        """Align, verify, and choose what to publish (``hybrid`` / ``geometric``).
+
+        The alignment runs from each start there is (the network's estimate, the action's mean
+        motion), each verified against its own start; of those verified, the one that explains
+        the frames best (the lowest truncated cost) is published. A network confidently wrong
+        about a sideways slip (0.3 m, 7 sigma, on one forward step of the shipped bags) draws its
+        alignment into a wrong minimum that still passes its gate; the motion prior's wider
+        search finds the slip, and the frames tell the two apart."""
         hypotheses = []
         if net is not None:
             hypotheses.append(np.asarray(net, np.float64))
         mean, spread = self.calibration.motion(action)
         hypotheses.append(mean)
         alignment = verdict = None
+        verified = []
         for i, start in enumerate(hypotheses):
             sigma = self.calibration.network(action) if (net is not None and i == 0) else spread
             alignment = align_pyramids(prev, curr, start, prior=Prior.from_sigma(start, sigma),
@@ -185,9 +193,11 @@ class Estimator:
             verdict = verify(alignment, start, sigma, costs=(float(costs[0]), float(costs[1])),
                              options=self.verify_options)
             if verdict.accepted:
-                scale = np.diag(self.calibration.alignment_scale)
-                return Estimate(alignment.delta, scale @ alignment.covariance @ scale, True, "alignment", net,
-                                alignment, verdict)
+                verified.append((float(costs[0]), i, alignment, verdict))
+        if verified:
+            _, _, best, best_verdict = min(verified, key=lambda v: v[:2])
+            scale = np.diag(self.calibration.alignment_scale)
+            return Estimate(best.delta, scale @ best.covariance @ scale, True, "alignment", net, best, best_verdict)
         if net is not None:
             e = self.network_estimate(net, action)
             return Estimate(e.delta, e.covariance, False, "network", net, alignment, verdict)
