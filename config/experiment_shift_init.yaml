@@ -1,13 +1,15 @@
 # The style-shift sequence of experiment_shift.yaml (same seed, styles and apartments), rendered
 # at the simulator's 341 x 192 and learned at the shipped model's 128 x 72, every model starting
-# from the shipped checkpoint (model.init; the action plane dropped for --no-action runs):
+# from the shipped checkpoint (model.init; a warped-input model with the action, so the runs
+# are too: its stem takes no frames-only input, and --no-action is refused):
 #   cvo continual config/experiment_shift_init.yaml --strategy naive --action channel --out runs/shift_init/naive
 #   cvo continual config/experiment_shift_init.yaml --strategy replay --memory 160 --action channel \
 #       --out runs/shift_init/replay
 # About 4 and 6 minutes of training, the two run at once on an idle 2-core CPU, plus scratch
 # models and the data set on first use.
-# Measured (x 1e-3): naive BWT +0.64, FR 0.4 %, Final 7.92; replay 160 BWT +0.34, Final 7.93;
-# dead reckoning 10.83. A few hundred pairs per apartment move a trained model too little to forget.
+# Measured from the model shipped before (frames input, the action plane; x 1e-3): naive BWT
+# +0.64, FR 0.4 %, Final 7.92; replay 160 BWT +0.34, Final 7.93; dead reckoning 10.83. A few
+# hundred pairs per apartment move a trained model too little to forget.
 name: shift_init
 data:
   path: data/sim_shift341         # made by the simulator (seed and styles below) when missing
@@ -25,7 +27,9 @@ model:
   width: 128
   height: 72
   init: cvo_ros/data/pretrained.pt
-  action: none                   # none | channel | embedding (--action / --no-action override)
+  input: warped                  # the shipped model's
+  action: channel                # the shipped model's (--action / --no-action override)
+  dropout: 0.0
   backbone: resnet18
 train:
   lr: 2.0e-4                     # the paper's: finetuning a trained model

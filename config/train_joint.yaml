@@ -4,8 +4,7 @@
 # held out; made on first use, about 11 minutes on 2 cores, 1.4 GB compressed), trained at
 # 128x72. Few optimiser steps fit here, so the learning rate is higher than the paper's 2e-4
 # and decays (cosine). About 70 minutes on 2 cores (230 to 290 s an epoch).
-# The shipped cvo_ros/data/pretrained.pt is this run's model.pt, saved with --half and
-# calibrated by `cvo calibrate` on data/calib5 (see the README).
+# The model shipped before the warped input (train_joint_warped.yaml) was this run's model.pt.
 name: joint
 data:
   path: data/sim11_g2

@@ -5,7 +5,10 @@
 # of its width), and outputs that difference (the network adds the commanded step). Same data,
 # budget and seed as the joint baseline; the camera comes from the data. No dropout: at this
 # budget the model is still under-fitted when the schedule ends (its training loss, dropout on,
-# stayed above its validation loss), and dropout only slowed it.
+# stayed above its validation loss); with dropout, the same run stayed at dead reckoning's
+# validation loss for its first three epochs. About 35 minutes alone on 2 cores (60 with one
+# thread, beside another run). The shipped cvo_ros/data/pretrained.pt is this run's model.pt, calibrated
+# by `cvo calibrate` on data/calib5 and saved with --half (see the README).
 name: joint_warped
 data:
   path: data/sim11_g2

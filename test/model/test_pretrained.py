@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
@@ -15,12 +17,16 @@ def test_pretrained_checkpoint_fits_the_demo():
     path = pretrained_path()
     assert path.stat().st_size <= 16 * 2**20
     meta = read_meta(path)
-    # It is `cvo train config/train_joint.yaml --half`: the action-channel joint model.
-    config = load_config(path.parents[2] / "config" / "train_joint.yaml")
-    assert (meta["width"], meta["height"], meta["action"]) == (config.model.width, config.model.height, "channel")
-    # Settings added since it was trained take their defaults: the file it was trained with.
+    # It is `cvo train config/train_joint_warped.yaml`, calibrated and saved with --half: the
+    # action-channel joint model with the warped input.
+    config = load_config(path.parents[2] / "config" / "train_joint_warped.yaml")
+    assert (meta["width"], meta["height"], meta["action"], meta["input"]) == (
+        config.model.width, config.model.height, "channel", "warped")
+    # Settings added since it was trained take their defaults: the file it was trained with, but
+    # for how many threads ran it.
     assert meta["trained_on"]["seed"] == config.data.seed
-    assert from_dict(ExperimentConfig, meta["config"]) == config
+    trained = from_dict(ExperimentConfig, meta["config"])
+    assert replace(trained, train=replace(trained.train, threads=config.train.threads)) == config
     assert set(meta["val_rmse"]) == {"dx", "dy", "dyaw"}
     estimator = Estimator.from_checkpoint(path)
     assert all(p.dtype == torch.float32 for p in estimator.model.parameters())
