@@ -2,7 +2,10 @@
 # config/train_joint_warped_noaction.yaml --out runs/joint_warped_noaction`): not knowing the
 # commanded step, the network sees frame k-1 re-projected by each step the robot can be
 # commanded (forward, left, right), so that it can tell which one the frames agree with and then
-# measure what is left of it. Same data, budget and seed as the joint baseline.
+# measure what is left of it. Same data, budget and seed as the joint baseline; no dropout, as
+# there. Measured (test splits, x 1e-3): 9.51 on the training apartments (0.95x dead reckoning's
+# 10.06), 9.42 held out (0.98x of 9.64); with dropout 0.2, 10.12 and 12.29. About 75 minutes
+# with one thread beside another run.
 name: joint_warped_noaction
 data:
   path: data/sim11_g2
@@ -20,6 +23,7 @@ model:
   action: none
   backbone: resnet18
   input: warped
+  dropout: 0.0
 train:
   lr: 5.0e-4
   lr_schedule: cosine
