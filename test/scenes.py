@@ -45,3 +45,20 @@ def pair(start, delta, **kw):
     return room_depth(start, **kw), room_depth(end, **kw)
 
 
+
+
+def bags_slip():
+    """The forward step of the shipped bags that ended 0.2 m to the side (apt_000, test pair 11,
+    sensor noise and all) -> (prev depth, curr depth, intrinsics, true displacement)."""
+    from pathlib import Path
+
+    from cvo_ros.model.evaluate import native_size, pair_sources
+
+    bags = Path(__file__).resolve().parents[1] / "bags"
+    size = native_size([bags])
+    (_, _, stores, _), = pair_sources([bags], split="test", apartments=["apt_000_s2026"], sizes=[size])
+    store = stores[size]
+    i = 11
+    truth = store.target[i].astype(np.float64)
+    assert int(store.action[i]) == 1 and truth[1] < -0.15          # the pair the tests are about
+    return store.depth[store.prev[i]], store.depth[store.curr[i]], store.intrinsics, truth

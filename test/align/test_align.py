@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cvo_ros.align import AlignOptions, Prior, align, build_pyramid, verify
-from scenes import K, pair, room_depth
+from scenes import K, bags_slip, pair, room_depth
 
 MOTIONS = [(0.25, 0.0, 0.0), (0.0, 0.0, math.radians(30)), (0.0, 0.0, -math.radians(30)), (0.23, -0.04, 0.06),
            (0.025, 0.004, 0.017)]
@@ -183,21 +183,10 @@ def test_a_sideways_slip_the_start_knows_nothing_of_is_found_by_the_lateral_sear
     # from the network's estimate (0.12 to 0.13 m off) and under its prior, Gauss-Newton alone
     # does not find it; the lateral restarts start it in the right basin, and so does the coarse
     # lateral search from the first start.
-    from pathlib import Path
-
-    from cvo_ros.model.evaluate import native_size, pair_sources
-
-    bags = Path(__file__).resolve().parents[2] / "bags"
-    size = native_size([bags])
-    (_, _, stores, _), = pair_sources([bags], split="test", apartments=["apt_000_s2026"], sizes=[size])
-    store = stores[size]
-    i = 11
-    truth = store.target[i].astype(np.float64)
-    assert int(store.action[i]) == 1 and truth[1] < -0.15          # the pair this test is about
-    prev, curr = store.depth[store.prev[i]], store.depth[store.curr[i]]
+    prev, curr, intrinsics, truth = bags_slip()
 
     def right(options=AlignOptions()):
-        r = align(prev, curr, store.intrinsics, net, prior=Prior.from_sigma(net, sigma), options=options)
+        r = align(prev, curr, intrinsics, net, prior=Prior.from_sigma(net, sigma), options=options)
         return r.converged and np.all(np.abs(r.delta - truth) < (0.01, 0.025, 0.005))
 
     assert right()

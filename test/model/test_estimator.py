@@ -8,7 +8,7 @@ import pytest
 from cvo_ros.model import Estimator, build_model
 from cvo_ros.model.calibration import Calibration
 from cvo_ros.types import Action
-from scenes import K, pair
+from scenes import K, bags_slip, pair
 
 NET_SIGMA = (0.05, 0.06, 0.04)
 MOTION = np.array([0.25, 0.0, 0.0])
@@ -91,24 +91,14 @@ def test_of_both_starts_verified_the_alignment_that_explains_the_frames_best_is_
     # 0.1 m the other way (7 sigma off, as a warped-input model was) draws its alignment into a
     # wrong minimum that still passes its gate; from the action's mean motion, with its wider
     # spread, the alignment finds the slip, and the frames say which of the two is right.
-    from pathlib import Path
-
-    from cvo_ros.model.evaluate import native_size, pair_sources
-
-    bags = Path(__file__).resolve().parents[2] / "bags"
-    size = native_size([bags])
-    (_, _, stores, _), = pair_sources([bags], split="test", apartments=["apt_000_s2026"], sizes=[size])
-    store = stores[size]
-    i = 11
-    truth = store.target[i].astype(np.float64)
-    assert int(store.action[i]) == 1 and truth[1] < -0.15
+    prev, curr, intrinsics, truth = bags_slip()
     net_sigma = np.full((4, 3), np.inf)
     net_sigma[1:] = (0.035, 0.042, 0.023)
     mean, spread = np.zeros((4, 3)), np.full((4, 3), np.inf)
     mean[Action.FORWARD], spread[1:] = (0.248, -0.022, 0.016), (0.053, 0.071, 0.076)
     est = Estimator(build_model(40, 20, "channel"), {"width": 40, "height": 20, "action": "channel"}, mode="hybrid",
                     calibration=Calibration(net_sigma, mean, spread, np.ones(3), 100, "test"))
-    p, c = (est.pyramid_stored(store.depth[j], store.intrinsics) for j in (store.prev[i], store.curr[i]))
+    p, c = est.pyramid_stored(prev, intrinsics), est.pyramid_stored(curr, intrinsics)
     net = np.array([0.195, 0.104, -0.005])
     out = est.refine(net, Action.FORWARD, p, c)
     assert out.verified and np.all(np.abs(out.delta - truth) < (0.01, 0.025, 0.005)), out.delta
