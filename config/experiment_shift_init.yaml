@@ -10,6 +10,8 @@
 # Measured from the model shipped before (frames input, the action plane; x 1e-3): naive BWT
 # +0.64, FR 0.4 %, Final 7.92; replay 160 BWT +0.34, Final 7.93; dead reckoning 10.83. A few
 # hundred pairs per apartment move a trained model too little to forget.
+# From the warped model shipped now: naive BWT -0.82 and -1.11 (FR 18 %, 27 %) after apartments 2
+# and 3, at the end BWT +0.30, FR 7.4 %, Final 3.09; replay 160 BWT +0.35, FR 0 %, Final 2.93.
 name: shift_init
 data:
   path: data/sim_shift341         # made by the simulator (seed and styles below) when missing
