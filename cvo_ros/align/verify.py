@@ -12,8 +12,9 @@ solution its truncated cost (``planar.frame_costs``) is at most ``refute_ratio``
 the reference, and at least ``refute_min_inlier_fraction`` of frame k agrees. A forward step
 into a wall moves the robot a few centimetres where the network and the action's mean say 0.25
 m; the alignment finds the stop, and a gate centred on either start would throw it away. On
-the shipped bags every alignment the gate rejected was such a pair, and right to a millimetre.
-A corrupted alignment explains the frames worse than the reference, not better: it stays out.
+the shipped bags every alignment the gate rejected was such a pair, and right within a few
+millimetres. A corrupted alignment explains the frames worse than the reference, not better:
+it stays out.
 """
 
 from __future__ import annotations

@@ -3,8 +3,9 @@
 The file is a ``torch.save`` of ``{"format": "cvo_ros.checkpoint", "version": N, "meta": {...},
 "state_dict": {...}}`` holding only tensors, numbers, strings, lists and dicts, so that it
 loads with ``torch.load(weights_only=True)``. ``meta`` holds: width, height, action, backbone,
-channels, normalisation, dropout, input (and a warped input's camera and output), trained_on, version (the model's own version, e.g. a learner's
-update counter), val_mae / val_rmse per component, action_prior, and anything a caller adds.
+channels, normalisation, dropout, input (and a warped input's camera and output), trained_on,
+version (the model's own version, e.g. a learner's update counter), val_mae / val_rmse per
+component, action_prior, and anything a caller adds.
 Weights may be stored as float16 (``half=True``) to halve the file; they load back as float32.
 """
 

@@ -252,11 +252,13 @@ class VONet(nn.Module):
         """x: float (B, 8, H, W); action: long (B,) action ids -> float (B, 3) (dx, dy, dyaw)."""
         if self.action_mode != "none" and action is None:
             raise ValueError(f"a model with action={self.action_mode!r} needs the action ids")
+        commanded = None
         if self.input == "warped":
             if self.action_mode == "none":
                 steps = [self.nominal_step[h].expand(x.shape[0], 3) for h in HYPOTHESES]
             else:
-                steps = [self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)]]
+                commanded = self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)]
+                steps = [commanded]
             x = torch.cat([x, *(warp_previous(x, step, self.camera) for step in steps)], dim=1)
         if self.action_mode == "channel":
             plane = self.action_plane[action.clamp(0, len(ACTION_PLANE))]
@@ -266,9 +268,9 @@ class VONet(nn.Module):
         if self.embedding is not None:
             f = torch.cat([f, self.embedding(action.clamp(0, EMBEDDING_ACTIONS - 1))], dim=1)
         out = self.head(f)
-        if self.input == "warped" and self.action_mode != "none":
+        if commanded is not None:
             # It sees what the step did differently from the command: it says that, on top of the command.
-            out = out + self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)].to(out.dtype)
+            out = out + commanded.to(out.dtype)
         return out
 
 
@@ -284,13 +286,12 @@ def build_model(width: int, height: int, action: str = "none", backbone: str = "
     the head's (the paper's 0.2 by default; it only acts in training)."""
     if input == "warped" and camera is None:
         raise ValueError("input='warped' needs the camera's intrinsics")
-    if seed is None:
-        model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout)
-    else:
-        from .seeding import torch_seeded
+    from contextlib import nullcontext
 
-        with torch_seeded(seed):
-            model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout)
+    from .seeding import torch_seeded
+
+    with nullcontext() if seed is None else torch_seeded(seed):
+        model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout)
     if camera is not None and input == "warped":
         model.set_camera(camera)
     return model
