@@ -5,8 +5,8 @@
 # measure what is left of it. Same data, budget and seed as the joint baseline; no dropout, as
 # there. Measured (test splits, x 1e-3): 9.51 on the training apartments (0.95x dead reckoning's
 # 10.06), 9.42 held out (0.98x of 9.64); with dropout 0.2, 10.12 and 12.29. About 75 minutes
-# with one thread beside another run. A mixture of the three steps plus a correction, choosing
-# right on every validation pair, scored no better (10.28e-3; see the README).
+# with one thread beside another run. config/train_joint_warped_mixture.yaml chooses the step
+# instead (model.mixture).
 name: joint_warped_noaction
 data:
   path: data/sim11_g2

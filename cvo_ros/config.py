@@ -53,6 +53,9 @@ class ModelConfig:
     # commanded step (without the action: by each step there is); the camera comes from the data.
     input: Literal["frames", "warped"] = "frames"
     dropout: float = 0.2              # the head's (the paper's); 0 where a budget leaves the model under-fitted
+    # warped, without the action: three scores choose among the steps, plus a correction
+    # (learned with a cross-entropy against the nearest step; see cvo_ros.model.network)
+    mixture: bool = False
     # A checkpoint every model of an experiment starts from (the sequence, scratch, joint)
     # instead of random weights; an action="channel" one may start an action="none" model.
     init: str | None = None

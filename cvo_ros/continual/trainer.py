@@ -4,7 +4,7 @@ Per batch, exactly::
 
     batch = strategy.extra_batch(batch)
     out = model(batch.x, batch.action)
-    loss = strategy.loss(batch, out)
+    loss = strategy.loss(batch, out)   # + model.choice_loss for a model that chooses among the steps
     optimizer.zero_grad(); loss.backward(); optimizer.step()
     strategy.after_step(batch, out)
 
@@ -59,6 +59,12 @@ def pose_loss(out: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | No
     """
     squared = (out - target) ** 2
     return (squared if weight is None else squared * weight).sum(dim=1).mean()
+
+
+def _labelled(batch) -> torch.Tensor:
+    """(B,) bool: the batch's pairs with a target to learn from (weight 0 or NaN: none)."""
+    has = torch.isfinite(batch.target).all(dim=1)
+    return has if batch.weight is None else has & (batch.weight.sum(dim=1) > 0)
 
 
 @dataclass(frozen=True)
@@ -156,6 +162,7 @@ class Trainer:
 
             bar = tqdm(total=len(order), desc=f"epoch {epoch}", unit="pair", leave=False)
         total, seen, weight = 0.0, 0, 0
+        mixture = bool(getattr(self.model, "mixture", False))
         for start in starts:
             if self._max_steps is not None and self._steps_done >= self._max_steps:
                 break
@@ -172,8 +179,12 @@ class Trainer:
             batch = store.batch(idx, device=self.device, draws=draws)
             if self.strategy is not None:
                 batch = self.strategy.extra_batch(batch)
-            out = self.net(batch.x, batch.action)
-            loss = self._loss(batch, out)
+            if mixture:  # a model that chooses among the steps learns the choice from its own loss
+                out, scores = self.net(batch.x, batch.action, with_scores=True)
+                loss = self._loss(batch, out) + self.model.choice_loss(scores, batch.target, _labelled(batch))
+            else:
+                out = self.net(batch.x, batch.action)
+                loss = self._loss(batch, out)
             if self._total_steps:
                 self._set_lr(self.config.lr * 0.5 * (1.0 + math.cos(math.pi * min(self._step / self._total_steps, 1.0))))
                 self._step += 1

@@ -25,6 +25,9 @@ REQUIRED_META = ("width", "height", "action", "backbone")
 # meta["output"] of a warped-input model with the action: it outputs the correction to the
 # commanded step (the step is added inside the network). Earlier ones output the whole step.
 CORRECTION = "step_correction"
+# meta["output"] of a warped-input model without the action that chooses among the steps: a
+# mixture of them plus a correction (network.VONet, ``mixture=True``).
+MIXTURE = "step_mixture"
 
 
 def plain(value):
@@ -58,6 +61,8 @@ def model_meta(model) -> dict:
         meta["camera"] = [float(v) for v in model.camera]  # fx, fy, cx, cy at the model's resolution
         if model.action_mode != "none":
             meta["output"] = CORRECTION
+        elif model.mixture:
+            meta["output"] = MIXTURE
     meta["dropout"] = model.dropout
     return meta
 
@@ -149,7 +154,8 @@ def load_checkpoint(path, *, width: int | None = None, height: int | None = None
             raise ValueError("a warped-input model with the action now adds its output to the commanded step, "
                              "and this one was trained before it did: train it again")
         model = build_model(width, height, meta["action"], meta["backbone"], input=meta.get("input", "frames"),
-                            camera=camera, dropout=float(meta.get("dropout", DROPOUT)))
+                            camera=camera, dropout=float(meta.get("dropout", DROPOUT)),
+                            mixture=meta.get("output") == MIXTURE)
     except (ValueError, TypeError) as err:
         raise CheckpointError(f"{path}: cannot build the model its meta describes: {err}") from err
     if "channels" in meta and int(meta["channels"]) != model.in_channels:

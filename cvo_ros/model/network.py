@@ -13,7 +13,12 @@ turn moves the image by about a third of its width). With the action, frame k-1 
 commanded step, and the network's output is added to that step: it says what the step did
 differently, not the whole step. Without it, by each step the robot can be commanded (forward,
 left, right: 12 planes), so that the network sees which one the frames agree with and then what
-is left of it.
+is left of it. It outputs the motion itself, or with ``mixture=True`` three scores, whose softmax
+weighs the three steps, plus a correction to their weighted sum. The scores learn from their own
+loss (``choice_loss``: a cross-entropy against the step nearest each true displacement, never
+the action), which the trainer adds to eq. 1; through eq. 1 alone they never chose (softmax
+weights about 0.4 / 0.25 / 0.35 on every action after three epochs). Such a model chooses the
+step a robot took without being told (``choose``), for a model with the action to correct.
 It needs the camera the model was trained for (``VONet.set_camera``; the checkpoint keeps it).
 """
 
@@ -49,6 +54,9 @@ NOMINAL_STEP = ((0.0, 0.0, 0.0), (FORWARD_STEP_M, 0.0, 0.0), (0.0, 0.0, TURN_STE
                 (0.0, 0.0, 0.0))
 WARPED_CHANNELS = 4       # [rgb, depth] of frame k-1 seen from frame k's commanded pose
 HYPOTHESES = (1, 2, 3)    # the action ids a model without the action warps by: forward, left, right
+# Each hypothesis' scale when choosing the one nearest a displacement (m, m, rad): a step, a turn.
+CHOICE_SCALE = (FORWARD_STEP_M, FORWARD_STEP_M, TURN_STEP_RAD)
+CHOICE_WEIGHT = 0.01      # the choice's cross-entropy against eq. 1 (about 1e-2 for these models)
 DEPTH_MIN_M, DEPTH_SPAN_M = 0.1, 9.9  # the packed depth planes' normalisation (preprocess.NORMALISATION)
 
 
@@ -153,18 +161,18 @@ class Compression(nn.Module):
 
 
 class Head(nn.Module):
-    def __init__(self, features: int, dropout: float = DROPOUT):
+    def __init__(self, features: int, dropout: float = DROPOUT, outputs: int = 3):
         super().__init__()
         self.net = nn.Sequential(
             nn.Dropout(dropout), nn.Linear(features, HIDDEN), nn.ReLU(inplace=True),
-            nn.Dropout(dropout), nn.Linear(HIDDEN, 3),
+            nn.Dropout(dropout), nn.Linear(HIDDEN, outputs),
         )
         # A small, well-conditioned start for the regression output (Zhao et al.).
         nn.init.orthogonal_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
 
     def forward(self, f: torch.Tensor) -> torch.Tensor:
-        """f: (B, features) -> (B, 3) = (dx, dy, dyaw)."""
+        """f: (B, features) -> (B, outputs): (dx, dy, dyaw) first, then any scores."""
         return self.net(f)
 
 
@@ -210,7 +218,7 @@ class VONet(nn.Module):
     """Displacement of frame k in frame k-1 from an RGB-D pair (and the commanded action)."""
 
     def __init__(self, width: int, height: int, *, action: str = "none", backbone: str = "resnet18",
-                 input: str = "frames", dropout: float = DROPOUT):
+                 input: str = "frames", dropout: float = DROPOUT, mixture: bool = False):
         super().__init__()
         if action not in ACTION_MODES:
             raise ValueError(f"action must be one of {ACTION_MODES}, got {action!r}")
@@ -222,6 +230,9 @@ class VONet(nn.Module):
             raise ValueError(f"resolution must be positive, got {width}x{height}")
         if not 0.0 <= dropout < 1.0:
             raise ValueError(f"dropout must be in [0, 1), got {dropout}")
+        if mixture and not (input == "warped" and action == "none"):
+            raise ValueError("a mixture of the steps is a warped-input model's without the action")
+        self.mixture = bool(mixture)
         self.dropout = float(dropout)
         self.width, self.height, self.action_mode, self.backbone, self.input = width, height, action, backbone, input
         warps = 0 if input != "warped" else 1 if action != "none" else len(HYPOTHESES)
@@ -237,25 +248,29 @@ class VONet(nn.Module):
         if action == "embedding":
             self.embedding = nn.Embedding(EMBEDDING_ACTIONS, EMBEDDING_DIM)
             features += EMBEDDING_DIM
-        self.head = Head(features, dropout)
+        self.head = Head(features, dropout, outputs=3 + (len(HYPOTHESES) if self.mixture else 0))
         self.register_buffer("action_plane", torch.tensor(ACTION_PLANE + (0.0,)), persistent=False)
         if input == "warped":
             self.register_buffer("nominal_step", torch.tensor(NOMINAL_STEP), persistent=False)
             self.register_buffer("camera", torch.zeros(4))  # (fx, fy, cx, cy): in the state dict
+            self.register_buffer("hypothesis_step", torch.tensor([NOMINAL_STEP[h] for h in HYPOTHESES]),
+                                 persistent=False)
+            self.register_buffer("choice_scale", torch.tensor(CHOICE_SCALE), persistent=False)
 
     def set_camera(self, intrinsics: Intrinsics) -> None:
         """The camera a warped-input model re-projects with, at the model's resolution."""
         k = intrinsics.resized(self.width, self.height)
         self.camera.copy_(torch.tensor([k.fx, k.fy, k.cx, k.cy]))
 
-    def forward(self, x: torch.Tensor, action: torch.Tensor | None = None) -> torch.Tensor:
-        """x: float (B, 8, H, W); action: long (B,) action ids -> float (B, 3) (dx, dy, dyaw)."""
+    def forward(self, x: torch.Tensor, action: torch.Tensor | None = None, with_scores: bool = False):
+        """x: float (B, 8, H, W); action: long (B,) action ids -> float (B, 3) (dx, dy, dyaw), and
+        with ``with_scores`` a mixture model's scores (B, hypotheses) too (for ``choice_loss``)."""
         if self.action_mode != "none" and action is None:
             raise ValueError(f"a model with action={self.action_mode!r} needs the action ids")
         commanded = None
         if self.input == "warped":
             if self.action_mode == "none":
-                steps = [self.nominal_step[h].expand(x.shape[0], 3) for h in HYPOTHESES]
+                steps = [step.expand(x.shape[0], 3) for step in self.hypothesis_step]
             else:
                 commanded = self.nominal_step[action.clamp(0, len(NOMINAL_STEP) - 1)]
                 steps = [commanded]
@@ -271,19 +286,44 @@ class VONet(nn.Module):
         if commanded is not None:
             # It sees what the step did differently from the command: it says that, on top of the command.
             out = out + commanded.to(out.dtype)
+        elif self.mixture:
+            scores = out[:, 3:]
+            out = out[:, :3] + torch.softmax(scores, dim=1) @ self.hypothesis_step.to(out.dtype)
+            if with_scores:
+                return out, scores
         return out
+
+    def choice_loss(self, scores: torch.Tensor, target: torch.Tensor, labelled: torch.Tensor | None = None):
+        """A mixture model's scores (B, hypotheses) against the hypothesis nearest each ``target``
+        displacement (B, 3), in units of a step and a turn: the weighted cross-entropy the trainer
+        adds to eq. 1. The targets are the displacements themselves, never the action. ``labelled``
+        (B,) bool leaves out pairs without a target."""
+        steps = self.hypothesis_step.to(target.dtype)
+        distance = (((target[:, None, :] - steps[None]) / self.choice_scale.to(target.dtype)) ** 2).sum(dim=2)
+        loss = nn.functional.cross_entropy(scores, distance.argmin(dim=1), reduction="none")
+        if labelled is not None:
+            loss = loss[labelled]
+        return CHOICE_WEIGHT * (loss.mean() if len(loss) else scores.sum() * 0.0)
+
+    def choose(self, x: torch.Tensor) -> torch.Tensor:
+        """A mixture model's choice of the step each pair of ``x`` took -> long (B,) action ids."""
+        if not self.mixture:
+            raise ValueError("only a mixture model chooses a step")
+        _, scores = self.forward(x, with_scores=True)
+        return self.hypothesis_step.new_tensor(HYPOTHESES, dtype=torch.long)[scores.argmax(dim=1)]
 
 
 def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18", *,
                 input: str = "frames", camera: Intrinsics | None = None, seed: int | None = None,
-                dropout: float = DROPOUT) -> VONet:
+                dropout: float = DROPOUT, mixture: bool = False) -> VONet:
     """The VO network for ``width`` x ``height`` inputs; see ``VONet.forward`` for shapes.
 
     ``input``: "frames" (the paper's) or "warped" (see the module doc), which needs ``camera``:
     the intrinsics of the frames it will see (at any resolution: they are scaled to the model's).
     ``seed``: the initial weights are those torch's generator seeded with it gives (the
     caller's generator state is left as it was); None draws from the current state. ``dropout``:
-    the head's (the paper's 0.2 by default; it only acts in training)."""
+    the head's (the paper's 0.2 by default; it only acts in training). ``mixture``: a warped model
+    without the action that chooses among the steps (module doc)."""
     if input == "warped" and camera is None:
         raise ValueError("input='warped' needs the camera's intrinsics")
     from contextlib import nullcontext
@@ -291,7 +331,8 @@ def build_model(width: int, height: int, action: str = "none", backbone: str = "
     from .seeding import torch_seeded
 
     with nullcontext() if seed is None else torch_seeded(seed):
-        model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout)
+        model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout,
+                      mixture=mixture)
     if camera is not None and input == "warped":
         model.set_camera(camera)
     return model

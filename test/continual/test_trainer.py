@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -166,3 +167,24 @@ def test_keep_initial_refuses_an_update_worse_than_the_start(stores, keep_initia
     else:
         assert result.best_epoch >= 1 and not unchanged
         assert evaluate(model, val).loss > before
+
+
+def test_a_model_that_chooses_among_the_steps_learns_the_choice_from_its_own_loss(stores):
+    from cvo_ros.model.network import CHOICE_WEIGHT
+    from cvo_ros.types import Intrinsics
+
+    train, _ = stores
+    batch = train.batch(np.arange(len(train)))
+    entropy = {}
+    for learns in (True, False):
+        model = build_model(W, H, "none", input="warped", camera=Intrinsics.from_hfov(W, H, 79.0), seed=0,
+                            dropout=0.0, mixture=True)
+        calls, own = [], model.choice_loss
+        model.choice_loss = lambda scores, target, labelled=None: (calls.append(len(target)) or own(
+            scores, target, labelled) * float(learns))
+        Trainer(model, config=TrainConfig(lr=3e-3, epochs=6, patience=6, batch_size=16), progress=False).fit(train)
+        assert sum(calls) == 6 * len(train)   # every training pair, every epoch
+        with torch.no_grad():
+            entropy[learns] = float(own(model(batch.x, with_scores=True)[1], batch.target))
+    # With its own loss the choice beats a uniform guess; through eq. 1 alone it learns less of it.
+    assert entropy[True] < 0.9 * CHOICE_WEIGHT * math.log(3) and entropy[True] < 0.85 * entropy[False], entropy

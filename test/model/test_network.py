@@ -226,6 +226,63 @@ def test_a_warped_input_model_with_the_action_outputs_the_correction_to_the_comm
         load_checkpoint(path)
 
 
+def test_a_mixture_model_outputs_the_chosen_step_plus_a_correction_and_chooses(tmp_path):
+    from cvo_ros.model import load_checkpoint, save_checkpoint
+    from cvo_ros.model.network import HYPOTHESES, NOMINAL_STEP
+    from cvo_ros.types import Intrinsics
+
+    camera = Intrinsics.from_hfov(64, 32, 79.0)
+    model = build_model(64, 32, "none", input="warped", camera=camera, seed=0, mixture=True).eval()
+    correction = torch.tensor([0.01, -0.02, 0.03])
+    steps = torch.tensor([NOMINAL_STEP[h] for h in HYPOTHESES])
+    x = torch.rand(2, 8, 32, 64)
+    with torch.no_grad():
+        model.head.net[-1].weight.zero_()
+        for i, h in enumerate(HYPOTHESES):   # sure of hypothesis i: its step, plus the correction
+            scores = torch.full((len(HYPOTHESES),), -30.0)
+            scores[i] = 30.0
+            model.head.net[-1].bias.copy_(torch.cat([correction, scores]))
+            out, seen = model(x, with_scores=True)
+            torch.testing.assert_close(out, (correction + steps[i]).expand(2, 3))
+            torch.testing.assert_close(seen, scores.expand(2, -1))
+            torch.testing.assert_close(model(x), out)
+            assert model.choose(x).tolist() == [h, h]
+        model.head.net[-1].bias.copy_(torch.cat([correction, torch.zeros(len(HYPOTHESES))]))
+        torch.testing.assert_close(model(x), (correction + steps.mean(dim=0)).expand(2, 3))   # undecided: the mean
+    # The checkpoint says what it is, and builds the same network again.
+    loaded, meta = load_checkpoint(save_checkpoint(tmp_path / "mixture.pt", model))
+    assert meta["output"] == "step_mixture" and loaded.mixture
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(x), model(x))
+    with pytest.raises(ValueError, match="only a mixture"):
+        build_model(64, 32, "none", input="warped", camera=camera).choose(x)
+    for action, input in (("channel", "warped"), ("none", "frames")):
+        with pytest.raises(ValueError, match="mixture"):
+            build_model(64, 32, action, input=input, camera=camera, mixture=True)
+
+
+def test_the_mixture_learns_its_choice_from_the_displacements_not_the_actions():
+    from cvo_ros.model.network import CHOICE_WEIGHT
+    from cvo_ros.types import Intrinsics
+
+    model = build_model(64, 32, "none", input="warped", camera=Intrinsics.from_hfov(64, 32, 79.0), seed=0,
+                        mixture=True)
+    # A step forward with a slip, a short left turn, a right turn cut short, a step forward turning.
+    target = torch.tensor([[0.24, 0.06, 0.1], [0.0, 0.01, 0.4], [0.02, 0.0, -0.3], [0.26, 0.0, -0.02]])
+    nearest = torch.tensor([0, 1, 2, 0])
+    sure = torch.full((4, 3), -20.0)
+    sure[torch.arange(4), nearest] = 20.0
+    assert float(model.choice_loss(sure, target)) < 1e-6
+    wrong = sure.roll(1, dims=1)
+    torch.testing.assert_close(model.choice_loss(wrong, target),
+                               CHOICE_WEIGHT * torch.nn.functional.cross_entropy(wrong, nearest))
+    # Pairs without a target (an unverified geometric label) teach nothing.
+    labelled = torch.tensor([True, False, True, False])
+    torch.testing.assert_close(model.choice_loss(wrong, target, labelled),
+                               CHOICE_WEIGHT * torch.nn.functional.cross_entropy(wrong[labelled], nearest[labelled]))
+    assert float(model.choice_loss(wrong, target, torch.zeros(4, dtype=torch.bool))) == 0.0
+
+
 def test_a_warped_input_model_without_the_action_sees_frame_k_minus_1_moved_by_every_step():
     from cvo_ros.model.network import HYPOTHESES, NOMINAL_STEP, warp_previous
     from cvo_ros.types import Intrinsics
