@@ -26,6 +26,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -44,6 +45,8 @@ def main() -> int:
     from cvo_ros.dataset import load_dataset
     from cvo_ros.model import load_checkpoint, pretrained_path
     from cvo_ros.model.data import load_apartment
+    from cvo_ros.model.evaluate import action_prior
+    from cvo_ros.model.network import chosen_actions
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("chooser", nargs="?", default=str(REPO / "runs" / "joint_warped_mixture" / "model.pt"),
@@ -71,7 +74,8 @@ def main() -> int:
     dataset = load_dataset(args.data)
     held_out = set(dataset.held_out)
     ids = args.apartments or list(dataset.ids)
-    rows, parts = {}, {}
+    # Per apartment only the outputs and labels are kept (not the frames) until the prior is known.
+    rows, parts, train_labels = {}, {}, []
     for apt in tqdm(ids, desc="apartments", unit="apt"):
         stores = load_apartment(dataset, apt, width=chooser.width, height=chooser.height)
         test, train = stores["test"], stores["train"]
@@ -81,24 +85,22 @@ def main() -> int:
             for start in range(0, n, 64):
                 idx = np.arange(start, min(start + 64, n))
                 b = test.batch(idx)
-                pick = chooser.choose(b.x)
-                chosen[idx] = pick.numpy()
-                alone[idx] = chooser(b.x).numpy()
+                out, scores = chooser(b.x, with_scores=True)
+                pick = chosen_actions(scores)
+                chosen[idx], alone[idx] = pick.numpy(), out.numpy()
                 pipeline[idx] = corrector(b.x, pick).numpy()
                 given[idx] = corrector(b.x, b.action).numpy()
-        parts[apt] = {"test": test, "train": train, "chosen": chosen, "given": given, "pipeline": pipeline,
-                      "alone": alone}
-    # Dead reckoning: each action's mean displacement over the training splits of the apartments run.
-    actions = np.concatenate([p["train"].action for p in parts.values()]).astype(np.int64)
-    targets = np.concatenate([p["train"].target for p in parts.values()])
-    prior = np.zeros((int(actions.max(initial=3)) + 1, 3))
-    for a in np.unique(actions):
-        prior[a] = targets[actions == a].mean(axis=0)
+        parts[apt] = {"action": test.action.astype(np.int64), "target": test.target, "chosen": chosen,
+                      "given": given, "pipeline": pipeline, "alone": alone}
+        train_labels.append((train.action, train.target))
+    # Dead reckoning: each action's mean displacement over the training splits of the apartments run
+    # (action_prior reads only a store's actions and targets).
+    prior = action_prior(SimpleNamespace(action=np.concatenate([a for a, _ in train_labels]),
+                                         target=np.concatenate([t for _, t in train_labels])))
     groups: dict[str, dict[str, list]] = {}
     for apt, p in parts.items():
-        test = p["test"]
-        action, target = test.action.astype(np.int64), test.target
-        row = {"pairs": len(test), "chosen_right": float((p["chosen"] == action).mean()) if len(test) else float("nan")}
+        action, target = p["action"], p["target"]
+        row = {"pairs": len(action), "chosen_right": float((p["chosen"] == action).mean()) if len(action) else float("nan")}
         losses = {"pipeline": _losses(p["pipeline"], target), "mixture_alone": _losses(p["alone"], target),
                   "corrector_told": _losses(p["given"], target), "dead_reckoning": _losses(prior[action], target)}
         row.update({k: float(v.mean() * 1e3) for k, v in losses.items()})
@@ -119,7 +121,7 @@ def main() -> int:
         summary[name] = s
         print(f"{name}: chosen right {100 * s['right']:.1f} %, pipeline {s['pipeline']:.3f} "
               f"({s['ratio']:.2f}x dead reckoning's {s['dead_reckoning']:.3f}), mixture alone {s['mixture_alone']:.3f}, "
-              f"corrector told the action {s['corrector_told']:.3f}  (goal without the action: <= 0.7x: "
+              f"corrector told the action {s['corrector_told']:.3f}  (this pipeline without the action <= 0.7x: "
               f"{'met' if s['ratio'] <= 0.7 else 'not met'})")
     if args.json:
         Path(args.json).write_text(json.dumps({"apartments": rows, "summary": summary}, indent=2))

@@ -309,8 +309,12 @@ class VONet(nn.Module):
         """A mixture model's choice of the step each pair of ``x`` took -> long (B,) action ids."""
         if not self.mixture:
             raise ValueError("only a mixture model chooses a step")
-        _, scores = self.forward(x, with_scores=True)
-        return self.hypothesis_step.new_tensor(HYPOTHESES, dtype=torch.long)[scores.argmax(dim=1)]
+        return chosen_actions(self.forward(x, with_scores=True)[1])
+
+
+def chosen_actions(scores: torch.Tensor) -> torch.Tensor:
+    """A mixture model's scores (B, hypotheses) -> long (B,) the action ids of the steps they choose."""
+    return torch.tensor(HYPOTHESES, dtype=torch.long, device=scores.device)[scores.argmax(dim=1)]
 
 
 def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18", *,
