@@ -85,8 +85,8 @@ def main() -> int:
             for start in range(0, n, 64):
                 idx = np.arange(start, min(start + 64, n))
                 b = test.batch(idx)
-                out, scores = chooser(b.x, with_scores=True)
-                pick = chosen_actions(scores)
+                out, choice = chooser(b.x, with_scores=True)
+                pick = chosen_actions(choice.scores)
                 chosen[idx], alone[idx] = pick.numpy(), out.numpy()
                 pipeline[idx] = corrector(b.x, pick).numpy()
                 given[idx] = corrector(b.x, b.action).numpy()

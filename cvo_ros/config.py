@@ -56,6 +56,8 @@ class ModelConfig:
     # warped, without the action: three scores choose among the steps, plus a correction
     # (learned with a cross-entropy against the nearest step; see cvo_ros.model.network)
     mixture: bool = False
+    # with mixture: a second stage corrects the step chosen, as a model with the action would
+    refine: bool = False
     # A checkpoint every model of an experiment starts from (the sequence, scratch, joint)
     # instead of random weights; an action="channel" one may start an action="none" model.
     init: str | None = None

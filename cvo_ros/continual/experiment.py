@@ -169,7 +169,7 @@ def fresh_model(config: ExperimentConfig, data: SequenceData | None = None):
     camera = data.stores[data.ids[0]]["train"].intrinsics if data is not None and data.ids else None
     try:
         model = build_model(m.width, m.height, action=m.action, backbone=m.backbone, input=m.input, camera=camera,
-                            seed=config.train.seed, dropout=m.dropout, mixture=m.mixture)
+                            seed=config.train.seed, dropout=m.dropout, mixture=m.mixture, refine=m.refine)
     except ValueError as err:  # a combination the network refuses (a warped input without a camera, ...)
         raise ConfigError(f"model: {err}") from err
     if m.init is None:

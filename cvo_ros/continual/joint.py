@@ -80,7 +80,7 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     # The Trainer sets train.threads; the weights start where every run of this seed starts.
     try:
         model = build_model(m.width, m.height, m.action, m.backbone, input=m.input, camera=train.intrinsics,
-                            seed=config.train.seed, dropout=m.dropout, mixture=m.mixture)
+                            seed=config.train.seed, dropout=m.dropout, mixture=m.mixture, refine=m.refine)
     except ValueError as err:  # a combination the network refuses (a warped input without a camera, ...)
         raise ConfigError(f"model: {err}") from err
     started_from = None

@@ -180,8 +180,10 @@ class Trainer:
             if self.strategy is not None:
                 batch = self.strategy.extra_batch(batch)
             if mixture:  # a model that chooses among the steps learns the choice from its own loss
-                out, scores = self.net(batch.x, batch.action, with_scores=True)
-                loss = self._loss(batch, out) + self.model.choice_loss(scores, batch.target, _labelled(batch))
+                out, choice = self.net(batch.x, batch.action, with_scores=True, target=batch.target)
+                loss = self._loss(batch, out) + self.model.choice_loss(choice.scores, batch.target, _labelled(batch))
+                if self.model.refine:  # its first stage learns its own estimate too, as a mixture alone does
+                    loss = loss + pose_loss(choice.mixed, batch.target, batch.weight)
             else:
                 out = self.net(batch.x, batch.action)
                 loss = self._loss(batch, out)

@@ -28,6 +28,8 @@ CORRECTION = "step_correction"
 # meta["output"] of a warped-input model without the action that chooses among the steps: a
 # mixture of them plus a correction (network.VONet, ``mixture=True``).
 MIXTURE = "step_mixture"
+# ... whose chosen step a second stage corrects (``refine=True``).
+REFINED = "step_mixture_refined"
 
 
 def plain(value):
@@ -62,7 +64,7 @@ def model_meta(model) -> dict:
         if model.action_mode != "none":
             meta["output"] = CORRECTION
         elif model.mixture:
-            meta["output"] = MIXTURE
+            meta["output"] = REFINED if model.refine else MIXTURE
     meta["dropout"] = model.dropout
     return meta
 
@@ -155,7 +157,7 @@ def load_checkpoint(path, *, width: int | None = None, height: int | None = None
                              "and this one was trained before it did: train it again")
         model = build_model(width, height, meta["action"], meta["backbone"], input=meta.get("input", "frames"),
                             camera=camera, dropout=float(meta.get("dropout", DROPOUT)),
-                            mixture=meta.get("output") == MIXTURE)
+                            mixture=meta.get("output") in (MIXTURE, REFINED), refine=meta.get("output") == REFINED)
     except (ValueError, TypeError) as err:
         raise CheckpointError(f"{path}: cannot build the model its meta describes: {err}") from err
     if "channels" in meta and int(meta["channels"]) != model.in_channels:

@@ -19,12 +19,19 @@ loss (``choice_loss``: a cross-entropy against the step nearest each true displa
 the action), which the trainer adds to eq. 1; through eq. 1 alone they never chose (softmax
 weights about 0.4 / 0.25 / 0.35 on every action after three epochs). Such a model chooses the
 step a robot took without being told (``choose``), for a model with the action to correct.
+With ``refine=True`` as well, the step it chooses is handed, as if commanded, to a second warped
+network with the action (``VONet.refiner``), which sees frame k-1 warped by that step alone and
+corrects it: one network, run twice, that is never given the action. Choosing alone, the mixture's
+correction still has to find which of three warps to read (1.02x dead reckoning), where a model
+handed the one warp is at 0.21x. In training the second stage is handed the step nearest the true
+displacement (the target the scores learn), in use the one they choose.
 It needs the camera the model was trained for (``VONet.set_camera``; the checkpoint keeps it).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -58,6 +65,13 @@ HYPOTHESES = (1, 2, 3)    # the action ids a model without the action warps by: 
 CHOICE_SCALE = (FORWARD_STEP_M, FORWARD_STEP_M, TURN_STEP_RAD)
 CHOICE_WEIGHT = 0.01      # the choice's cross-entropy against eq. 1 (about 1e-2 for these models)
 DEPTH_MIN_M, DEPTH_SPAN_M = 0.1, 9.9  # the packed depth planes' normalisation (preprocess.NORMALISATION)
+
+
+class Choice(NamedTuple):
+    """What a mixture model's forward pass with ``with_scores`` gives besides its estimate."""
+
+    scores: torch.Tensor          # (B, hypotheses): the steps' scores, for ``choice_loss``
+    mixed: torch.Tensor           # (B, 3): the mixture's own estimate (a refining model's first stage)
 
 
 def compression_channels(width: int, height: int) -> int:
@@ -218,7 +232,7 @@ class VONet(nn.Module):
     """Displacement of frame k in frame k-1 from an RGB-D pair (and the commanded action)."""
 
     def __init__(self, width: int, height: int, *, action: str = "none", backbone: str = "resnet18",
-                 input: str = "frames", dropout: float = DROPOUT, mixture: bool = False):
+                 input: str = "frames", dropout: float = DROPOUT, mixture: bool = False, refine: bool = False):
         super().__init__()
         if action not in ACTION_MODES:
             raise ValueError(f"action must be one of {ACTION_MODES}, got {action!r}")
@@ -232,7 +246,9 @@ class VONet(nn.Module):
             raise ValueError(f"dropout must be in [0, 1), got {dropout}")
         if mixture and not (input == "warped" and action == "none"):
             raise ValueError("a mixture of the steps is a warped-input model's without the action")
-        self.mixture = bool(mixture)
+        if refine and not mixture:
+            raise ValueError("only a mixture model refines the step it chooses")
+        self.mixture, self.refine = bool(mixture), bool(refine)
         self.dropout = float(dropout)
         self.width, self.height, self.action_mode, self.backbone, self.input = width, height, action, backbone, input
         warps = 0 if input != "warped" else 1 if action != "none" else len(HYPOTHESES)
@@ -256,15 +272,22 @@ class VONet(nn.Module):
             self.register_buffer("hypothesis_step", torch.tensor([NOMINAL_STEP[h] for h in HYPOTHESES]),
                                  persistent=False)
             self.register_buffer("choice_scale", torch.tensor(CHOICE_SCALE), persistent=False)
+            self.register_buffer("action_ids", torch.tensor(HYPOTHESES), persistent=False)
+        self.refiner = VONet(width, height, action="channel", input="warped", dropout=dropout) if refine else None
 
     def set_camera(self, intrinsics: Intrinsics) -> None:
         """The camera a warped-input model re-projects with, at the model's resolution."""
         k = intrinsics.resized(self.width, self.height)
         self.camera.copy_(torch.tensor([k.fx, k.fy, k.cx, k.cy]))
+        if self.refiner is not None:
+            self.refiner.set_camera(intrinsics)
 
-    def forward(self, x: torch.Tensor, action: torch.Tensor | None = None, with_scores: bool = False):
+    def forward(self, x: torch.Tensor, action: torch.Tensor | None = None, with_scores: bool = False,
+                target: torch.Tensor | None = None):
         """x: float (B, 8, H, W); action: long (B,) action ids -> float (B, 3) (dx, dy, dyaw), and
-        with ``with_scores`` a mixture model's scores (B, hypotheses) too (for ``choice_loss``)."""
+        with ``with_scores`` a mixture model's ``Choice`` too (for ``choice_loss``). ``target``
+        (B, 3), in training: a refining model's second stage is handed the step nearest each
+        (finite) target instead of the one chosen."""
         if self.action_mode != "none" and action is None:
             raise ValueError(f"a model with action={self.action_mode!r} needs the action ids")
         commanded = None
@@ -288,19 +311,31 @@ class VONet(nn.Module):
             out = out + commanded.to(out.dtype)
         elif self.mixture:
             scores = out[:, 3:]
-            out = out[:, :3] + torch.softmax(scores, dim=1) @ self.hypothesis_step.to(out.dtype)
+            mixed = out[:, :3] + torch.softmax(scores, dim=1) @ self.hypothesis_step.to(out.dtype)
+            out = mixed
+            if self.refiner is not None:
+                pick = chosen_actions(scores.detach())
+                if target is not None:
+                    known = torch.isfinite(target).all(dim=1)
+                    nearest = self.action_ids[self.nearest(torch.nan_to_num(target))]
+                    pick = torch.where(known, nearest, pick)
+                out = self.refiner(x[:, :IMAGE_CHANNELS], pick)
             if with_scores:
-                return out, scores
+                return out, Choice(scores, mixed)
         return out
+
+    def nearest(self, target: torch.Tensor) -> torch.Tensor:
+        """(B,) the index of the hypothesis nearest each displacement of ``target`` (B, 3), in
+        units of a step and a turn."""
+        steps = self.hypothesis_step.to(target.dtype)
+        return (((target[:, None, :] - steps[None]) / self.choice_scale.to(target.dtype)) ** 2).sum(dim=2).argmin(dim=1)
 
     def choice_loss(self, scores: torch.Tensor, target: torch.Tensor, labelled: torch.Tensor | None = None):
         """A mixture model's scores (B, hypotheses) against the hypothesis nearest each ``target``
         displacement (B, 3), in units of a step and a turn: the weighted cross-entropy the trainer
         adds to eq. 1. The targets are the displacements themselves, never the action. ``labelled``
         (B,) bool leaves out pairs without a target."""
-        steps = self.hypothesis_step.to(target.dtype)
-        distance = (((target[:, None, :] - steps[None]) / self.choice_scale.to(target.dtype)) ** 2).sum(dim=2)
-        loss = nn.functional.cross_entropy(scores, distance.argmin(dim=1), reduction="none")
+        loss = nn.functional.cross_entropy(scores, self.nearest(torch.nan_to_num(target)), reduction="none")
         if labelled is not None:
             loss = loss[labelled]
         return CHOICE_WEIGHT * (loss.mean() if len(loss) else scores.sum() * 0.0)
@@ -309,7 +344,7 @@ class VONet(nn.Module):
         """A mixture model's choice of the step each pair of ``x`` took -> long (B,) action ids."""
         if not self.mixture:
             raise ValueError("only a mixture model chooses a step")
-        return chosen_actions(self.forward(x, with_scores=True)[1])
+        return chosen_actions(self.forward(x, with_scores=True)[1].scores)
 
 
 def chosen_actions(scores: torch.Tensor) -> torch.Tensor:
@@ -319,7 +354,7 @@ def chosen_actions(scores: torch.Tensor) -> torch.Tensor:
 
 def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18", *,
                 input: str = "frames", camera: Intrinsics | None = None, seed: int | None = None,
-                dropout: float = DROPOUT, mixture: bool = False) -> VONet:
+                dropout: float = DROPOUT, mixture: bool = False, refine: bool = False) -> VONet:
     """The VO network for ``width`` x ``height`` inputs; see ``VONet.forward`` for shapes.
 
     ``input``: "frames" (the paper's) or "warped" (see the module doc), which needs ``camera``:
@@ -327,7 +362,8 @@ def build_model(width: int, height: int, action: str = "none", backbone: str = "
     ``seed``: the initial weights are those torch's generator seeded with it gives (the
     caller's generator state is left as it was); None draws from the current state. ``dropout``:
     the head's (the paper's 0.2 by default; it only acts in training). ``mixture``: a warped model
-    without the action that chooses among the steps (module doc)."""
+    without the action that chooses among the steps, and ``refine`` one that corrects the step it
+    chooses with a second stage (module doc)."""
     if input == "warped" and camera is None:
         raise ValueError("input='warped' needs the camera's intrinsics")
     from contextlib import nullcontext
@@ -336,7 +372,7 @@ def build_model(width: int, height: int, action: str = "none", backbone: str = "
 
     with nullcontext() if seed is None else torch_seeded(seed):
         model = VONet(width, height, action=action, backbone=backbone, input=input, dropout=dropout,
-                      mixture=mixture)
+                      mixture=mixture, refine=refine)
     if camera is not None and input == "warped":
         model.set_camera(camera)
     return model

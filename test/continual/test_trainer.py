@@ -185,6 +185,6 @@ def test_a_model_that_chooses_among_the_steps_learns_the_choice_from_its_own_los
         Trainer(model, config=TrainConfig(lr=3e-3, epochs=6, patience=6, batch_size=16), progress=False).fit(train)
         assert sum(calls) == 6 * len(train)   # every training pair, every epoch
         with torch.no_grad():
-            entropy[learns] = float(own(model(batch.x, with_scores=True)[1], batch.target))
+            entropy[learns] = float(own(model(batch.x, with_scores=True)[1].scores, batch.target))
     # With its own loss the choice beats a uniform guess; through eq. 1 alone it learns less of it.
     assert entropy[True] < 0.9 * CHOICE_WEIGHT * math.log(3) and entropy[True] < 0.85 * entropy[False], entropy

@@ -244,7 +244,8 @@ def test_a_mixture_model_outputs_the_chosen_step_plus_a_correction_and_chooses(t
             model.head.net[-1].bias.copy_(torch.cat([correction, scores]))
             out, seen = model(x, with_scores=True)
             torch.testing.assert_close(out, (correction + steps[i]).expand(2, 3))
-            torch.testing.assert_close(seen, scores.expand(2, -1))
+            torch.testing.assert_close(seen.scores, scores.expand(2, -1))
+            torch.testing.assert_close(seen.mixed, out)
             torch.testing.assert_close(model(x), out)
             assert model.choose(x).tolist() == [h, h]
         model.head.net[-1].bias.copy_(torch.cat([correction, torch.zeros(len(HYPOTHESES))]))
