@@ -6,8 +6,10 @@ chooses is handed, as if commanded, to a warped model trained with the action (t
 checkpoint by default), which outputs its correction. Neither is ever given the action. On the
 test split of each apartment of a data set, printed per apartment and by held-out / training
 apartments: how often the choice is the step commanded, the loss (eq. 1, x 1e-3) of that pipeline,
-of the mixture model alone, of the corrector told the real action, and of dead reckoning (each
-action's mean displacement over the apartments' training splits).
+of the mixture model alone (its first stage's estimate, for a refining one), of its own output (for
+a mixture alone the same; for ``model.refine``, its second stage correcting the step chosen), of
+the corrector told the real action, and of dead reckoning (each action's mean displacement over
+the apartments' training splits).
 
 Goal (the simulator issue): at most 0.7x dead reckoning without the action.
 
@@ -80,18 +82,19 @@ def main() -> int:
         stores = load_apartment(dataset, apt, width=chooser.width, height=chooser.height)
         test, train = stores["test"], stores["train"]
         n = len(test)
-        chosen, given, pipeline, alone = np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        chosen, given, pipeline = np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3))
+        alone, refined = np.zeros((n, 3)), np.zeros((n, 3))
         with torch.inference_mode():
             for start in range(0, n, 64):
                 idx = np.arange(start, min(start + 64, n))
                 b = test.batch(idx)
                 out, choice = chooser(b.x, with_scores=True)
                 pick = chosen_actions(choice.scores)
-                chosen[idx], alone[idx] = pick.numpy(), out.numpy()
+                chosen[idx], alone[idx], refined[idx] = pick.numpy(), choice.mixed.numpy(), out.numpy()
                 pipeline[idx] = corrector(b.x, pick).numpy()
                 given[idx] = corrector(b.x, b.action).numpy()
         parts[apt] = {"action": test.action.astype(np.int64), "target": test.target, "chosen": chosen,
-                      "given": given, "pipeline": pipeline, "alone": alone}
+                      "given": given, "pipeline": pipeline, "alone": alone, "refined": refined}
         train_labels.append((train.action, train.target))
     # Dead reckoning: each action's mean displacement over the training splits of the apartments run
     # (action_prior reads only a store's actions and targets).
@@ -102,7 +105,8 @@ def main() -> int:
         action, target = p["action"], p["target"]
         row = {"pairs": len(action), "chosen_right": float((p["chosen"] == action).mean()) if len(action) else float("nan")}
         losses = {"pipeline": _losses(p["pipeline"], target), "mixture_alone": _losses(p["alone"], target),
-                  "corrector_told": _losses(p["given"], target), "dead_reckoning": _losses(prior[action], target)}
+                  "refined": _losses(p["refined"], target), "corrector_told": _losses(p["given"], target),
+                  "dead_reckoning": _losses(prior[action], target)}
         row.update({k: float(v.mean() * 1e3) for k, v in losses.items()})
         rows[apt] = row
         group = groups.setdefault("held out" if apt in held_out else "training apartments",
@@ -110,19 +114,24 @@ def main() -> int:
         group["right"].append(p["chosen"] == action)
         for k, v in losses.items():
             group[k].append(v)
-    print(f"{'apartment':<16}{'pairs':>6}{'chosen':>9}{'pipeline':>10}{'mixture':>9}{'told':>8}{'DR':>8}")
+    print(f"{'apartment':<16}{'pairs':>6}{'chosen':>9}{'pipeline':>10}{'mixture':>9}{'refined':>9}{'told':>8}{'DR':>8}")
     for apt, r in rows.items():
         print(f"{apt:<16}{r['pairs']:>6}{100 * r['chosen_right']:>8.1f}%{r['pipeline']:>10.3f}"
-              f"{r['mixture_alone']:>9.3f}{r['corrector_told']:>8.3f}{r['dead_reckoning']:>8.3f}")
+              f"{r['mixture_alone']:>9.3f}{r['refined']:>9.3f}{r['corrector_told']:>8.3f}{r['dead_reckoning']:>8.3f}")
     summary = {}
     for name, g in groups.items():
         s = {k: float(np.concatenate(v).mean() * (1 if k == "right" else 1e3)) for k, v in g.items()}
         s["ratio"] = s["pipeline"] / s["dead_reckoning"]
+        s["refined_ratio"] = s["refined"] / s["dead_reckoning"]
         summary[name] = s
         print(f"{name}: chosen right {100 * s['right']:.1f} %, pipeline {s['pipeline']:.3f} "
               f"({s['ratio']:.2f}x dead reckoning's {s['dead_reckoning']:.3f}), mixture alone {s['mixture_alone']:.3f}, "
               f"corrector told the action {s['corrector_told']:.3f}  (this pipeline without the action <= 0.7x: "
               f"{'met' if s['ratio'] <= 0.7 else 'not met'})")
+        if chooser.refine:
+            print(f"{name}: the chooser's own output (its second stage correcting the step chosen) {s['refined']:.3f} "
+                  f"({s['refined_ratio']:.2f}x; one network without the action <= 0.7x: "
+                  f"{'met' if s['refined_ratio'] <= 0.7 else 'not met'})")
     if args.json:
         Path(args.json).write_text(json.dumps({"apartments": rows, "summary": summary}, indent=2))
     return 0

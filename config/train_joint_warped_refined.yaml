@@ -3,7 +3,9 @@
 # action, the mixture chooses the step and hands it, as if commanded, to a warped network with the
 # action channel, which corrects it (model.refine; in training it is handed the step nearest the
 # true displacement). One network, never given the action, with twice the weights and compute per
-# pair of the model with the action. Same data, budget and seed.
+# pair of the model with the action. Same data, budget and seed. Measured (test splits, x 1e-3,
+# `bench/choose_step.py runs/joint_warped_refined/model.pt`): 5.72 on the training apartments
+# (0.57x dead reckoning), 5.22 held out (0.54x); about 66 minutes alone on 2 cores.
 name: joint_warped_refined
 data:
   path: data/sim11_g2

@@ -262,6 +262,43 @@ def test_a_mixture_model_outputs_the_chosen_step_plus_a_correction_and_chooses(t
             build_model(64, 32, action, input=input, camera=camera, mixture=True)
 
 
+def test_a_refining_model_hands_the_step_it_chooses_to_its_second_stage(tmp_path):
+    from cvo_ros.model import load_checkpoint, save_checkpoint
+    from cvo_ros.model.network import HYPOTHESES
+    from cvo_ros.types import Intrinsics
+
+    camera = Intrinsics.from_hfov(64, 32, 79.0)
+    model = build_model(64, 32, "none", input="warped", camera=camera, seed=0, mixture=True, refine=True).eval()
+    assert model.refiner.action_mode == "channel" and model.refiner.input == "warped"
+    torch.testing.assert_close(model.refiner.camera, model.camera)
+    handed = []
+    model.refiner.register_forward_pre_hook(lambda module, args: handed.append((args[0], args[1].tolist())))
+    x = torch.rand(3, 8, 32, 64)
+    with torch.no_grad():
+        model.head.net[-1].weight.zero_()
+        for i, h in enumerate(HYPOTHESES):
+            scores = torch.full((len(HYPOTHESES),), -30.0)
+            scores[i] = 30.0
+            model.head.net[-1].bias.copy_(torch.cat([torch.zeros(3), scores]))
+            out, choice = model(x, with_scores=True)
+            frames, ids = handed.pop()
+            assert ids == [h] * 3 and model.choose(x).tolist() == [h] * 3
+            torch.testing.assert_close(frames, x, rtol=0, atol=0)       # the frames alone: it warps them itself
+            torch.testing.assert_close(out, model.refiner(x, torch.full((3,), h)))
+            torch.testing.assert_close(choice.mixed, choice.mixed[:1].expand(3, 3))
+            handed.pop()
+        # In training it is handed the step nearest each target (a pair without one: the chosen step).
+        target = torch.tensor([[0.24, 0.05, 0.1], [0.0, 0.01, 0.45], [float("nan")] * 3])
+        model(x, target=target)
+        assert handed.pop()[1] == [1, 2, HYPOTHESES[-1]]
+    loaded, meta = load_checkpoint(save_checkpoint(tmp_path / "refined.pt", model))
+    assert meta["output"] == "step_mixture_refined" and loaded.refine and loaded.mixture
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(x), model(x))
+    with pytest.raises(ValueError, match="only a mixture model refines"):
+        build_model(64, 32, "none", input="warped", camera=camera, refine=True)
+
+
 def test_the_mixture_learns_its_choice_from_the_displacements_not_the_actions():
     from cvo_ros.model.network import CHOICE_WEIGHT
     from cvo_ros.types import Intrinsics

@@ -145,11 +145,16 @@ def test_a_warped_input_model_trains_on_the_data_sets_camera_and_evaluates_alike
     assert main(["train", str(tmp_path / "none.yaml"), "--out", str(tmp_path / "none"), "--no-progress"]) == 0
     blind, meta = load_checkpoint(tmp_path / "none" / "model.pt")
     assert meta["input"] == "warped" and meta["action"] == "none" and blind.in_channels == 8 + 4 * 3
-    # ... and with model.mixture, chooses among them.
-    save_config(with_overrides(config, model={"action": "none", "mixture": True}), tmp_path / "mixture.yaml")
-    assert main(["train", str(tmp_path / "mixture.yaml"), "--out", str(tmp_path / "mixture"), "--no-progress"]) == 0
-    chooser, meta = load_checkpoint(tmp_path / "mixture" / "model.pt")
-    assert meta["output"] == "step_mixture" and chooser.mixture
+    # ... with model.mixture, chooses among them, and with model.refine corrects the step chosen;
+    # `cvo eval` runs it as any model without the action.
+    save_config(with_overrides(config, model={"action": "none", "mixture": True, "refine": True}),
+                tmp_path / "refined.yaml")
+    assert main(["train", str(tmp_path / "refined.yaml"), "--out", str(tmp_path / "refined"), "--no-progress"]) == 0
+    chooser, meta = load_checkpoint(tmp_path / "refined" / "model.pt")
+    assert meta["output"] == "step_mixture_refined" and chooser.mixture and chooser.refiner is not None
+    assert main(["eval", str(tmp_path / "refined" / "model.pt"), str(dataset.root), "--json", str(report),
+                 "--no-progress"]) == 0
+    assert json.loads(report.read_text())["model"]["action"] == "none"
 
 
 def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
@@ -159,7 +164,7 @@ def test_eval_of_a_missing_checkpoint_fails_cleanly(dataset, tmp_path):
 
 @pytest.mark.parametrize("name", ["train_joint.yaml", "train_joint_noaction.yaml", "train_joint_warped.yaml",
                                   "train_joint_warped_noaction.yaml", "train_joint_warped_mixture.yaml",
-                                  "train_tiny.yaml"])
+                                  "train_joint_warped_refined.yaml", "train_tiny.yaml"])
 def test_shipped_training_configurations_load(name):
     """A key the dataclasses do not know would only fail after minutes of data generation."""
     from cvo_ros.model.network import build_model
@@ -170,4 +175,4 @@ def test_shipped_training_configurations_load(name):
     m = cfg.model
     build_model(m.width, m.height, action=m.action, backbone=m.backbone, input=m.input,
                 camera=Intrinsics.from_hfov(cfg.data.width, cfg.data.height, 79.0), dropout=m.dropout,
-                mixture=m.mixture)
+                mixture=m.mixture, refine=m.refine)
