@@ -3,7 +3,8 @@
 ``train_joint(config, out_dir)`` is what ``cvo train`` runs: it loads the sequence's
 apartments from the data set at ``config.data.path`` (the command makes it first when it is
 missing), trains with the shared ``Trainer``, evaluates on each apartment's test split beside
-the baselines, and writes ``model.pt``, ``config.yaml`` and ``summary.json``.
+the baselines, and writes ``model.pt`` (calibrated for ``hybrid`` on the training apartments'
+validation pairs, as ``cvo calibrate`` would), ``config.yaml`` and ``summary.json``.
 
 The apartments stream from shards in the data set's ``.cache`` (built on first use), so memory
 holds the pair index and a batch whatever the data set's size. Under ``torchrun`` every rank
@@ -122,6 +123,17 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
         "config": to_dict(config),
     }
     checkpoint = save_checkpoint(out / "model.pt", model, meta=meta, half=half)
+    if len(val):
+        # Calibrated on its own validation pairs, so that hybrid runs from the checkpoint as it
+        # comes: with the uncalibrated defaults (one variance for every action, none for the
+        # motion prior) a refining model's hybrid scored 1.46e-3 on bags/ against 0.071e-3.
+        from ..model.evaluate import calibrate_checkpoint
+
+        calibration, _, _ = calibrate_checkpoint(checkpoint, [dataset.root], split="val", apartments=ids,
+                                                 batch_size=config.train.eval_batch_size)
+        meta["calibration"] = calibration.to_meta()
+        checkpoint = save_checkpoint(checkpoint, model, meta=meta, half=half)
+        log.info("calibrated on %s", calibration.source)
     summary = {
         "checkpoint": str(checkpoint), "epochs": fit.epochs, "best_epoch": fit.best_epoch,
         "best_val": fit.best_val, "seconds": fit.seconds, "samples_seen": fit.samples_seen,

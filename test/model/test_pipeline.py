@@ -83,6 +83,16 @@ def test_train_then_eval(dataset, tmp_path):
     assert meta["trained_on"]["apartments"] == ["apt_000", "apt_001"]
     assert set(meta["val_rmse"]) == {"dx", "dy", "dyaw"}
     assert "epoch 1/2" in (out / "train.log").read_text()
+    # It comes calibrated for hybrid on its validation pairs, as `cvo calibrate --split val` would.
+    assert main(["calibrate", str(out / "model.pt"), str(dataset.root), "--split", "val", "--out",
+                 str(tmp_path / "calibrated.pt")]) == 0
+    again = load_checkpoint(tmp_path / "calibrated.pt")[1]["calibration"]
+    assert "(val)" in meta["calibration"]["source"] and meta["calibration"]["pairs"] == again["pairs"] > 0
+    for key in ("network_sigma", "motion_mean", "motion_sigma"):
+        for action, row in again[key].items():
+            mine = meta["calibration"][key][action]
+            assert [v is None for v in mine] == [v is None for v in row], (key, action)
+            assert [v for v in mine if v is not None] == pytest.approx([v for v in row if v is not None], rel=1e-4)
 
     report = tmp_path / "eval.json"
     assert main(["eval", str(out / "model.pt"), str(dataset.root), "--json", str(report), "--no-progress"]) == 0
