@@ -286,7 +286,7 @@ def test_a_refining_model_hands_the_step_it_chooses_to_its_second_stage(tmp_path
             torch.testing.assert_close(frames, x, rtol=0, atol=0)       # the frames alone: it warps them itself
             torch.testing.assert_close(out, model.refiner(x, torch.full((3,), h)))
             torch.testing.assert_close(choice.mixed, choice.mixed[:1].expand(3, 3))
-            handed.pop()
+            handed.clear()   # choose and the direct call above went through the hook too
         # In training it is handed the step nearest each target (a pair without one: the chosen step).
         target = torch.tensor([[0.24, 0.05, 0.1], [0.0, 0.01, 0.45], [float("nan")] * 3])
         model(x, target=target)
