@@ -126,7 +126,8 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
     if len(val):
         # Calibrated on its own validation pairs, so that hybrid runs from the checkpoint as it
         # comes: with the uncalibrated defaults (one variance for every action, none for the
-        # motion prior) a refining model's hybrid scored 1.46e-3 on bags/ against 0.071e-3.
+        # motion prior) a refining model's hybrid scored 1.46e-3 on bags/ against 0.071e-3. It
+        # measures the weights as written (float16 with ``half``), which the node will run.
         from ..model.evaluate import calibrate_checkpoint
 
         calibration, _, _ = calibrate_checkpoint(checkpoint, [dataset.root], split="val", apartments=ids,

@@ -272,7 +272,6 @@ class VONet(nn.Module):
             self.register_buffer("hypothesis_step", torch.tensor([NOMINAL_STEP[h] for h in HYPOTHESES]),
                                  persistent=False)
             self.register_buffer("choice_scale", torch.tensor(CHOICE_SCALE), persistent=False)
-            self.register_buffer("action_ids", torch.tensor(HYPOTHESES), persistent=False)
         self.refiner = VONet(width, height, action="channel", input="warped", dropout=dropout) if refine else None
 
     def set_camera(self, intrinsics: Intrinsics) -> None:
@@ -314,10 +313,10 @@ class VONet(nn.Module):
             mixed = out[:, :3] + torch.softmax(scores, dim=1) @ self.hypothesis_step.to(out.dtype)
             out = mixed
             if self.refiner is not None:
-                pick = chosen_actions(scores.detach())
+                pick = chosen_actions(scores)
                 if target is not None:
                     known = torch.isfinite(target).all(dim=1)
-                    nearest = self.action_ids[self.nearest(torch.nan_to_num(target))]
+                    nearest = hypothesis_actions(self.nearest(torch.nan_to_num(target)))
                     pick = torch.where(known, nearest, pick)
                 out = self.refiner(x[:, :IMAGE_CHANNELS], pick)
             if with_scores:
@@ -349,7 +348,12 @@ class VONet(nn.Module):
 
 def chosen_actions(scores: torch.Tensor) -> torch.Tensor:
     """A mixture model's scores (B, hypotheses) -> long (B,) the action ids of the steps they choose."""
-    return torch.tensor(HYPOTHESES, dtype=torch.long, device=scores.device)[scores.argmax(dim=1)]
+    return hypothesis_actions(scores.argmax(dim=1))
+
+
+def hypothesis_actions(index: torch.Tensor) -> torch.Tensor:
+    """Indices into ``HYPOTHESES`` (B,) -> long (B,) their action ids."""
+    return torch.tensor(HYPOTHESES, dtype=torch.long, device=index.device)[index]
 
 
 def build_model(width: int, height: int, action: str = "none", backbone: str = "resnet18", *,
