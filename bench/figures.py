@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/figures.py --list            # the figures: name, commands, expected time
     .venv/bin/python bench/figures.py --only NAME       # one figure (merged into figures.json)
-    .venv/bin/python bench/figures.py                   # all of them (about 3 hours on 2 cores)
+    .venv/bin/python bench/figures.py                   # all of them (about 4 and a half hours on 2 cores)
 
 Each figure is a few shell commands run from the repository root, then a parser that reads
 their output (stdout, or the JSON they write) into numbers. Results go to
@@ -232,12 +232,19 @@ def figures() -> list[Figure]:
                 "--quiet --no-plots",
                 f"{CVO} continual compare {{out}}/seed0 {{out}}/seed1 --out {{out}} --no-plots"),
                parse_continual),
+        Figure("continual_shift", "the style-shift sequence from the shipped model (`config/experiment_shift_init.yaml`"
+               ", naive and replay, 2 seeds): Average / Final, train s, BWT / FR / FWT", 50.0,
+               tuple(f"{CVO} continual {{out}}/experiment_shift_init.yaml --strategy {name} --action channel "
+                     f"--seed {seed} --out {{out}}/seed{seed}/{name} --quiet --no-plots"
+                     for seed in (0, 1) for name in ("naive", "replay"))
+               + (f"{CVO} continual compare {{out}}/seed0 {{out}}/seed1 --out {{out}} --no-plots",),
+               parse_continual),
     ]
 
 
 # Configurations a figure runs, copied into its folder with the data set moved to a fresh one.
 CONFIGS = {"joint_models": ("train_joint.yaml", "train_joint_noaction.yaml"),
-           "continual_small": ("experiment_small.yaml",)}
+           "continual_small": ("experiment_small.yaml",), "continual_shift": ("experiment_shift_init.yaml",)}
 
 
 def generator_digest() -> str:
@@ -313,9 +320,11 @@ def markdown(doc: dict) -> str:
         measured = r.get("error") or json.dumps(r.get("values"), separators=(", ", ": "))
         loads = " / ".join("-" if v is None else f"{v:.1f}" for v in (r.get("load_before"), r.get("load_after")))
         lines.append(f"| {name} | {r['readme']} | {measured} | {r['seconds'] / 60:.1f} | {loads} |")
-    compare = OUT / "continual_small" / "compare.md"
-    if "continual_small" in doc and compare.exists():
-        lines += ["", "## The small continual study (cvo continual compare)", "", compare.read_text()]
+    for name, title in (("continual_small", "The small continual study"),
+                        ("continual_shift", "The style-shift sequence from the shipped model")):
+        compare = OUT / name / "compare.md"
+        if name in doc and compare.exists():
+            lines += ["", f"## {title} (cvo continual compare)", "", compare.read_text()]
     return "\n".join(lines) + "\n"
 
 

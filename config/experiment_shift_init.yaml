@@ -1,22 +1,26 @@
-# The style-shift sequence of experiment_shift.yaml (same seed, styles and apartments), rendered
+# The style-shift sequence of experiment_shift.yaml (same seed, styles and layouts), rendered
 # at the simulator's 341 x 192 and learned at the shipped model's 128 x 72, every model starting
 # from the shipped checkpoint (model.init; a warped-input model with the action, so the runs
 # are too: its stem takes no frames-only input, and --no-action is refused):
 #   cvo continual config/experiment_shift_init.yaml --strategy naive --action channel --out runs/shift_init/naive
-#   cvo continual config/experiment_shift_init.yaml --strategy replay --memory 160 --action channel \
-#       --out runs/shift_init/replay
-# About 4 and 6 minutes of training, the two run at once on an idle 2-core CPU, plus scratch
-# models and the data set on first use.
-# Measured from the model shipped before (frames input, the action plane; x 1e-3): naive BWT
-# +0.64, FR 0.4 %, Final 7.92; replay 160 BWT +0.34, Final 7.93; dead reckoning 10.83. A few
-# hundred pairs per apartment move a trained model too little to forget.
-# From the warped model shipped now: naive BWT -0.82 and -1.11 (FR 18 %, 27 %) after apartments 2
-# and 3, at the end BWT +0.30, FR 7.4 %, Final 3.09; replay 160 BWT +0.35, FR 0 %, Final 2.93.
+#   cvo continual config/experiment_shift_init.yaml --strategy replay --action channel --out runs/shift_init/replay
+# About 12 minutes each, the two run at once on an idle 2-core CPU (scratch models included),
+# plus the data set on first use (about a minute).
+# 1000 frames an apartment, not experiment_shift's 400: with 25-65 test pairs an apartment the
+# 400-frame sequence's BWT moved by a few 1e-4 between neighbouring experiences either way
+# (naive -0.82, -1.11, +0.88, +0.23, +0.30), about the size of the effect it measures; here each
+# test split has 104-145 pairs.
+# Measured (x 1e-3, train.seed 0 / 1): naive ends at BWT -0.73 / -0.62, FR 24.7 / 20.6 %, Final
+# 3.89 / 3.58; replay of 390 pairs (half an apartment) at BWT -0.15 / -0.25, FR 9.9 / 9.0 %, Final
+# 3.15 / 3.17. The shipped model before any of it: 2.30, the mean of the apartments' test losses
+# (`cvo eval cvo_ros/data/pretrained.pt data/sim_shift_init --modes learned`; dead reckoning
+# 9.98): a few hundred steps at the paper's finetuning lr move it off its optimum for these
+# apartments, and each later block moves it further from the earlier ones.
 name: shift_init
 data:
-  path: data/sim_shift341         # made by the simulator (seed and styles below) when missing
+  path: data/sim_shift_init      # made by the simulator (seed and styles below) when missing
   apartments: 6
-  frames_per_apartment: 400      # ~10 episodes: ~310 train, ~40 val, ~50 test pairs (by episode)
+  frames_per_apartment: 1000     # ~25 episodes: ~800 train, ~55 val, ~125 test pairs (by episode)
   seed: 12
   width: 341
   height: 192
@@ -45,10 +49,10 @@ strategy:
   name: naive                    # naive | ewc | lwf | replay | derpp | joint (--strategy overrides)
   ewc_lambda: 0.25
   lwf_alpha: 0.5
-  memory: 160                    # DER++ (and replay without --memory): ~50 % of an apartment's ~315 train pairs
+  memory: 390                    # DER++ (and replay without --memory): ~50 % of an apartment's ~800 train pairs
   derpp_alpha: 0.5
   derpp_beta: 0.5
   options:
-    replay_sizes: [32, 160, 320]  # --suite: ~10 / 50 / 100 % of an apartment, as the paper's 1024 / 5120 / 13888
+    replay_sizes: [80, 390, 800]  # --suite: ~10 / 50 / 100 % of an apartment, as the paper's 1024 / 5120 / 13888
     batch_size: 32               # joint at batch 32, as experiment_small
 scratch: true
