@@ -176,25 +176,32 @@ def load_initial(model, path, *, drop_action_plane: bool = False) -> tuple[dict,
     """Start ``model`` (a fresh ``VONet``) from the weights of checkpoint ``path`` -> (the
     checkpoint's meta, a description of the start for logs and results).
 
-    The checkpoint must match the model's resolution, backbone and action mode, except that with
-    ``drop_action_plane`` an ``action="channel"`` checkpoint may start an ``action="none"``
-    model: every weight is taken but the stem's input weights for the action plane
-    (``network.drop_action_plane``), so the network starts from what the action model learnt
-    about motion and only has to learn to tell the action from the frames.
+    The checkpoint must match the model's resolution, backbone, input, output and action mode,
+    except that with ``drop_action_plane`` an ``action="channel"`` checkpoint may start an
+    ``action="none"`` model: every weight is taken but the stem's input weights for the action
+    plane (``network.drop_action_plane``), so the network starts from what the action model
+    learnt about motion and only has to learn to tell the action from the frames. A checkpoint
+    that already has no action starts such a model as it is.
     """
     from .network import drop_action_plane as without_plane
 
-    dropping = drop_action_plane and model.action_mode == "none"
+    start, meta = load_checkpoint(path, width=model.width, height=model.height, backbone=model.backbone)
+    dropping = drop_action_plane and model.action_mode == "none" and meta["action"] == "channel"
     if dropping and model.input != "frames":
         raise CheckpointError(f"{path}: the action plane can be dropped only from a frames-input model (a warped "
                               "model without the action warps by every step: its stem takes other planes)")
-    start, meta = load_checkpoint(path, width=model.width, height=model.height, backbone=model.backbone,
-                                  action="channel" if dropping else model.action_mode)
+    if not dropping and meta["action"] != model.action_mode:
+        raise CheckpointError(f"{path}: checkpoint has action={meta['action']!r}, the model to start has "
+                              f"action={model.action_mode!r}")
     if meta.get("input", "frames") != model.input:
         raise CheckpointError(f"{path}: checkpoint has input={meta.get('input', 'frames')!r}, the model to start "
                               f"has input={model.input!r}")
     state = start.state_dict()
-    model.load_state_dict(without_plane(state) if dropping else state)
+    try:
+        model.load_state_dict(without_plane(state) if dropping else state)
+    except RuntimeError as err:  # another output (mixture, refining second stage) or width
+        raise CheckpointError(f"{path}: its weights do not fit the model to start (output "
+                              f"{meta.get('output', 'motion')!r}): {err}") from err
     return meta, str(path) + (" (action plane dropped)" if dropping else "")
 
 

@@ -200,6 +200,19 @@ def test_a_warped_input_model_needs_the_camera_and_keeps_it(tmp_path):
     blind = build_model(64, 32, "none", input="warped", camera=camera)
     with pytest.raises(CheckpointError, match="frames-input"):
         load_initial(blind, path, drop_action_plane=True)
+    # A checkpoint without the action starts a model like it as it is, with drop_action_plane
+    # too (a continual run from a model without the action asks for it); another output not.
+    chooser = build_model(64, 32, "none", input="warped", camera=camera, mixture=True, refine=True, seed=1)
+    chooser_path = save_checkpoint(tmp_path / "chooser.pt", chooser)
+    fresh = build_model(64, 32, "none", input="warped", camera=camera, mixture=True, refine=True, seed=2)
+    meta, started = load_initial(fresh, chooser_path, drop_action_plane=True)
+    assert meta["action"] == "none" and "dropped" not in started
+    for (name, a), b in zip(fresh.state_dict().items(), chooser.state_dict().values()):
+        assert torch.equal(a, b), name
+    with pytest.raises(CheckpointError, match="do not fit"):
+        load_initial(blind, chooser_path, drop_action_plane=True)
+    with pytest.raises(CheckpointError, match="action='none'"):
+        load_initial(model, chooser_path)
 
 
 def test_a_warped_input_model_with_the_action_outputs_the_correction_to_the_commanded_step(tmp_path):
