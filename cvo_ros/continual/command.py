@@ -104,6 +104,7 @@ def run(args) -> int:
     from ..sim import ensure_dataset
     from . import distributed
 
+    _require_checkpoint(config.model.init, "model.init")
     world = distributed.init_from_env()
     try:
         with distributed.main_first(world):
@@ -111,6 +112,16 @@ def run(args) -> int:
         return _continual(args, config, world)
     finally:
         distributed.shutdown()
+
+
+def _require_checkpoint(path, what: str) -> None:
+    """A start checkpoint that is not there fails now, not after the minutes of making the data set."""
+    from pathlib import Path
+
+    from ..errors import CheckpointError
+
+    if path is not None and not Path(path).is_file():
+        raise CheckpointError(f"{what} {path}: no such checkpoint")
 
 
 def _continual(args, config, world) -> int:
@@ -209,6 +220,7 @@ def _train(args, world) -> int:
     config = with_overrides(config, model={"action": args.action} if args.action else None,
                             train={k: v for k, v in (("epochs", args.epochs), ("threads", args.threads),
                                                      ("max_steps", args.max_steps)) if v})
+    _require_checkpoint(args.init, "--init")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     import logging

@@ -258,3 +258,17 @@ def test_every_model_of_an_experiment_starts_from_model_init(tmp_path):
 
     with pytest.raises(CheckpointError, match="width"):
         fresh_model(with_overrides(base, model={"width": 48}))
+
+
+def test_a_missing_model_init_fails_before_the_data_set_is_made(tmp_path, capsys):
+    from cvo_ros.config import save_config
+
+    cfg = tmp_path / "exp.yaml"
+    save_config(with_overrides(load_config(TINY), data={"path": str(tmp_path / "data")},
+                               model={"init": str(tmp_path / "gone.pt")}), cfg)
+    assert main(["continual", str(cfg), "--out", str(tmp_path / "run"), "--quiet", "--no-plots"]) != 0
+    assert f"model.init {tmp_path / 'gone.pt'}: no such checkpoint" in capsys.readouterr().err
+    assert main(["train", str(cfg), "--out", str(tmp_path / "train"), "--init", str(tmp_path / "gone.pt"),
+                 "--no-progress"]) != 0
+    assert f"--init {tmp_path / 'gone.pt'}: no such checkpoint" in capsys.readouterr().err
+    assert not (tmp_path / "data").exists()
