@@ -116,12 +116,14 @@ def run(args) -> int:
 
 def _require_checkpoint(path, what: str) -> None:
     """A start checkpoint that is not there fails now, not after the minutes of making the data set."""
-    from pathlib import Path
-
     from ..errors import CheckpointError
+    from ..model.checkpoint import checkpoint_file
 
-    if path is not None and not Path(path).is_file():
-        raise CheckpointError(f"{what} {path}: no such checkpoint")
+    if path is not None:
+        try:
+            checkpoint_file(path)
+        except CheckpointError as err:
+            raise CheckpointError(f"{what} {err}") from None
 
 
 def _continual(args, config, world) -> int:

@@ -100,15 +100,21 @@ def _load_reason(err: Exception) -> str:
     return line.split(". ", 1)[0]  # the reason; what follows is advice
 
 
+def checkpoint_file(path) -> Path:
+    """``path`` as a Path; CheckpointError when no file is there."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
+    return path
+
+
 def _read(path):
     import pickle
     import zipfile
 
     import torch
 
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path}: no such checkpoint file")
+    path = checkpoint_file(path)
     try:
         doc = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError) as err:

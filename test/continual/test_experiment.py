@@ -156,6 +156,16 @@ def test_shipped_configurations_load(path):
     assert len(folders) == len(set(folders))           # every run of the suite has its own folder
 
 
+def test_the_no_action_style_shift_configuration_differs_only_in_its_model():
+    """The two share one data set (data/sim_shift_init): a data section changed in one of them alone
+    would read a set made for the other."""
+    with_action = load_config(ROOT / "config" / "experiment_shift_init.yaml")
+    without = load_config(ROOT / "config" / "experiment_shift_init_noaction.yaml")
+    assert (without.data, without.train, without.strategy) == (with_action.data, with_action.train,
+                                                               with_action.strategy)
+    assert without.model.action == "none" and without.model.refine and with_action.model.action == "channel"
+
+
 def test_suite_resumes_and_compares(tiny_runs, tmp_path):
     from cvo_ros.continual.experiment import suite_runs
 
