@@ -90,6 +90,10 @@ def parse_labels(out: Path, text: str) -> dict:
                                         "ratio_to_dead_reckoning": r[c]["ratio"]} for c in ("dx", "dy", "dyaw")}}
 
 
+def parse_finetune(out: Path, text: str) -> dict:
+    return json.loads((out / "finetune.json").read_text())["summary"]
+
+
 def parse_texture(out: Path, text: str) -> dict:
     styles = {m[0]: float(m[1]) for m in re.findall(r"style (\w+)\s+([\d.]+)%", text)}
     overall = re.findall(r"all: ([\d.]+)% of pixels", text)
@@ -206,6 +210,9 @@ def figures() -> list[Figure]:
         Figure("labels", "`bench/labels.py`: geometric labels of every pair of `bags/` against ground truth: share, "
                "median / p95 error, ratio to dead reckoning", 0.5,
                (f"{PY} bench/labels.py --json {{out}}/labels.json",), parse_labels),
+        Figure("finetune", "`bench/finetune.py`: the learner's update offline on each apartment of `bags/`, per "
+               "learning rate: updates the guard publishes, test loss after / before", 2.0,
+               (f"{PY} bench/finetune.py --json {{out}}/finetune.json",), parse_finetune),
         Figure("sim_texture", "`bench/sim_texture.py`: share of featureless pixels on noise-free renders, all four "
                "styles", 3.0, (f"{PY} bench/sim_texture.py --styles scandi,classic,industrial,retro --seed 7",),
                parse_texture),

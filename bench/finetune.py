@@ -1,0 +1,117 @@
+"""What learning one apartment does to a trained model: the learner's update, measured offline.
+
+For each apartment of a data set, the checkpoint is finetuned on the apartment's training split
+(ground truth: the geometric labels are within a millimetre of it) with the learner node's own
+training settings (``LearnerParams().train``: batch 16, 5 epochs, early stopping on the
+validation split), once per learning rate, each from the checkpoint itself. Printed per
+apartment and learning rate: the validation loss after the first epoch (what one pass does),
+the epoch with the lowest validation loss and that loss, whether the learner's guard would
+publish it (``keep_initial``: lower than the checkpoint's), and the test loss after against
+before; then per learning rate the updates published and the mean test ratio of those
+published. Losses are eq. 1 means x 1e-3, with the median pair beside the test loss, since a
+few pairs (sideways slips the network does not see) carry much of each mean.
+
+Goal (the lifelong-learning issue, on the demo's apartments): at least 3 of 4 updates
+published, their test loss at most 0.8x what it was before.
+
+    .venv/bin/python bench/finetune.py [DATA] [--checkpoint CKPT] [--lr 1e-5 5e-5 2e-4]
+        [--apartments ID ...] [--threads 1] [--json FILE]
+
+DATA defaults to ``bags`` (the demo's apartments, their episodes split as ``dataset.yaml`` says;
+the learner node splits them by its own fractions). About 40 s an apartment and learning rate
+on ``bags`` on one thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def _losses(model, store) -> np.ndarray:
+    from cvo_ros.model.metrics import predict
+
+    return ((predict(model, store).astype(np.float64) - store.target) ** 2).sum(axis=1) * 1e3
+
+
+def main() -> int:
+    import torch
+    from tqdm import tqdm
+
+    from cvo_ros.continual.trainer import Trainer
+    from cvo_ros.dataset import load_dataset
+    from cvo_ros.model import load_checkpoint, pretrained_path
+    from cvo_ros.model.data import load_apartment
+    from cvo_ros.nodes.params import LearnerParams
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data", nargs="?", default=str(REPO / "bags"))
+    ap.add_argument("--checkpoint", default=str(pretrained_path()))
+    ap.add_argument("--lr", type=float, nargs="+", default=[1e-5, 5e-5, 2e-4],
+                    help="learning rates to try, each from the checkpoint")
+    ap.add_argument("--apartments", nargs="*", default=None)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    base, meta = load_checkpoint(args.checkpoint)
+    dataset = load_dataset(args.data)
+    learner = LearnerParams().train
+    rows = []
+    print(f"{args.checkpoint} on {args.data}; the learner's training: batch {learner.batch_size}, "
+          f"{learner.epochs} epochs, patience {learner.patience} (its default lr: {learner.lr:g})")
+    print(f"{'apartment':<16}{'pairs':>13}{'lr':>8}{'val 1st':>9}{'best':>6}{'val':>14}{'published':>11}"
+          f"{'test before -> after (median)':>34}")
+    for apt in tqdm(args.apartments or list(dataset.ids), desc="apartments", unit="apt", leave=False):
+        stores = load_apartment(dataset, apt, width=int(meta["width"]), height=int(meta["height"]))
+        train, val, test = stores["train"], stores["val"], stores["test"]
+        val0, test0 = _losses(base, val), _losses(base, test)
+        for lr in args.lr:
+            model = copy.deepcopy(base)
+            # The guard's decision is made here, against the checkpoint's validation loss, so that
+            # the update it would refuse is measured on test too.
+            config = dataclasses.replace(learner, lr=lr, keep_initial=False, threads=args.threads)
+            fit = Trainer(model, config=config, progress=False).fit(train, val)
+            val1, test1 = _losses(model, val), _losses(model, test)
+            row = {"apartment": apt, "lr": lr, "pairs": [len(train), len(val), len(test)],
+                   "val_before": float(val0.mean()), "val_first_epoch": float(fit.history[0].val_loss * 1e3),
+                   "best_epoch": fit.best_epoch, "val_after": float(val1.mean()),
+                   "published": bool(val1.mean() < val0.mean()),
+                   "test_before": float(test0.mean()), "test_after": float(test1.mean()),
+                   "test_median_before": float(np.median(test0)), "test_median_after": float(np.median(test1))}
+            rows.append(row)
+            pairs = "/".join(str(n) for n in row["pairs"])
+            tqdm.write(f"{apt:<16}{pairs:>13}{lr:>8.0e}{row['val_first_epoch']:>9.2f}{fit.best_epoch:>6}"
+                  f"{row['val_before']:>7.2f}->{row['val_after']:<5.2f}{'yes' if row['published'] else 'no':>11}"
+                  f"{row['test_before']:>12.2f} -> {row['test_after']:.2f} ({row['test_median_before']:.2f} -> "
+                  f"{row['test_median_after']:.2f})")
+    summary = {}
+    for lr in args.lr:
+        mine = [r for r in rows if r["lr"] == lr]
+        published = [r for r in mine if r["published"]]
+        ratio = float(np.mean([r["test_after"] / r["test_before"] for r in published])) if published else None
+        met = len(published) >= 3 * len(mine) / 4 and ratio is not None and ratio <= 0.8
+        summary[f"{lr:g}"] = {"apartments": len(mine), "published": len(published), "test_ratio_published": ratio,
+                              "test_ratio_all": float(np.mean([r["test_after"] / r["test_before"] for r in mine]))}
+        print(f"lr {lr:g}: {len(published)} of {len(mine)} updates published, test after / before "
+              f"{'-' if ratio is None else f'{ratio:.2f}x'} over those (every update, forced: "
+              f"{summary[f'{lr:g}']['test_ratio_all']:.2f}x)  (goal >= 3 of 4 at <= 0.8x: "
+              f"{'met' if met else 'not met'})")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"checkpoint": args.checkpoint, "data": args.data, "rows": rows,
+                                               "summary": summary}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
