@@ -54,8 +54,8 @@ def test_ewc_penalty_zero_at_anchor_positive_away(apartments):
     ewc.before_experience(exp(apartments, "apt_001", 1), trainer)
     b = apartments["apt_001"]["train"].batch(np.arange(8))
     out = m(b.x, b.action)
-    penalty = float(ewc.penalty(m))
-    assert float(ewc.loss(b, out)) == pytest.approx(float(pose_loss(out, b.target)) + 0.25 * penalty, rel=1e-6)
+    penalty = float(ewc.penalty(m).detach())
+    assert float(ewc.loss(b, out).detach()) == pytest.approx(float(pose_loss(out, b.target).detach()) + 0.25 * penalty, rel=1e-6)
     # A second experience adds a second penalty, not a merged one.
     learn(ewc, m, exp(apartments, "apt_001", 1))
     assert len(ewc.penalties) == 2
@@ -78,7 +78,7 @@ def test_lwf_term_nonzero_and_changes_training(apartments):
             b = e1.train.batch(np.arange(8))
             m.eval()
             term = s.distillation(b, m(b.x, b.action))
-            assert float(term) > 0
+            assert float(term.detach()) > 0
             with torch.no_grad():
                 for p, q in zip(m.parameters(), s.teacher.parameters()):
                     p.copy_(q)
@@ -140,7 +140,7 @@ def test_derpp_stores_outputs_and_weights_terms(apartments):
     out = m(batch.x, batch.action)
     want = (pose_loss(out[:8], batch.target[:8]) + 0.3 * pose_loss(out[8:10], batch.stored[8:10])
             + 0.7 * pose_loss(out[10:], batch.target[10:]))
-    assert float(derpp.loss(batch, out)) == pytest.approx(float(want), rel=1e-6)
+    assert float(derpp.loss(batch, out).detach()) == pytest.approx(float(want.detach()), rel=1e-6)
 
 
 def test_batch_cat_marks_memory():
