@@ -201,6 +201,27 @@ def save_config(config, path) -> None:
     Path(path).write_text(yaml.safe_dump(to_dict(config), sort_keys=False))
 
 
+def parse_settings(items) -> dict[str, dict]:
+    """``["train.lr=2e-5", "strategy.options={replay_batch: 8}"]`` -> ``{"train": {"lr": "2e-5"}, ...}``:
+    the command line's ``--set SECTION.KEY=VALUE``, each value read as YAML (then checked by
+    ``with_overrides`` as a file's would be); a later setting of one key wins."""
+    sections: dict[str, dict] = {}
+    known = [name for name, hint in typing.get_type_hints(ExperimentConfig).items() if dataclasses.is_dataclass(hint)]
+    for item in items or ():
+        key, sep, text = str(item).partition("=")
+        section, dot, name = key.strip().partition(".")
+        if not sep or not dot or not name or "." in name:
+            raise ConfigError(f"--set {item!r}: expected SECTION.KEY=VALUE, e.g. train.lr=2e-5")
+        if section not in known:
+            raise ConfigError(f"--set {item!r}: no section {section!r} (known: {', '.join(known)})")
+        try:
+            value = yaml.safe_load(text) if text.strip() else None
+        except yaml.YAMLError as err:
+            raise ConfigError(f"--set {item!r}: invalid YAML value ({getattr(err, 'problem', None) or err})") from err
+        sections.setdefault(section, {})[name] = value
+    return sections
+
+
 def with_overrides(config, **sections):
     """``with_overrides(cfg, strategy={"name": "ewc"}, model={"action": "channel"})``, checked as a file is."""
     changes = {}

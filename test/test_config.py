@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from cvo_ros.config import (ACTION_MODES, BACKBONES, LR_SCHEDULES, STRATEGY_NAMES, ExperimentConfig, load_config,
-                            save_config, with_overrides)
+                            parse_settings, save_config, with_overrides)
 from cvo_ros.errors import ConfigError
 
 
@@ -54,6 +54,29 @@ def test_overrides_are_checked_and_converted_like_the_file():
     assert config.train.lr == 1e-3 and config.train.threads is None and config.strategy.name == "ewc"
     with pytest.raises(ConfigError, match=r"train\.seed: expected an integer"):
         with_overrides(config, train={"seed": "x"})
+
+
+def test_command_line_settings_are_read_as_yaml_and_checked_like_the_file():
+    sections = parse_settings(["train.lr=2e-5", "strategy.options={replay_batch: 8}", "train.threads=null",
+                               "model.init=", "train.lr=3e-5"])
+    assert sections == {"train": {"lr": "3e-5", "threads": None},  # a later setting wins; YAML 1.1 reads 3e-5 as text
+                        "strategy": {"options": {"replay_batch": 8}}, "model": {"init": None}}
+    config = with_overrides(ExperimentConfig(), **sections)
+    assert config.train.lr == 3e-5 and config.strategy.options == {"replay_batch": 8} and config.model.init is None
+    with pytest.raises(ConfigError, match=r"train: unknown keys \['lrr'\]"):
+        with_overrides(ExperimentConfig(), **parse_settings(["train.lrr=1"]))
+    with pytest.raises(ConfigError, match=r"train\.epochs: expected an integer, got 'many'"):
+        with_overrides(ExperimentConfig(), **parse_settings(["train.epochs=many"]))
+
+
+@pytest.mark.parametrize("item,message", [
+    ("train.lr", "expected SECTION.KEY=VALUE"), ("lr=1", "expected SECTION.KEY=VALUE"),
+    ("train.a.b=1", "expected SECTION.KEY=VALUE"), ("training.lr=1", "no section 'training'"),
+    ("train.lr=[", "invalid YAML value"),
+])
+def test_a_malformed_setting_is_refused(item, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_settings([item])
 
 
 def test_a_saved_config_loads_back_equal(tmp_path):

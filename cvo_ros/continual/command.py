@@ -13,6 +13,22 @@ import argparse
 from ..config import STRATEGY_NAMES
 
 
+def _set_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="override one key of the configuration, its value read as YAML (e.g. train.lr=2e-5); "
+                             "repeatable; the other options win over it")
+
+
+def _overrides(args, **flags) -> dict:
+    """The configuration's overrides: ``--set`` first, each section's own options on top."""
+    from ..config import parse_settings
+
+    sections = parse_settings(args.set)
+    for name, values in flags.items():
+        sections[name] = {**sections.get(name, {}), **(values or {})}
+    return sections
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", metavar="CONFIG", help="experiment YAML (or the word 'compare')")
     parser.add_argument("dirs", nargs="*", metavar="DIR", help="with 'compare': run folders holding results.json")
@@ -31,6 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override train.supervision: learn from the poses, or from the frames' verified "
                              "alignments (test losses stay against ground truth)")
     parser.add_argument("--cache", help="cache folder for stores and scratch losses (default: OUT/../.cache)")
+    _set_argument(parser)
     parser.add_argument("--suite", action="store_true",
                         help="run the paper's whole set (every strategy, replay sizes, joint; with and without "
                              "action unless --action / --no-action picks one) into OUT/<run>, then compare")
@@ -93,11 +110,11 @@ def run(args) -> int:
         strategy["name"] = args.strategy
     if args.memory is not None:
         strategy["memory"] = args.memory
-    config = with_overrides(config, strategy=strategy,
-                            model={"action": args.action} if args.action else {},
-                            data={"path": args.data} if args.data else {},
-                            train={**({"seed": args.seed} if args.seed is not None else {}),
-                                   **({"supervision": args.supervision} if args.supervision else {})})
+    config = with_overrides(config, **_overrides(
+        args, strategy=strategy, model={"action": args.action} if args.action else {},
+        data={"path": args.data} if args.data else {},
+        train={**({"seed": args.seed} if args.seed is not None else {}),
+               **({"supervision": args.supervision} if args.supervision else {})}))
     if config.strategy.name in ("replay", "derpp") and not config.strategy.memory:
         raise ConfigError(f"strategy {config.strategy.name} needs a memory size (strategy.memory or --memory)")
 
@@ -167,6 +184,7 @@ def _train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--in-memory", action="store_true",
                    help="read the data set's shards into memory instead of streaming them (small data sets)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _set_argument(p)
 
 
 def _setup_logging(log_file=None):
@@ -219,9 +237,9 @@ def _train(args, world) -> int:
     from .joint import train_joint
 
     config = load_config(args.config)
-    config = with_overrides(config, model={"action": args.action} if args.action else None,
-                            train={k: v for k, v in (("epochs", args.epochs), ("threads", args.threads),
-                                                     ("max_steps", args.max_steps)) if v})
+    config = with_overrides(config, **_overrides(
+        args, model={"action": args.action} if args.action else None,
+        train={k: v for k, v in (("epochs", args.epochs), ("threads", args.threads), ("max_steps", args.max_steps)) if v}))
     _require_checkpoint(args.init, "--init")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -13,7 +13,9 @@ from cvo_ros.continual.experiment import SequenceData, run_experiment
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ROOT / "config" / "experiment_tiny.yaml"
 RUNS = [("naive", []), ("ewc", []), ("lwf", []), ("replay", []), ("derpp", []), ("joint", []),
-        ("naive", ["--action"]), ("naive", ["--seed", "1"])]
+        # --set reaches the run, and the command's own options win over it (--action is embedding).
+        ("naive", ["--action", "--set", "model.action=channel", "--set", "train.patience=1"]),
+        ("naive", ["--seed", "1"])]
 
 
 @pytest.fixture(scope="session")
@@ -71,6 +73,7 @@ def test_every_strategy_writes_the_contract(tiny_runs, name, extra):
     action = "--action" in extra
     assert r["action"] == action and r["config"]["model"]["action"] == ("embedding" if action else "none")
     assert r["config"]["train"]["seed"] == (1 if "--seed" in extra else 0)
+    assert r["config"]["train"]["patience"] == (1 if "train.patience=1" in extra else load_config(TINY).train.patience)
     for png in ("average_loss.png", "prediction_variability.png", "component_mae.png") + (
             () if name == "joint" else ("past_current_future.png", "cl_metrics.png")):
         assert (d / png).stat().st_size > 1000
@@ -281,4 +284,20 @@ def test_a_missing_model_init_fails_before_the_data_set_is_made(tmp_path, capsys
     assert main(["train", str(cfg), "--out", str(tmp_path / "train"), "--init", str(tmp_path / "gone.pt"),
                  "--no-progress"]) != 0
     assert f"--init {tmp_path / 'gone.pt'}: no such checkpoint" in capsys.readouterr().err
+    assert not (tmp_path / "data").exists()
+
+
+def test_set_overrides_a_key_of_the_configuration_for_both_commands(tmp_path, capsys):
+    # The configuration has no model.init: only --set gives it one, and the early check finds it missing.
+    cfg = tmp_path / "exp.yaml"
+    from cvo_ros.config import save_config
+
+    save_config(with_overrides(load_config(TINY), data={"path": str(tmp_path / "data")}), cfg)
+    gone = tmp_path / "gone.pt"
+    assert main(["continual", str(cfg), "--out", str(tmp_path / "run"), "--quiet", "--set", f"model.init={gone}"]) != 0
+    assert f"model.init {gone}: no such checkpoint" in capsys.readouterr().err
+    assert main(["train", str(cfg), "--out", str(tmp_path / "train"), "--no-progress", "--set", "train.lrr=1"]) != 0
+    assert "train: unknown keys ['lrr']" in capsys.readouterr().err
+    assert main(["continual", str(cfg), "--out", str(tmp_path / "run"), "--set", "train.epochs"]) != 0
+    assert "expected SECTION.KEY=VALUE" in capsys.readouterr().err
     assert not (tmp_path / "data").exists()
