@@ -18,8 +18,9 @@ published, their test loss at most 0.8x what it was before.
         [--apartments ID ...] [--threads 1] [--json FILE]
 
 DATA defaults to ``bags`` (the demo's apartments, their episodes split as ``dataset.yaml`` says;
-the learner node splits them by its own fractions). About 40 s an apartment and learning rate
-on ``bags`` on one thread.
+the learner node splits them by its own fractions). About 75 s on ``bags`` with the three default
+rates, one thread, on a quiet 2-core machine; about 8 minutes for three apartments of
+``data/sim_shift_init`` at two rates.
 """
 
 from __future__ import annotations
