@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import shutil
 import time
@@ -64,6 +65,7 @@ class LearnResult:
     val_mae: list | None = None   # (3,) on the experience's val split after learning
     val_rmse: list | None = None
     training: dict = field(default_factory=dict)  # world_size, backend, global_batch, steps
+    initial_val: float | None = None  # with keep_initial: the validation loss the update had to beat
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -133,7 +135,8 @@ class ContinualLearner:
             experience=exp.id, index=exp.index, epochs=fit.epochs, best_epoch=fit.best_epoch,
             best_val=float(fit.best_val), seconds=float(fit.seconds), samples_seen=int(fit.samples_seen),
             strategy_seconds=float((t1 - t0) + (t3 - t2)), training=fit.describe(),
-            history=[dataclasses.asdict(h) for h in fit.history], val_mae=val_mae, val_rmse=val_rmse)
+            history=[dataclasses.asdict(h) for h in fit.history], val_mae=val_mae, val_rmse=val_rmse,
+            initial_val=None if math.isnan(fit.initial_val) else float(fit.initial_val))
         self.seen.append(exp.id)
         self.results.append(result)
         return result

@@ -89,6 +89,7 @@ class FitResult:
     backend: str = "none"
     global_batch: int = 0        # pairs per optimiser step over all ranks (train.batch_size)
     resumed_from: int = 0        # the epoch a resumed fit went on after (0: it started afresh)
+    initial_val: float = float("nan")  # with keep_initial: the starting weights' validation loss, the bar to beat
 
     def describe(self) -> dict:
         """How it was trained, for results files and checkpoints."""
@@ -310,7 +311,7 @@ class Trainer:
         self._max_steps = cfg.max_steps
         self._total_steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size) if cfg.lr_schedule == "cosine" else 0
         has_val = val is not None and len(val) > 0
-        first, done, resumed_from = 1, False, 0
+        first, done, resumed_from, initial_val = 1, False, 0, float("nan")
         saved = None if state is None else self._load_state(state, key, rng)
         if saved is not None:
             history = [EpochLog(**h) for h in saved["history"]]
@@ -319,8 +320,9 @@ class Trainer:
                           else saved["best_state"] or None)
             self._step, self._steps_done = saved["step"], saved["steps_done"]
             first, done, resumed_from = saved["epoch"] + 1, saved["done"], saved["epoch"]
+            initial_val = saved.get("initial_val", float("nan"))
         elif cfg.keep_initial and has_val:
-            best_val = self._val_loss(val)
+            best_val = initial_val = self._val_loss(val)
             best_state = copy.deepcopy(self.model.state_dict())
         for epoch in range(first, cfg.epochs + 1):
             if done:
@@ -359,11 +361,12 @@ class Trainer:
                     # The best weights are the current ones after an improving epoch: not stored twice.
                     "best_state": {} if best_state is None or best_epoch == epoch else best_state,
                     "best_is_current": best_state is not None and best_epoch == epoch, "stale": stale, "seen": seen, "step": self._step,
-                    "steps_done": self._steps_done}, rng)
+                    "steps_done": self._steps_done, "initial_val": initial_val}, rng)
         if best_state is not None:
             self.model.load_state_dict(best_state)
         self._total_steps = 0
         self._max_steps = None
         self._set_lr(cfg.lr)
         return FitResult(len(history), best_epoch, best_val, tuple(history), time.perf_counter() - started, seen,
-                         self._steps_done, world.size, world.backend or "none", cfg.batch_size, resumed_from)
+                         self._steps_done, world.size, world.backend or "none", cfg.batch_size, resumed_from,
+                         initial_val)

@@ -415,6 +415,8 @@ def build_report(live: Live, scenes: list[str], diagnostics: dict, *, seconds: f
             "pairs": m.get("pairs"), "epochs": m.get("epochs"), "train_seconds": m.get("train_seconds"),
             # 0: no epoch beat the model in force on validation, so the update kept its weights
             "best_epoch": m.get("best_epoch"),
+            "val_in_force": m.get("val_in_force"),
+            "val_best_epoch": min((v for v in m.get("val_epochs") or [] if v is not None), default=None),
         })
     vo = diagnostics.get("vo_node", {})
     learner = diagnostics.get("learner_node", {})
@@ -436,11 +438,13 @@ def _epoch(best_epoch) -> str:
 
 def report_lines(report: dict) -> list[str]:
     lines = ["", "Lifelong VO, per apartment (losses: sum of squared errors of (dx, dy, dyaw), x 1e-3):",
-             f"{'apartment':<14}{'live VO':>9}{'before':>9}{'after':>9}{'epoch':>7}  forgetting on earlier apartments (after - own)"]
+             f"{'apartment':<14}{'live VO':>9}{'before':>9}{'after':>9}{'epoch':>7}{'validation':>16}  "
+             "forgetting on earlier apartments (after - own)"]
     for row in report["per_apartment"]:
         forg = ", ".join(f"{s} {v * 1e3:+.2f}" for s, v in row["forgetting"].items()) or "-"
+        val = f"{_fmt(row.get('val_in_force')).strip()} / {_fmt(row.get('val_best_epoch')).strip()}"
         lines.append(f"{row['apartment']:<14}{_fmt(row['live_vo_loss']):>9}{_fmt(row['test_loss_before']):>9}"
-                     f"{_fmt(row['test_loss_after']):>9}{_epoch(row.get('best_epoch')):>7}  {forg}")
+                     f"{_fmt(row['test_loss_after']):>9}{_epoch(row.get('best_epoch')):>7}{val:>16}  {forg}")
     learned = report["learned"]
     if learned:
         lines.append("")
@@ -457,7 +461,8 @@ def report_lines(report: dict) -> list[str]:
                      f"FR: {fr[-1]:.1%}")
     lines.append("live VO: the model in force while driving there (before its own update); before / after: its "
                  "held-out test episodes, just before and after learning it; epoch: the one whose weights were "
-                 "published, 'kept' when none beat the model in force on validation.")
+                 "published, 'kept' when none beat the model in force on validation; validation: the loss there of the "
+                 "model in force (the bar to beat) / of the update's best epoch.")
     vo = report["vo_node"]
     if vo:
         lines.append(f"VO node: {vo.get('estimates', '0')} estimates of {vo.get('pairs', '0')} pairs, "

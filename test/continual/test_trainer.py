@@ -164,9 +164,30 @@ def test_keep_initial_refuses_an_update_worse_than_the_start(stores, keep_initia
     if keep_initial:
         assert result.best_epoch == 0 and unchanged
         assert evaluate(model, val).loss == pytest.approx(before, rel=1e-6)
+        # The bar the update had to beat is reported, beside what each epoch scored above it.
+        assert result.initial_val == pytest.approx(before, rel=1e-6) == result.best_val
+        assert all(h.val_loss > result.initial_val for h in result.history)
     else:
         assert result.best_epoch >= 1 and not unchanged
         assert evaluate(model, val).loss > before
+        assert math.isnan(result.initial_val)
+
+
+def test_a_resumed_fit_still_knows_the_bar_its_update_had_to_beat(stores, tmp_path):
+    train, val = stores
+    config = TrainConfig(epochs=3, patience=3, batch_size=16, keep_initial=True)
+    state = tmp_path / "fit-state.pt"
+
+    def killed(record):
+        if record.epoch == 2:  # the process dies in its second epoch, the first one's state written
+            raise KeyboardInterrupt
+
+    model = build_model(W, H, seed=0)
+    bar = evaluate(model, val).loss
+    with pytest.raises(KeyboardInterrupt):
+        Trainer(model, config=config, progress=False, on_epoch=killed).fit(train, val, state=state)
+    result = Trainer(build_model(W, H, seed=1), config=config, progress=False).fit(train, val, state=state)
+    assert result.resumed_from == 1 and result.initial_val == pytest.approx(bar, rel=1e-6)
 
 
 def test_a_model_that_chooses_among_the_steps_learns_the_choice_from_its_own_loss(stores):

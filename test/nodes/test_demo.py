@@ -30,6 +30,8 @@ def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
     second = report["per_apartment"][1]
     assert second["test_loss_before"] is not None and second["test_loss_after"] is not None
     assert set(second["forgetting"]) == {"apt_p"}
+    # --publish-all: no bar to beat on validation, only what the update's epoch scored there.
+    assert second["val_in_force"] is None and second["val_best_epoch"] > 0 and "validation" in res.stdout
     assert report["vo_node"]["estimates"] == report["vo_node"]["pairs"] == str(2 * 18)
     assert report["learner_node"]["model_updates"] == "2" and report["learner_node"]["frames_stored"] == "44"
     assert report["loss_matrix"][0][1] is None and report["loss_matrix"][1][0] is not None

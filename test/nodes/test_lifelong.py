@@ -109,6 +109,9 @@ def test_an_update_that_does_not_beat_the_model_in_force_is_kept_not_published(t
     outcome = life.learn(a)
     assert outcome.status == "kept" and a.trained["kept"] and a.trained["in_force"] == 0
     assert outcome.info["metrics"]["best_epoch"] == 0 and "path" not in outcome.info
+    m = outcome.info["metrics"]   # the bar the update had to beat, and each epoch's score against it
+    assert m["val_in_force"] > 0 and len(m["val_epochs"]) == m["epochs"]
+    assert all(v == pytest.approx(m["val_in_force"]) for v in m["val_epochs"])
     assert not (tmp_path / "state" / "checkpoints").exists()   # nothing written for the VO node to reload
     assert life.version == 0 and life.learner.version == 1     # learned as an experience, the model stays
     assert set(life.tests) == {"apt_a"}                        # its test set still measures forgetting
