@@ -211,7 +211,7 @@ def figures() -> list[Figure]:
                "median / p95 error, ratio to dead reckoning", 0.5,
                (f"{PY} bench/labels.py --json {{out}}/labels.json",), parse_labels),
         Figure("finetune", "`bench/finetune.py`: the learner's update offline on each apartment of `bags/`, per "
-               "learning rate: updates the guard publishes, test loss after / before", 1.3,
+               "learning rate: updates the guard publishes, test loss after / before", 2.0,
                (f"{PY} bench/finetune.py --json {{out}}/finetune.json",), parse_finetune),
         Figure("sim_texture", "`bench/sim_texture.py`: share of featureless pixels on noise-free renders, all four "
                "styles", 3.0, (f"{PY} bench/sim_texture.py --styles scandi,classic,industrial,retro --seed 7",),

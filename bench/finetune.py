@@ -3,13 +3,14 @@
 For each apartment of a data set, the checkpoint is finetuned on the apartment's training split
 (ground truth: the geometric labels are within a millimetre of it) with the learner node's own
 training settings (``LearnerParams().train``: batch 16, 5 epochs, early stopping on the
-validation split), once per learning rate, each from the checkpoint itself. Printed per
-apartment and learning rate: the validation loss after the first epoch (what one pass does),
-the epoch with the lowest validation loss and that loss, whether the learner's guard would
-publish it (``keep_initial``: lower than the checkpoint's), and the test loss after against
-before; then per learning rate the updates published and the mean test ratio of those
-published. Losses are eq. 1 means x 1e-3, with the median pair beside the test loss, since a
-few pairs (sideways slips the network does not see) carry much of each mean.
+validation split, ``keep_initial``), once per learning rate, each from the checkpoint itself;
+then once more without ``keep_initial``, to measure the update the guard refuses. Printed per
+apartment and learning rate: the bar (the checkpoint's validation loss), the first epoch's
+validation loss (what one pass does), the guard's verdict (the epoch published, or kept), the
+test loss before and after it, and the forced update's best epoch and test loss; then per
+learning rate the updates published, the mean test ratio of those, and of every forced one.
+Losses are eq. 1 means x 1e-3, with the median pair beside the forced test loss, since a few
+pairs (sideways slips the network does not see) carry much of each mean.
 
 Goal (the lifelong-learning issue, on the demo's apartments): at least 3 of 4 updates
 published, their test loss at most 0.8x what it was before.
@@ -18,8 +19,8 @@ published, their test loss at most 0.8x what it was before.
         [--apartments ID ...] [--threads 1] [--json FILE]
 
 DATA defaults to ``bags`` (the demo's apartments, their episodes split as ``dataset.yaml`` says;
-the learner node splits them by its own fractions). About 75 s on ``bags`` with the three default
-rates, one thread, on a quiet 2-core machine; about 8 minutes for three apartments of
+the learner node splits them by its own fractions). About 2.5 minutes on ``bags`` with the three default
+rates, one thread, on a quiet 2-core machine; about 15 minutes for three apartments of
 ``data/sim_shift_init`` at two rates.
 """
 
@@ -71,31 +72,36 @@ def main() -> int:
     rows = []
     print(f"{args.checkpoint} on {args.data}; the learner's training: batch {learner.batch_size}, "
           f"{learner.epochs} epochs, patience {learner.patience} (its default lr: {learner.lr:g})")
-    print(f"{'apartment':<16}{'pairs':>13}{'lr':>8}{'val 1st':>9}{'best':>6}{'val':>14}{'published':>11}"
-          f"{'test before -> after (median)':>34}")
+    print(f"{'apartment':<16}{'pairs':>13}{'lr':>8}{'val bar':>9}{'1st':>7}{'guard':>9}{'test before':>13}"
+          f"{'published':>11}{'forced (best epoch, median)':>32}")
     for apt in tqdm(args.apartments or list(dataset.ids), desc="apartments", unit="apt", leave=False):
         stores = load_apartment(dataset, apt, width=int(meta["width"]), height=int(meta["height"]))
         train, val, test = stores["train"], stores["val"], stores["test"]
-        val0, test0 = _losses(base, val), _losses(base, test)
+        test0 = _losses(base, test)
         for lr in args.lr:
-            model = copy.deepcopy(base)
-            # The guard's decision is made here, against the checkpoint's validation loss, so that
-            # the update it would refuse is measured on test too.
-            config = dataclasses.replace(learner, lr=lr, keep_initial=False, threads=args.threads)
-            fit = Trainer(model, config=config, progress=False).fit(train, val)
-            val1, test1 = _losses(model, val), _losses(model, test)
+            # The learner's own fit decides (keep_initial: early stopping counts from the model in
+            # force, which competes as epoch 0); the same fit forced through, from the same seed and
+            # so the same batches, measures on test the update the guard refuses.
+            fits = {}
+            for name, keep in (("guarded", True), ("forced", False)):
+                model = copy.deepcopy(base)
+                config = dataclasses.replace(learner, lr=lr, keep_initial=keep, threads=args.threads)
+                fits[name] = (Trainer(model, config=config, progress=False).fit(train, val), _losses(model, test))
+            (guarded, test1), (forced, test2) = fits["guarded"], fits["forced"]
             row = {"apartment": apt, "lr": lr, "pairs": [len(train), len(val), len(test)],
-                   "val_before": float(val0.mean()), "val_first_epoch": float(fit.history[0].val_loss * 1e3),
-                   "best_epoch": fit.best_epoch, "val_after": float(val1.mean()),
-                   "published": bool(val1.mean() < val0.mean()),
+                   "val_before": guarded.initial_val * 1e3, "val_first_epoch": forced.history[0].val_loss * 1e3,
+                   "best_epoch": guarded.best_epoch, "published": guarded.best_epoch > 0,
+                   "forced_best_epoch": forced.best_epoch, "val_forced": forced.best_val * 1e3,
                    "test_before": float(test0.mean()), "test_after": float(test1.mean()),
-                   "test_median_before": float(np.median(test0)), "test_median_after": float(np.median(test1))}
+                   "test_forced": float(test2.mean()),
+                   "test_median_before": float(np.median(test0)), "test_median_forced": float(np.median(test2))}
             rows.append(row)
             pairs = "/".join(str(n) for n in row["pairs"])
-            tqdm.write(f"{apt:<16}{pairs:>13}{lr:>8.0e}{row['val_first_epoch']:>9.2f}{fit.best_epoch:>6}"
-                  f"{row['val_before']:>7.2f}->{row['val_after']:<5.2f}{'yes' if row['published'] else 'no':>11}"
-                  f"{row['test_before']:>12.2f} -> {row['test_after']:.2f} ({row['test_median_before']:.2f} -> "
-                  f"{row['test_median_after']:.2f})")
+            guard = f"epoch {guarded.best_epoch}" if row["published"] else "kept"
+            tqdm.write(f"{apt:<16}{pairs:>13}{lr:>8.0e}{row['val_before']:>9.2f}{row['val_first_epoch']:>7.2f}"
+                       f"{guard:>9}{row['test_before']:>13.2f}{row['test_after']:>11.2f}"
+                       f"{row['test_forced']:>14.2f} ({forced.best_epoch}, {row['test_median_before']:.2f} -> "
+                       f"{row['test_median_forced']:.2f})")
     summary = {}
     for lr in args.lr:
         mine = [r for r in rows if r["lr"] == lr]
@@ -103,7 +109,7 @@ def main() -> int:
         ratio = float(np.mean([r["test_after"] / r["test_before"] for r in published])) if published else None
         met = len(published) >= 3 * len(mine) / 4 and ratio is not None and ratio <= 0.8
         summary[f"{lr:g}"] = {"apartments": len(mine), "published": len(published), "test_ratio_published": ratio,
-                              "test_ratio_all": float(np.mean([r["test_after"] / r["test_before"] for r in mine]))}
+                              "test_ratio_all": float(np.mean([r["test_forced"] / r["test_before"] for r in mine]))}
         print(f"lr {lr:g}: {len(published)} of {len(mine)} updates published, test after / before "
               f"{'-' if ratio is None else f'{ratio:.2f}x'} over those (every update, forced: "
               f"{summary[f'{lr:g}']['test_ratio_all']:.2f}x)  (goal >= 3 of 4 at <= 0.8x: "

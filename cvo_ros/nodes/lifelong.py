@@ -301,7 +301,8 @@ class Lifelong:
             "pairs": {**{k: len(stores[k]) for k in ("train", "val", "test")}, "total": stores["total"]},
             "epochs": result.epochs, "best_epoch": result.best_epoch, "best_val": result.best_val,
             # The bar the update had to beat (the model in force on validation) and what each epoch scored.
-            "val_in_force": result.initial_val, "val_epochs": [h["val_loss"] if np.isfinite(h["val_loss"]) else None for h in result.history],
+            "val_in_force": result.initial_val,
+            "val_epochs": [h["val_loss"] if np.isfinite(h["val_loss"]) else None for h in result.history],
             "train_seconds": result.seconds, "samples_seen": result.samples_seen,
             "val_mae": result.val_mae, "val_rmse": result.val_rmse,
             "test_loss_before": before, "test_loss_after": after, "forgetting": forgetting,
