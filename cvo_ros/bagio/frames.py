@@ -90,6 +90,11 @@ class FrameSync:
     span several steps), when an incomplete frame was dropped in between, or when the gap to
     the previous frame exceeds ``max_gap_ns`` (if given).
 
+    With ``require_intrinsics`` (a consumer that aligns the frames) a frame is complete only once
+    intrinsics are in force at its stamp: latched camera info may reach a live node after the
+    first images, and those frames wait for it rather than go out without (``max_pending``
+    bounds the wait; a stream that never sends any loses its frames as incomplete ones).
+
     ``eager`` (the default, for live nodes) emits a complete frame as soon as it has everything
     the previous frame had, or as soon as each topic it still lacks has moved past its stamp
     (topics arrive in order, but interleave arbitrarily), or a newer frame is complete;
@@ -109,8 +114,9 @@ class FrameSync:
 
     def __init__(self, *, require_pose: bool = False, pair_all: bool = False, max_gap_ns: int | None = None,
                  eager: bool = True, max_pending: int = 32, max_jump_ns: int = MAX_JUMP_NS, confirm: int = CONFIRM,
-                 topics: Topics = Topics()):
+                 topics: Topics = Topics(), require_intrinsics: bool = False):
         self.require_pose = require_pose
+        self.require_intrinsics = require_intrinsics
         self.eager = eager
         self.pair_all = pair_all
         self.max_gap_ns = max_gap_ns
@@ -304,8 +310,18 @@ class FrameSync:
             self.stats.dropped += 1
             self._gap = True
 
-    def _complete(self, slot: _Slot) -> bool:
-        return slot.rgb is not None and slot.depth is not None and (slot.pose is not None or not self.require_pose)
+    def _complete(self, stamp: int, slot: _Slot) -> bool:
+        return (slot.rgb is not None and slot.depth is not None and (slot.pose is not None or not self.require_pose)
+                and (not self.require_intrinsics or self.has_intrinsics(stamp)))
+
+    @property
+    def intrinsics(self) -> Intrinsics | None:
+        """The newest intrinsics received (those in force from the next frame on)."""
+        return self._infos[-1][1] if self._infos else self._intrinsics
+
+    def has_intrinsics(self, stamp: int) -> bool:
+        """Whether intrinsics are in force at ``stamp`` (one came at or before it, or carried over)."""
+        return self._intrinsics is not None or bool(self._infos and self._infos[0][0] <= stamp)
 
     def _kinds_at(self, stamp: int, slot: _Slot) -> set:
         kinds = slot.kinds & _EXPECTABLE
@@ -318,7 +334,7 @@ class FrameSync:
     def _release(self, *, final: bool = False) -> list[Frame]:
         out = []
         while self._slots:
-            ready = [s for s in sorted(self._slots) if self._complete(self._slots[s])]
+            ready = [s for s in sorted(self._slots) if self._complete(s, self._slots[s])]
             if not ready:
                 break
             stamp = ready[0]

@@ -59,9 +59,11 @@ class Ingest:
     """
 
     def __init__(self, *, health: h.Health, require_pose: bool = False, pair_all: bool = False,
-                 max_invalid_depth: float = 0.5, log: Callable[[str], None] = _null_log):
+                 max_invalid_depth: float = 0.5, log: Callable[[str], None] = _null_log,
+                 require_intrinsics: bool = False):
         self.health = health
         self.require_pose = require_pose
+        self.require_intrinsics = require_intrinsics  # frames wait for camera info (their consumer aligns them)
         self.pair_all = pair_all
         self.max_invalid_depth = max_invalid_depth
         self.log = log
@@ -79,9 +81,17 @@ class Ingest:
         return self._dropped_before + self.sync.stats.dropped
 
     def _reset(self) -> None:
+        carried = None
         if self.sync is not None:
             self._dropped_before += self.sync.stats.dropped
-        self.sync = FrameSync(require_pose=self.require_pose, pair_all=self.pair_all)
+            carried = self.sync.intrinsics
+        self.sync = FrameSync(require_pose=self.require_pose, pair_all=self.pair_all,
+                              require_intrinsics=self.require_intrinsics)
+        if carried is not None:
+            # Camera info is latched, sent once: the next apartment's frames come from the same
+            # camera until a new one says otherwise.
+            self.sync.add_camera_info(0, carried)
+        self._told_no_intrinsics = False
         self.size = None       # a new stream may come from another camera
         self.transport = {}
 
@@ -103,7 +113,7 @@ class Ingest:
     # -- helpers -----------------------------------------------------------------------------
     def _guard(self, kind: str, topic: str, stamp: int | None, fn) -> list[Frame]:
         self.health.count("messages")
-        restarts, clock = self.sync.stats.restarts, self.sync.clock
+        restarts, clock, dropped = self.sync.stats.restarts, self.sync.clock, self.sync.stats.dropped
         try:
             frames = fn()
         except Rejected as err:
@@ -117,6 +127,11 @@ class Ingest:
                 self.health.count("stream_restarts")
                 self.log(f"the stream's clock jumped from {clock} to {stamp} (confirmed by {self.sync.confirm} "
                          f"messages in a row on {topic} and others): restarted as a new episode")
+            if (self.require_intrinsics and self.sync.stats.dropped > dropped and not self._told_no_intrinsics
+                    and not self.sync.has_intrinsics(self.sync.clock or 0)):
+                self._told_no_intrinsics = True
+                self.log(f"frames wait for the camera info (the alignment needs the intrinsics) and none has come: "
+                         f"dropping the oldest beyond {self.sync.max_pending} (frames_dropped)")
             return frames
         self.health.reject(reason)
         self.log(f"skipped a {kind} message on {topic} at stamp {stamp}: {detail}")

@@ -65,8 +65,10 @@ class LearnerNode(Node):
             # their cache, holds the GIL for up to seconds, and once the node listens that
             # would stall its executor while frames arrive (the demo lost one that way).
             warm_up()
+        # Geometric labels align the stored frames: a frame stored before the camera info came would get none.
         self.ingest = Ingest(health=self.health, require_pose=p.train.supervision == "ground_truth", pair_all=p.pair_all,
-                             max_invalid_depth=p.max_invalid_depth, log=log.warning)
+                             max_invalid_depth=p.max_invalid_depth, log=log.warning,
+                             require_intrinsics=p.train.supervision != "ground_truth")
         if self.store.current is not None:
             self.ingest.start_scene(self.store.current.scene)
             log.info(f"resumed apartment {self.store.current.scene} with {len(self.store.current)} stored frames")

@@ -100,7 +100,7 @@ class VoNode(Node):
             self.health.count(key, 0)  # present in /diagnostics from the start
         self.health.set("mode", p.mode)
         self.ingest = Ingest(health=self.health, pair_all=p.pair_all, max_invalid_depth=p.max_invalid_depth,
-                             log=self.get_logger().warning)
+                             log=self.get_logger().warning, require_intrinsics=p.mode != "learned")
         self.model_dir = Path(p.model_dir or default_model_dir()).resolve()
         self.health.set("model_dir", str(self.model_dir))
         path = p.checkpoint or default_checkpoint()

@@ -102,6 +102,44 @@ def test_incomplete_frames_are_counted_across_streams():
     assert ingest.frames_dropped == 1  # b's frame was complete: flushed, not dropped
 
 
+def test_frames_wait_for_latched_camera_info_that_comes_after_them():
+    # Under load the latched camera info reached a VO node after its first images, and those
+    # frames went out without intrinsics: their alignment failed (the action prior was published).
+    from cvo_ros.types import Intrinsics
+
+    intr = Intrinsics.from_hfov(W, H, 70.0)
+    logged = []
+    ingest = Ingest(health=Health("t"), require_intrinsics=True, pair_all=True, log=logged.append)
+    ingest.start_scene("a")
+    rgb, depth = np.zeros((H, W, 3), np.uint8), np.ones((H, W), np.float32)
+
+    def frame(stamp):
+        return (ingest.on_rgb(convert.image_msg(rgb, encoding="rgb8", stamp_ns=stamp, frame_id="c"))
+                + ingest.on_depth(convert.image_msg(depth, encoding="32FC1", stamp_ns=stamp, frame_id="c")))
+
+    early = frame(100) + frame(200)
+    assert early == []                                    # complete images, but no intrinsics yet
+    late = ingest.on_camera_info(convert.camera_info_msg(intr, stamp_ns=100))
+    out = early + late + frame(300)
+    assert [f.stamp for f in out] == [100, 200, 300] and all(f.intrinsics == intr for f in out)
+    # The next apartment's frames come from the same camera: its latched info is not sent again.
+    out += ingest.start_scene("b") + frame(400) + frame(500)
+    assert [f.stamp for f in out][:5] == [100, 200, 300, 400, 500] and all(f.intrinsics == intr for f in out)
+    assert ingest.frames_dropped == 0 and not logged
+
+    # Without camera info at all the frames are dropped as incomplete ones, and that is said once.
+    blind = Ingest(health=Health("t"), require_intrinsics=True, pair_all=True, log=logged.append)
+    ingest = blind
+    blind.start_scene("a")
+    assert sum((frame(100 * (k + 1)) for k in range(40)), []) == []
+    assert blind.frames_dropped == 40 - blind.sync.max_pending and len(logged) == 1 and "camera info" in logged[0]
+    # A consumer that does not align (learned mode) takes them without.
+    plain = Ingest(health=Health("t"), pair_all=True)
+    ingest = plain
+    plain.start_scene("a")
+    assert [f.intrinsics for f in frame(100) + frame(200)] == [None, None]
+
+
 FAR = (2**31 - 1) * 1_000_000_000  # the last second a builtin_interfaces/Time holds
 
 
