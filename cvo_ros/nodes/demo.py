@@ -448,11 +448,14 @@ def report_lines(report: dict) -> list[str]:
     learned = report["learned"]
     if learned:
         lines.append("")
-        lines.append("Test loss (x 1e-3) of each apartment after each update (rows: model version):")
+        lines.append("Test loss (x 1e-3) of each apartment after each update (rows: the apartment just learned "
+                     "and the model version then in force):")
         w = max(len(name) for name in learned) + 2
-        lines.append(" " * 8 + "".join(f"{name:>{w}}" for name in learned))
-        for row, values in zip(report["per_apartment"], report["loss_matrix"]):
-            lines.append(f"{'v' + str(row['version']):<8}" + "".join(f"{_fmt(v).strip():>{w}}" for v in values))
+        labels = [f"{row['apartment']} v{row['version']}" for row in report["per_apartment"]]
+        first = max(len(label) for label in labels) + 2
+        lines.append(" " * first + "".join(f"{name:>{w}}" for name in learned))
+        for label, values in zip(labels, report["loss_matrix"]):
+            lines.append(f"{label:<{first}}" + "".join(f"{_fmt(v).strip():>{w}}" for v in values))
         lines.append("")
     bwt = [b for b in report["bwt"] if b is not None]
     fr = [f for f in report["fr"] if f is not None]

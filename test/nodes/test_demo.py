@@ -35,6 +35,8 @@ def test_demo_reports_before_after_and_forgetting(tmp_path, ros_env):
     assert report["vo_node"]["estimates"] == report["vo_node"]["pairs"] == str(2 * 18)
     assert report["learner_node"]["model_updates"] == "2" and report["learner_node"]["frames_stored"] == "44"
     assert report["loss_matrix"][0][1] is None and report["loss_matrix"][1][0] is not None
+    rows = [line.split()[:2] for line in res.stdout.splitlines() if line.startswith(("apt_p v", "apt_q v"))]
+    assert rows == [["apt_p", "v1"], ["apt_q", "v2"]]   # the matrix's rows: the apartment, the model after it
     for png in ("before_after.png", "loss_matrix.png", "live_error.png"):
         assert (out / png).stat().st_size > 1000
     # Self-supervised: no ground truth reached the learner; the report has it from the bags.
