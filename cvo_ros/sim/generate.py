@@ -9,6 +9,7 @@ noise) keep the layout fixed when, e.g., ``--no-noise`` changes the walk.
 from __future__ import annotations
 
 import logging
+import math
 import multiprocessing as mp
 import os
 import shutil
@@ -29,6 +30,7 @@ log = logging.getLogger(__name__)
 GENERATOR = "cvo_ros.sim 2 (procedural apartments and textures, styles, MuJoCo)"
 SPLIT_STREAM = 7
 LOOK_STREAM = 11  # materials, textures, pictures, clutter, lights: apart from the layout
+WOBBLE_STREAM = 13  # a hand-held camera's height, roll and pitch (handheld_bag)
 MAPS_FOLDER = "maps"  # floor plans for RViz / nav2 (maps.py), beside the bags
 
 
@@ -136,11 +138,30 @@ def simulate_apartment(job: ApartmentJob, *, progress=None, gl=None) -> Apartmen
     return ApartmentResult(info, rec.timings)
 
 
+# A hand-held camera's wobble off the level mount, per frame: height (m), roll and pitch (rad),
+# each a mean-reverting random walk (AR(1) with this coefficient) of this spread. Between
+# frames that moves about 1.3 cm and 0.5 degree, as real hand-held RGB-D does at 6 Hz.
+WOBBLE_SPREAD = (0.03, math.radians(1.2), math.radians(1.2))
+WOBBLE_AR = 0.9
+
+
+def wobble(rng: np.random.Generator, frames: int) -> np.ndarray:
+    """``frames`` tilts ``(dz, roll, pitch)`` (``render.Renderer.render``) of a hand-held camera."""
+    spread, a = np.asarray(WOBBLE_SPREAD), WOBBLE_AR
+    out = np.empty((frames, 3))
+    out[0] = rng.normal(0.0, spread)
+    for k in range(1, frames):
+        out[k] = a * out[k - 1] + rng.normal(0.0, spread * math.sqrt(1.0 - a * a))
+    return out
+
+
 def handheld_bag(path, *, seed: int, index: int = 0, frames: int = 60, width: int = 341, height: int = 192,
-                 noise: bool = True, compressed: bool = False) -> Path:
+                 noise: bool = True, compressed: bool = False, wobble_camera: bool = False) -> Path:
     """A stream like a hand-held camera's, for action-free odometry: the oracle's walk in
     apartment ``index`` of data set ``seed``, subdivided into sub-steps of about 2.5 cm and
-    1 degree, ``frames`` frames in all, written without actions (ground truth kept)."""
+    1 degree, ``frames`` frames in all, written without actions (ground truth kept: the planar
+    pose under the camera). ``wobble_camera``: the camera also moves in height, roll and pitch
+    as a hand-held one does (``wobble``; the planar estimate must not mistake it for motion)."""
     from . import noise as sn
     from .episodes import plan_episodes, subdivided
     from .render import Renderer, camera_intrinsics
@@ -159,11 +180,15 @@ def handheld_bag(path, *, seed: int, index: int = 0, frames: int = 60, width: in
         if total >= frames - 1:
             break
     bank = sn.NoiseBank(sensor_rng)
+    # A stream of its own, so that the level stream stays what it always was.
+    tilts = iter(wobble(np.random.default_rng([int(seed), int(index), WOBBLE_STREAM]), total)) if wobble_camera else None
     path = Path(path)
     if path.exists():
         shutil.rmtree(path)
     with Renderer(to_mjcf(apt, width=width, height=height), width=width, height=height) as renderer:
-        record_bag(path, scene_id=apt.id, episodes=episodes, render=renderer.render,
+        # record_bag renders each frame once, in order: the tilts follow the frames.
+        render = renderer.render if tilts is None else (lambda pose: renderer.render(pose, next(tilts)))
+        record_bag(path, scene_id=apt.id, episodes=episodes, render=render,
                    intrinsics=camera_intrinsics(width, height), rgb_noise=bank.rgb if noise else None,
                    depth_noise=bank.depth if noise else None, compressed=compressed, actions=False)
     return path

@@ -1,7 +1,8 @@
 """MuJoCo offscreen rendering: colour and metric z-depth of one camera pose in one pass.
 
 The camera is a free camera placed at the agent's eye (``CAMERA_HEIGHT`` above base_link),
-level, looking along base x. One ``mjr_render`` fills the offscreen buffer; one
+level, looking along base x; a ``tilt`` (a hand-held camera's height, roll and pitch) turns
+the camera MuJoCo made from it before drawing. One ``mjr_render`` fills the offscreen buffer; one
 ``mjr_readPixels`` reads colour and depth from it. Depth is read with ``mjDEPTH_ZEROFAR``
 (reversed z, better precision far away) and linearised with the near and far planes.
 OpenGL rows come bottom-up and are flipped.
@@ -106,6 +107,20 @@ class GLContexts:
         self.close()
 
 
+def camera_axes(yaw: float, roll: float = 0.0, pitch: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The camera's forward, left and up axes in map: level along ``yaw``, then pitched up by
+    ``pitch`` (about its left axis, nose up positive) and rolled by ``roll`` (about its forward
+    axis, right-handed: positive turns the image's top to the right)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    fwd, left, up = np.array([c, s, 0.0]), np.array([-s, c, 0.0]), np.array([0.0, 0.0, 1.0])
+    if pitch:
+        fwd, up = fwd * math.cos(pitch) + up * math.sin(pitch), up * math.cos(pitch) - fwd * math.sin(pitch)
+    if roll:
+        up, left = up * math.cos(roll) + np.cross(fwd, up) * math.sin(roll), \
+            left * math.cos(roll) + np.cross(fwd, left) * math.sin(roll)
+    return fwd, left, up
+
+
 class Renderer:
     """An offscreen renderer of one MJCF scene at ``width`` x ``height``. The texture files the
     scene names come from ``assets`` (name -> PNG bytes) when given, else from the images the
@@ -170,22 +185,30 @@ class Renderer:
         d = -2.0 * f * n / (f - n)
         self._c2, self._d2 = -(c + 1.0) / 2.0, -d / 2.0
 
-    def render(self, pose) -> tuple[np.ndarray, np.ndarray]:
-        """Render base_link pose ``(x, y, yaw)`` in map.
+    def render(self, pose, tilt=None) -> tuple[np.ndarray, np.ndarray]:
+        """Render base_link pose ``(x, y, yaw)`` in map; ``tilt`` ``(dz, roll, pitch)`` (metres,
+        radians; see ``camera_axes``) moves the camera off its level mount, about its own centre.
 
         Returns ``rgb uint8 (H, W, 3)`` and ``depth float32 (H, W)``, metres along the optical
         axis, NaN where nothing was hit.
         """
         mj = self._mj
         x, y, yaw = (float(v) for v in pose)
-        fwd = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        eye = np.array([x, y, CAMERA_HEIGHT])
+        dz, roll, pitch = (0.0, 0.0, 0.0) if tilt is None else (float(v) for v in tilt)
+        fwd, left, up = camera_axes(yaw, roll, pitch)
+        eye = np.array([x, y, CAMERA_HEIGHT + dz])
         # The free camera sits `distance` behind its lookat point: put the eye exactly on the pose.
-        self._cam.lookat[:] = eye + fwd * self._cam.distance
+        self._cam.lookat[:] = np.array([x, y, CAMERA_HEIGHT]) + camera_axes(yaw)[0] * self._cam.distance
         self._cam.azimuth = math.degrees(yaw)
         if self.cull:
-            self.model.geom_group[:] = np.where(self._in_view(eye, yaw), self._groups, _CULLED_GROUP)
+            self.model.geom_group[:] = np.where(self._in_view(eye, fwd, left, up), self._groups, _CULLED_GROUP)
         mj.mjv_updateScene(self.model, self.data, self._opt, None, self._cam, mj.mjtCatBit.mjCAT_ALL, self._scene)
+        if tilt is not None:
+            # A free camera cannot roll: turn the OpenGL cameras MuJoCo made from it instead (the
+            # same frustum; the headlight, ambient only, does not care where it points). Level
+            # frames keep MuJoCo's own camera, and so every data set renders as it always did.
+            for gl_cam in self._scene.camera:
+                gl_cam.pos[:], gl_cam.forward[:], gl_cam.up[:] = eye, fwd, up
         mj.mjr_render(self._viewport, self._scene, self._ctx)
         mj.mjr_readPixels(self._rgb, self._depth, self._viewport, self._ctx)
         rgb = self._rgb[::-1].copy()
@@ -200,14 +223,13 @@ class Renderer:
         """How many geoms the last frame drew."""
         return int(self._scene.ngeom)
 
-    def _in_view(self, eye: np.ndarray, yaw: float) -> np.ndarray:
-        """Which geoms may show from a level camera at ``eye`` looking along ``yaw``: all but
-        those with every corner beyond one side of the view (or behind the near plane)."""
+    def _in_view(self, eye: np.ndarray, fwd: np.ndarray, left: np.ndarray, up: np.ndarray) -> np.ndarray:
+        """Which geoms may show from a camera at ``eye`` with axes ``fwd``, ``left``, ``up``: all
+        but those with every corner beyond one side of the view (or behind the near plane)."""
         d = self._corners - eye
-        c, s = math.cos(yaw), math.sin(yaw)
-        z = d[..., 0] * c + d[..., 1] * s  # along the view
-        x = d[..., 1] * c - d[..., 0] * s  # to the left
-        y = d[..., 2]  # up
+        z = d @ fwd   # along the view
+        x = d @ left  # to the left
+        y = d @ up
         out = ((z < self.near).all(-1) | (x > z * self._tan_x).all(-1) | (-x > z * self._tan_x).all(-1)
                | (y > z * self._tan_y).all(-1) | (-y > z * self._tan_y).all(-1))
         return ~out | self._always

@@ -43,3 +43,24 @@ def test_bags_match_the_generator(data):
     assert np.allclose(np.stack([f.pose for f in frames]), poses, atol=1e-6)
     pairs = list(iter_pairs(frames))
     assert sum(p.collision for p in pairs) == apt.stats["total"]["collisions"]
+
+
+def test_a_hand_held_camera_wobbles_as_one_does_and_the_ground_truth_stays_planar(tmp_path):
+    import math
+
+    from cvo_ros.sim.generate import WOBBLE_SPREAD, handheld_bag, wobble
+
+    tilts = wobble(np.random.default_rng(0), 4000)
+    assert np.array_equal(tilts, wobble(np.random.default_rng(0), 4000))
+    assert np.allclose(tilts.std(axis=0), WOBBLE_SPREAD, rtol=0.25)
+    # Between frames: about 1.3 cm and half a degree, as real hand-held RGB-D at 6 Hz.
+    steps = np.sqrt(np.mean(np.diff(tilts, axis=0) ** 2, axis=0))
+    assert 0.01 < steps[0] < 0.017 and all(math.radians(0.35) < v < math.radians(0.7) for v in steps[1:]), steps
+
+    level, tilted = ([f for f in read_frames(handheld_bag(tmp_path / name, seed=3, frames=12, width=64, height=36,
+                                                          noise=False, wobble_camera=w), pair_all=True)]
+                     for name, w in (("level", False), ("tilted", True)))
+    assert len(level) == len(tilted) == 12
+    for a, b in zip(level, tilted):
+        assert np.array_equal(a.pose, b.pose)          # the base's planar pose: what odometry estimates
+        assert not np.allclose(a.depth, b.depth, equal_nan=True)

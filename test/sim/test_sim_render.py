@@ -9,7 +9,7 @@ from cvo_ros import geometry
 from cvo_ros.sim.generate import build_apartment
 from cvo_ros.sim.motion import step
 from cvo_ros.sim.planner import OccupancyGrid
-from cvo_ros.sim.render import CAMERA_HEIGHT, GLContexts, Renderer, camera_intrinsics
+from cvo_ros.sim.render import CAMERA_HEIGHT, GLContexts, Renderer, camera_axes, camera_intrinsics
 from cvo_ros.sim.scenes import to_mjcf, vertical_fov_deg
 from cvo_ros.types import Action
 
@@ -33,25 +33,25 @@ def test_depth_is_metric_z_depth():
     assert np.allclose(turned[H // 2], expected, rtol=5e-3)
 
 
-def _backproject(depth, intr):
-    v, u = np.mgrid[0:depth.shape[0], 0:depth.shape[1]]
-    z = depth
-    x_opt, y_opt = (u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z
-    # Optical (x right, y down, z forward) -> base_link (x forward, y left, z up).
-    return np.stack([z, -x_opt, -y_opt + CAMERA_HEIGHT], axis=-1)
+def _camera(pose, tilt=(0.0, 0.0, 0.0)):
+    """The camera's centre and axes (forward, left, up) in map at base pose ``pose``."""
+    dz, roll, pitch = tilt
+    return np.array([pose[0], pose[1], CAMERA_HEIGHT + dz]), np.stack(camera_axes(pose[2], roll, pitch))
 
 
-def _reproject_check(apartment, pose_a, pose_b, renderer, intr):
-    rgb_a, depth_a = renderer.render(pose_a)
-    rgb_b, depth_b = renderer.render(pose_b)
-    d = geometry.relative(pose_a, pose_b)
-    pts = _backproject(depth_a, intr).reshape(-1, 3)
-    c, s = np.cos(d[2]), np.sin(d[2])
-    px, py = pts[:, 0] - d[0], pts[:, 1] - d[1]
-    xb, yb, zb = c * px + s * py, -s * px + c * py, pts[:, 2]
-    z = xb
-    u = intr.fx * (-yb) / z + intr.cx
-    v = intr.fy * (-(zb - CAMERA_HEIGHT)) / z + intr.cy
+def _reproject(frame_a, frame_b, pose_a, pose_b, intr, tilt_a, tilt_b):
+    """Back-project frame a into the map, project it into frame b (each through its own camera):
+    covisible share, median depth difference, median colour difference, colour agreement."""
+    (rgb_a, depth_a), (rgb_b, depth_b) = frame_a, frame_b
+    v, u = np.mgrid[0:H, 0:W]
+    # Optical (x right, y down, z forward) -> the camera's (forward, left, up).
+    ray = np.stack([np.ones_like(depth_a), -(u - intr.cx) / intr.fx, -(v - intr.cy) / intr.fy], axis=-1)
+    eye_a, axes_a = _camera(pose_a, tilt_a)
+    pts = eye_a + (ray * depth_a[..., None]).reshape(-1, 3) @ axes_a
+    eye_b, axes_b = _camera(pose_b, tilt_b)
+    fwd, left, up = ((pts - eye_b) @ axes_b.T).T
+    z = fwd
+    u, v = intr.fx * (-left) / z + intr.cx, intr.fy * (-up) / z + intr.cy
     ui, vi = np.rint(u).astype(int), np.rint(v).astype(int)
     inside = np.isfinite(z) & (z > 0.1) & (ui >= 0) & (ui < W) & (vi >= 0) & (vi < H)
     diff = np.abs(depth_b[vi[inside], ui[inside]] - z[inside])
@@ -62,28 +62,49 @@ def _reproject_check(apartment, pose_a, pose_b, renderer, intr):
     return inside.mean(), float(np.median(diff)), float(np.median(colour_diff)), float((colour_diff < 25).mean())
 
 
-@pytest.mark.parametrize("action", [Action.FORWARD, Action.LEFT, Action.RIGHT])
-def test_reprojection_with_noise_off(action):
-    """Back-project frame k-1, move by the ground-truth displacement, project into frame k."""
+TILTS = ((0.03, 0.04, -0.05), (-0.02, -0.03, 0.06))  # a hand-held camera's (dz, roll, pitch) at frames a, b
+
+
+@pytest.mark.parametrize("motion", [Action.FORWARD, Action.LEFT, Action.RIGHT, "hand-held"])
+def test_reprojection_with_noise_off(motion):
+    """Back-project frame k-1, move by the ground-truth displacement, project into frame k; a
+    hand-held camera's frames, each tilted its own way, through the true motion and tilts (and
+    the tilts are visibly tilts: reprojected as if level, the frames disagree)."""
     apt = build_apartment(11, 0)
     grid = OccupancyGrid.build(apt.footprints, apt.size)
     rng = np.random.default_rng(3)
     intr = camera_intrinsics(W, H)
     free = np.argwhere(grid.largest_component())
+    level = ((0.0, 0.0, 0.0),) * 2
     checked = 0
     with Renderer(to_mjcf(apt, width=W, height=H), width=W, height=H) as renderer:
         for _ in range(6):
             xy = grid.centre(free[rng.integers(len(free))])
             pose_a = np.array([xy[0], xy[1], rng.uniform(-np.pi, np.pi)])
-            # Actuation noise on: the ground truth is the pose the agent really reached.
-            pose_b = step(pose_a, action, apt.footprints, rng).pose
-            covisible, depth_err, colour_err, colour_ok = _reproject_check(apt, pose_a, pose_b, renderer, intr)
+            if motion == "hand-held":
+                pose_b, tilts = geometry.compose(pose_a, [0.05, 0.01, 0.03]), TILTS
+            else:  # actuation noise on: the ground truth is the pose the agent really reached
+                pose_b, tilts = step(pose_a, motion, apt.footprints, rng).pose, level
+            frames = tuple(renderer.render(p, t if any(t) else None) for p, t in zip((pose_a, pose_b), tilts))
+            covisible, depth_err, colour_err, colour_ok = _reproject(*frames, pose_a, pose_b, intr, *tilts)
             if covisible < 0.3:
                 continue
             checked += 1
             assert depth_err < 0.02, f"median depth difference {depth_err:.4f} m"
             assert colour_err <= 8 and colour_ok > 0.8, (colour_err, colour_ok)
+            if tilts is TILTS:
+                assert _reproject(*frames, pose_a, pose_b, intr, *level)[3] < colour_ok - 0.1
     assert checked >= 3
+
+
+def test_a_zero_tilt_renders_as_the_level_camera():
+    apt = build_apartment(11, 0)
+    grid = OccupancyGrid.build(apt.footprints, apt.size)
+    xy = grid.centre(np.argwhere(grid.largest_component())[0])
+    with Renderer(to_mjcf(apt, width=W, height=H), width=W, height=H) as renderer:
+        level, zero = renderer.render((*xy, 0.7)), renderer.render((*xy, 0.7), (0.0, 0.0, 0.0))
+    assert np.abs(level[0].astype(int) - zero[0].astype(int)).max() <= 1
+    assert np.nanmax(np.abs(level[1] - zero[1])) < 1e-3
 
 
 def test_same_pose_renders_identically_and_apartments_look_different():
