@@ -94,6 +94,10 @@ def parse_finetune(out: Path, text: str) -> dict:
     return json.loads((out / "finetune.json").read_text())["summary"]
 
 
+def parse_handheld(out: Path, text: str) -> dict:
+    return json.loads((out / "handheld.json").read_text())
+
+
 def parse_texture(out: Path, text: str) -> dict:
     styles = {m[0]: float(m[1]) for m in re.findall(r"style (\w+)\s+([\d.]+)%", text)}
     overall = re.findall(r"all: ([\d.]+)% of pixels", text)
@@ -210,6 +214,9 @@ def figures() -> list[Figure]:
         Figure("labels", "`bench/labels.py`: geometric labels of every pair of `bags/` against ground truth: share, "
                "median / p95 error, ratio to dead reckoning", 0.5,
                (f"{PY} bench/labels.py --json {{out}}/labels.json",), parse_labels),
+        Figure("handheld", "`bench/handheld.py`: simulated hand-held streams, level and wobbling, aligned held level "
+               "and with the tilt free, against zero motion", 0.5,
+               (f"{PY} bench/handheld.py --json {{out}}/handheld.json",), parse_handheld),
         Figure("finetune", "`bench/finetune.py`: the learner's update offline on each apartment of `bags/`, per "
                "learning rate: updates the guard publishes, test loss after / before", 2.0,
                (f"{PY} bench/finetune.py --json {{out}}/finetune.json",), parse_finetune),

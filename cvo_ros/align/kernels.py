@@ -14,6 +14,11 @@ The model (see ``planar``): a source point ``q`` (level frame of frame k) moves 
 ``(n_x, n_y, n_z, -n . p_t, depth)`` gives the residual ``r = n . p + row[3]``. An
 association needs ``p_x > depth_min``, the pixel inside the image, a normal there, and
 ``|p_x - depth| <= depth_diff_max``.
+
+A hand-held camera's alignment (``planar``'s ``free_tilt``) also frees the relative height,
+roll and pitch: ``p = Rz(yaw) Ry(pitch) Rx(roll) q + (dx, dy, dz)``, a pose ``(dx, dy, yaw, dz,
+roll, pitch)``, in kernels of their own (``*_tilted``): folded into the planar ones, the
+general rotation and the branches slowed the VO node's planar path by 8 %.
 """
 
 from __future__ import annotations
@@ -43,8 +48,10 @@ def _associate(planes, h, w, fx, fy, cx, cy, px, py, pz, depth_diff_max, depth_m
 @njit(cache=True, nogil=True, inline="always")
 def _moved(points, n, c, s, dx, dy):
     """Source point ``n``'s forward coordinate, and the point moved by ``(dx, dy)`` and the rotation ``(c, s)``."""
-    qx, qy = float(points[n, 0]), float(points[n, 1])
-    return qx, c * qx - s * qy + dx, s * qx + c * qy + dy, float(points[n, 2])
+    # numba's float() keeps a float32 a float32: the height is widened, or n_z * p_z, the one
+    # product without a float64 factor, rounds to float32 (1e-7 of the residual's terms).
+    qx, qy = points[n, 0], points[n, 1]
+    return qx, c * qx - s * qy + dx, s * qx + c * qy + dy, np.float64(points[n, 2])
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -108,6 +115,103 @@ def truncated_cost(planes, h, w, fx, fy, cx, cy, points, candidates, depth_diff_
         total = 0.0
         for n in range(points.shape[0]):
             qx, px, py, pz = _moved(points, n, c, s, dx, dy)
+            k = _associate(planes, h, w, fx, fy, cx, cy, px, py, pz, depth_diff_max, depth_min)
+            if k < 0:
+                total += 9.0
+                continue
+            r = planes[k, 0] * px + planes[k, 1] * py + planes[k, 2] * pz + planes[k, 3]
+            total += min(r * r / _variance(qx, planes[k, 4], noise_a, noise_b), 9.0)
+        out[m] = total / points.shape[0]
+    return out
+
+
+# -- with the tilt free ------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _rotation(yaw, roll, pitch):
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` (3, 3)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    r = np.empty((3, 3))
+    r[0, 0], r[0, 1], r[0, 2] = c * cp, c * sp * sr - s * cr, c * sp * cr + s * sr
+    r[1, 0], r[1, 1], r[1, 2] = s * cp, s * sp * sr + c * cr, s * sp * cr - c * sr
+    r[2, 0], r[2, 1], r[2, 2] = -sp, cp * sr, cp * cr
+    return r
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _moved_tilted(points, n, r, dx, dy, dz):
+    """Source point ``n``'s forward coordinate, and the point moved by rotation ``r`` and ``(dx, dy, dz)``."""
+    qx, qy, qz = points[n, 0], points[n, 1], points[n, 2]
+    return (qx, r[0, 0] * qx + r[0, 1] * qy + r[0, 2] * qz + dx, r[1, 0] * qx + r[1, 1] * qy + r[1, 2] * qz + dy,
+            r[2, 0] * qx + r[2, 1] * qy + r[2, 2] * qz + dz)
+
+
+@njit(cache=True, nogil=True)
+def linearise_tilted(planes, h, w, fx, fy, cx, cy, points, pose, depth_diff_max, depth_min, noise_a, noise_b,
+                     huber_delta, inlier_sigma):
+    """``linearise`` in the six unknowns of ``pose`` ``(dx, dy, yaw, dz, roll, pitch)``:
+    (hessian (6, 6), gradient (6,), chi2, count, inliers)."""
+    dx, dy, yaw, dz, roll, pitch = pose[0], pose[1], pose[2], pose[3], pose[4], pose[5]
+    rot = _rotation(yaw, roll, pitch)
+    c, s = math.cos(yaw), math.sin(yaw)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    hess = np.zeros((6, 6))
+    grad = np.zeros(6)
+    jac = np.zeros(6)
+    chi2 = 0.0
+    count = 0
+    inliers = 0
+    limit = inlier_sigma * inlier_sigma
+    for n in range(points.shape[0]):
+        qx, px, py, pz = _moved_tilted(points, n, rot, dx, dy, dz)
+        k = _associate(planes, h, w, fx, fy, cx, cy, px, py, pz, depth_diff_max, depth_min)
+        if k < 0:
+            continue
+        nx, ny, nz = planes[k, 0], planes[k, 1], planes[k, 2]
+        r = nx * px + ny * py + nz * pz + planes[k, 3]
+        s2 = _variance(qx, planes[k, 4], noise_a, noise_b)
+        ar = abs(r)
+        wt = (1.0 if ar <= huber_delta else huber_delta / ar) / s2
+        # The translation's, the yaw's (e_z x (p - t)), and the tilt's: Rz Ry (e_x x Rx q) for
+        # roll, Rz (e_y x Ry Rx q) for pitch.
+        qy, qz = points[n, 1], points[n, 2]
+        my, mz = cr * qy - sr * qz, sr * qy + cr * qz       # Rx q (its x is qx)
+        ax, ay, az = sp * my, -mz, cp * my                   # Ry (e_x x Rx q)
+        bx, bz = -sp * qx + cp * mz, -(cp * qx + sp * mz)   # e_y x (Ry Rx q)
+        jac[0], jac[1], jac[2], jac[3] = nx, ny, nx * (dy - py) + ny * (px - dx), nz
+        jac[4] = nx * (c * ax - s * ay) + ny * (s * ax + c * ay) + nz * az
+        jac[5] = (nx * c + ny * s) * bx + nz * bz
+        for a in range(6):
+            grad[a] += wt * jac[a] * r
+            for b in range(a, 6):
+                hess[a, b] += wt * jac[a] * jac[b]
+        chi2 += wt * r * r
+        count += 1
+        if r * r <= limit * s2:
+            inliers += 1
+    for a in range(6):
+        for b in range(a):
+            hess[a, b] = hess[b, a]
+    return hess, grad, chi2, count, inliers
+
+
+@njit(cache=True, nogil=True)
+def truncated_cost_tilted(planes, h, w, fx, fy, cx, cy, points, candidates, depth_diff_max, depth_min, noise_a,
+                          noise_b):
+    """``truncated_cost`` of candidate poses (K, 6) ``(dx, dy, yaw, dz, roll, pitch)``."""
+    out = np.zeros(candidates.shape[0])
+    if points.shape[0] == 0:
+        return out
+    for m in range(candidates.shape[0]):
+        rot = _rotation(candidates[m, 2], candidates[m, 4], candidates[m, 5])
+        dx, dy, dz = candidates[m, 0], candidates[m, 1], candidates[m, 3]
+        total = 0.0
+        for n in range(points.shape[0]):
+            qx, px, py, pz = _moved_tilted(points, n, rot, dx, dy, dz)
             k = _associate(planes, h, w, fx, fy, cx, cy, px, py, pz, depth_diff_max, depth_min)
             if k < 0:
                 total += 9.0

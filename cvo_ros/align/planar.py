@@ -30,11 +30,19 @@ Gauss-Newton then also runs from 2 sigma either side of the searched start (``la
 at most), and a side run is kept only when it ends clearly cheaper: with the forward and yaw
 components a few centimetres and degrees off as well, the slip's basin is too narrow for a 1-D
 search to see, but Gauss-Newton started beside it falls in.
+
+A hand-held camera also moves in height, roll and pitch, which no planar motion explains: a
+relative tilt of half a degree, over a wall filling the view, drew planar alignments 0.2 m
+sideways, verified. ``free_tilt`` adds them to the unknowns, ``p = Rz(dyaw) Ry(pitch) Rx(roll)
+q + (dx, dy, dz)``, each held by a Gaussian prior of ``tilt_sigma`` (a plane facing the camera
+sees neither its roll nor its height), and the planar estimate and covariance are their
+marginals. Robot streams keep the three unknowns: the mount is rigid and level, and three
+more would only add variance.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -69,6 +77,7 @@ class AlignOptions:
     min_points: int = 150                                 # associated points needed at the finest level
     inlier_sigma: float = 3.0                             # |r| <= inlier_sigma * s counts as agreeing
     degenerate_sigma: float = 0.05                        # data-only std (m / rad) beyond which a direction is unobserved
+    tilt_sigma: tuple[float, float, float] = (0.03, 0.03, 0.03)  # free_tilt: prior std of (dz m, roll, pitch rad)
 
     def __post_init__(self):
         n = len(self.strides)
@@ -79,6 +88,8 @@ class AlignOptions:
         for name in ("iteration_number_per_pyramid_level", "depth_diff_max"):
             if len(getattr(self, name)) != n:
                 raise ValueError(f"{name} needs one entry per stride ({n}), got {getattr(self, name)}")
+        if len(self.tilt_sigma) != 3 or not all(float(v) > 0 for v in self.tilt_sigma):
+            raise ValueError(f"tilt_sigma needs three positive spreads (dz, roll, pitch), got {self.tilt_sigma}")
 
     def pyramid(self, depth: np.ndarray, intrinsics: Intrinsics) -> Pyramid:
         """``depth``'s pyramid as these options align it (float metres or uint16 mm)."""
@@ -114,7 +125,9 @@ class Alignment:
     """The result of one alignment.
 
     ``delta`` (3,) frame k in frame k-1; ``covariance`` (3, 3) of the posterior (data and
-    prior); ``data_covariance`` (3, 3) of the data alone (inf along unobserved directions);
+    prior); ``data_covariance`` (3, 3) of the data alone (inf along unobserved directions; with
+    ``free_tilt``, the data and the tilt's prior); ``tilt`` (3,) the relative ``(dz, roll,
+    pitch)`` estimated with ``free_tilt`` (zeros without);
     ``inlier_fraction`` of frame k's valid points that agree with frame k-1 at the solution;
     ``points`` associations used at the finest level; ``iterations`` Gauss-Newton steps in
     all; ``converged``: the last level's steps fell below the tolerance and enough points
@@ -132,18 +145,24 @@ class Alignment:
     degenerate: bool
     residual_sigma: float
     reason: str = ""
+    tilt: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     @property
     def sigma(self) -> np.ndarray:
         return np.sqrt(np.maximum(np.diag(self.covariance), 0.0))
 
+    @property
+    def pose(self) -> np.ndarray:
+        """(6,) ``(dx, dy, dyaw, dz, roll, pitch)``: what ``frame_costs`` takes."""
+        return np.concatenate([self.delta, self.tilt])
+
 
 @dataclass(frozen=True)
 class _System:
-    """The linearised problem at one estimate, on one level."""
+    """The linearised problem at one estimate, on one level, in its free unknowns (3 or 6)."""
 
-    hessian: np.ndarray      # sum w J J^T (3, 3), w = huber / s^2
-    gradient: np.ndarray     # sum w J r (3,)
+    hessian: np.ndarray      # sum w J J^T (free, free), w = huber / s^2
+    gradient: np.ndarray     # sum w J r (free,)
     chi2: float              # sum huber * (r / s)^2
     count: int               # associations used
     inliers: int             # of them, |r| <= inlier_sigma * s
@@ -151,24 +170,33 @@ class _System:
 
     def scale(self) -> float:
         """The residuals' normalised variance (at least 1/4: one pair cannot prove the model too pessimistic)."""
-        return max(self.chi2 / max(self.count - 3, 1), 0.25)
+        return max(self.chi2 / max(self.count - len(self.gradient), 1), 0.25)
 
 
-def _linearise(target: Level, points: np.ndarray, x, depth_diff_max: float, o: AlignOptions) -> _System:
-    hessian, gradient, chi2, count, inliers = kernels.linearise(
-        target.planes, *target.shape, target.fx, target.fy, target.cx, target.cy, points, float(x[0]), float(x[1]),
-        float(x[2]), depth_diff_max, o.depth_min, *o.depth_noise, o.huber_delta, o.inlier_sigma)
+def _linearise(target: Level, points: np.ndarray, x: np.ndarray, depth_diff_max: float, o: AlignOptions) -> _System:
+    """At ``x``: a displacement (3,), or a pose with its tilt (6,) ``(dx, dy, dyaw, dz, roll, pitch)``."""
+    geometry = (target.planes, *target.shape, target.fx, target.fy, target.cx, target.cy, points)
+    rest = (depth_diff_max, o.depth_min, *o.depth_noise, o.huber_delta, o.inlier_sigma)
+    if len(x) == 6:
+        hessian, gradient, chi2, count, inliers = kernels.linearise_tilted(*geometry, x, *rest)
+    else:
+        hessian, gradient, chi2, count, inliers = kernels.linearise(*geometry, float(x[0]), float(x[1]),
+                                                                    float(x[2]), *rest)
     return _System(hessian, gradient, float(chi2), int(count), int(inliers), len(points))
 
 
 def _truncated_cost(target: Level, points: np.ndarray, candidates: np.ndarray, depth_diff_max: float,
                     o: AlignOptions) -> np.ndarray:
-    """Mean truncated cost (K,) of candidate displacements (K, 3): ``min((r / s)^2, 9)`` per
+    """Mean truncated cost (K,) of candidate displacements (K, 3) or poses (K, 6): ``min((r / s)^2, 9)`` per
     point, and the full 9 for a point left without an association, so that sliding foreground
     off its background costs what it should, instead of merely dropping those points."""
-    return kernels.truncated_cost(target.planes, *target.shape, target.fx, target.fy, target.cx, target.cy, points,
-                                  np.ascontiguousarray(candidates, np.float64), depth_diff_max, o.depth_min,
-                                  *o.depth_noise)
+    c = np.asarray(candidates, np.float64)
+    c = np.ascontiguousarray(c.reshape(-1, c.shape[-1]) if c.ndim > 1 else c.reshape(1, -1))
+    if c.shape[1] not in (3, 6):
+        raise ValueError(f"candidates are (K, 3) displacements or (K, 6) poses, got shape {c.shape}")
+    cost = kernels.truncated_cost if c.shape[1] == 3 else kernels.truncated_cost_tilted
+    return cost(target.planes, *target.shape, target.fx, target.fy, target.cx, target.cy, points, c, depth_diff_max,
+                o.depth_min, *o.depth_noise)
 
 
 def _search(target: Level, points: np.ndarray, x: np.ndarray, axis: int, half_width: float, step: float,
@@ -202,11 +230,32 @@ def _clamp(step: np.ndarray, max_step: float) -> np.ndarray:
     return step if biggest <= max_step else step * (max_step / biggest)
 
 
-def _posterior(system: _System, prior: Prior | None, o: AlignOptions) -> tuple[np.ndarray, np.ndarray]:
-    """(information of data and prior, data information alone), both (3, 3)."""
+@dataclass(frozen=True)
+class _Beliefs:
+    """The Gaussian terms the normal equations add, over the free unknowns: the planar prior
+    (``Prior``, zero information where it has none) and, with the tilt free, the tilt's."""
+
+    mean: np.ndarray          # (free,)
+    planar: np.ndarray        # (free, free): the planar prior's information
+    tilt: np.ndarray          # (free, free): the tilt prior's information (zeros when planar)
+    information: np.ndarray   # (free, free): both
+
+    @classmethod
+    def of(cls, prior: Prior | None, free: int, o: AlignOptions) -> _Beliefs:
+        mean, planar, tilt = np.zeros(free), np.zeros((free, free)), np.zeros((free, free))
+        if prior is not None:
+            mean[:3], planar[:3, :3] = prior.mean, prior.information
+        if free == 6:
+            tilt[3:, 3:] = np.diag(1.0 / np.asarray(o.tilt_sigma, np.float64) ** 2)
+        return cls(mean, planar, tilt, planar + tilt)
+
+
+def _posterior(system: _System, beliefs: _Beliefs, o: AlignOptions) -> tuple[np.ndarray, np.ndarray]:
+    """(information of data and every prior, of the data and the tilt's prior alone), (free, free)."""
     data = system.hessian / (o.covariance_scale * system.scale())
-    info = data + (prior.information if prior is not None else 0.0)
-    return info, data
+    if len(beliefs.mean) == 6:
+        data = data + beliefs.tilt
+    return data + beliefs.planar, data
 
 
 def _inverse(info: np.ndarray) -> np.ndarray:
@@ -222,20 +271,19 @@ def _inverse(info: np.ndarray) -> np.ndarray:
     return np.maximum(cov, cov.T)
 
 
-def _gauss_newton(target: Level, points: np.ndarray, x: np.ndarray, iters: int, diff: float, prior: Prior | None,
+def _gauss_newton(target: Level, points: np.ndarray, x: np.ndarray, iters: int, diff: float, beliefs: _Beliefs,
                   o: AlignOptions, step: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """At most ``iters`` Gauss-Newton steps on one level from ``x`` -> (estimate, last step, steps);
-    ``step`` is the last step before this level's (returned when none is taken)."""
+    """At most ``iters`` Gauss-Newton steps on one level from ``x`` (3, or 6 with the tilt) ->
+    (estimate, last step, steps); ``step`` is the last step before this level's (returned when
+    none is taken)."""
     x = np.array(x, np.float64)
     last, iterations = None, 0
     for _ in range(int(iters)):
         system = _linearise(target, points, x, diff, o)
         if system.count < 3:
             break
-        info, _ = _posterior(system, prior, o)
-        grad = system.gradient / (o.covariance_scale * system.scale())
-        if prior is not None:
-            grad = grad + prior.information @ (x - prior.mean)
+        info, _ = _posterior(system, beliefs, o)
+        grad = system.gradient / (o.covariance_scale * system.scale()) + beliefs.information @ (x - beliefs.mean)
         last, step = step, _clamp(_solve(info, -grad), o.max_step)
         x = x + step
         iterations += 1
@@ -249,38 +297,54 @@ def _gauss_newton(target: Level, points: np.ndarray, x: np.ndarray, iters: int, 
 
 
 def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = None,
-                   options: AlignOptions = AlignOptions()) -> Alignment:
-    """Align ``curr`` to ``prev`` (both built with ``options``) from ``init`` (3,)."""
+                   options: AlignOptions = AlignOptions(), free_tilt: bool = False) -> Alignment:
+    """Align ``curr`` to ``prev`` (both built with ``options``) from ``init`` (3,); ``free_tilt``:
+    the relative height, roll and pitch are unknowns too (a hand-held camera's)."""
     o = options
     x = np.asarray(init, np.float64).reshape(3).copy()
+    free = 6 if free_tilt else 3
+    levels = list(zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max))
+    planar = _Beliefs.of(prior, 3, o)
+    beliefs = _Beliefs.of(prior, free, o)
     sigma = prior.sigma if prior is not None else np.full(3, np.inf)
     coarse, coarse_points = prev.level(o.strides[0]), curr.level(o.strides[0]).valid_points(o.max_points)
     x = _search(coarse, coarse_points, x, 2, min(o.yaw_search, 3.0 * float(sigma[2])), o.yaw_search_step, o)
     x = _search(coarse, coarse_points, x, 1, min(o.lateral_search, 3.0 * float(sigma[1])), o.lateral_search_step, o)
-    levels = list(zip(o.strides, o.iteration_number_per_pyramid_level, o.depth_diff_max))
     _, iters, diff = levels[0]
     searched, no_step = x, np.full(3, np.inf)
-    x, step, iterations = _gauss_newton(coarse, coarse_points, searched, iters, diff, prior, o, no_step)
+    x, step, iterations = _gauss_newton(coarse, coarse_points, searched, iters, diff, planar, o, no_step)
     offset = min(o.lateral_restart, 2.0 * float(sigma[1]))
     if offset > 0 and len(coarse_points):
         # A slip the start knows nothing of can sit in a basin the 1-D search cannot see while
         # the other two components are still off; Gauss-Newton from a start beside it finds it.
         starts = [searched + (0.0, side * offset, 0.0) for side in (-1.0, 1.0)]
-        runs = [_gauss_newton(coarse, coarse_points, start, iters, diff, prior, o, no_step) for start in starts]
+        runs = [_gauss_newton(coarse, coarse_points, start, iters, diff, planar, o, no_step) for start in starts]
         iterations += sum(r[2] for r in runs)
         cost = _truncated_cost(coarse, coarse_points, np.stack([x] + [r[0] for r in runs]), o.depth_diff_max[0], o)
         best = int(np.argmin(cost))
         if best and cost[best] < (1.0 - o.search_margin) * cost[0]:
             x, step = runs[best - 1][0], runs[best - 1][1]
+    if free_tilt:
+        # The coarse level both ways, the frames deciding: freed to tilt, its few hundred points
+        # slid one room's pair 0.4 m into a minimum where a quarter of the frame agreed; held
+        # level, a tilted view of one wall slid 6 cm along it.
+        x, step = np.concatenate([x, np.zeros(3)]), np.concatenate([step, np.zeros(3)])
+        tilted, tilted_step, n = _gauss_newton(coarse, coarse_points, np.concatenate([searched, np.zeros(3)]),
+                                               iters, diff, beliefs, o, np.full(6, np.inf))
+        iterations += n
+        cost = _truncated_cost(coarse, coarse_points, np.stack([x, tilted]), o.depth_diff_max[0], o)
+        if cost[1] < cost[0]:
+            x, step = tilted, tilted_step
     points = coarse_points
     for stride, iters, diff in levels[1:]:
         points = curr.level(stride).valid_points(o.max_points)
-        x, step, n = _gauss_newton(prev.level(stride), points, x, iters, diff, prior, o, step)
+        x, step, n = _gauss_newton(prev.level(stride), points, x, iters, diff, beliefs, o, step)
         iterations += n
-    # The figures at the solution, on the finest level.
+    # The figures at the solution, on the finest level; the planar ones are the marginals.
     final = _linearise(prev.level(o.strides[-1]), points, x, o.depth_diff_max[-1], o)
-    info, data = _posterior(final, prior, o)
-    cov, data_cov = _inverse(info), _inverse(data)
+    info, data = _posterior(final, beliefs, o)
+    full_cov = _inverse(info)
+    cov, data_cov = full_cov[:3, :3], _inverse(data)[:3, :3]
     with np.errstate(invalid="ignore"):
         weakest = float(np.sqrt(np.max(np.linalg.eigvalsh(data_cov)))) if np.all(np.isfinite(data_cov)) else np.inf
     degenerate = not weakest <= o.degenerate_sigma
@@ -288,7 +352,7 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     # Converged when the last step is negligible, or smaller than the estimate's own uncertainty:
     # more iterations could not move it by anything the data can tell apart.
     with np.errstate(invalid="ignore"):
-        moved = np.abs(step) / np.maximum(10 * o.tolerance, 0.5 * np.sqrt(np.maximum(np.diag(cov), 0.0)))
+        moved = np.abs(step) / np.maximum(10 * o.tolerance, 0.5 * np.sqrt(np.maximum(np.diag(full_cov), 0.0)))
     if final.count < o.min_points:
         reason = f"too few associations ({final.count} < {o.min_points})"
     elif not np.all(moved < 1.0):
@@ -296,29 +360,30 @@ def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = 
     elif degenerate and prior is None:
         reason = f"degenerate geometry (weakest direction sigma {weakest:.3g})"
     fraction = final.inliers / max(final.sources, 1)
-    return Alignment(delta=x, covariance=cov, data_covariance=data_cov, inlier_fraction=float(fraction),
+    return Alignment(delta=x[:3].copy(), covariance=cov, data_covariance=data_cov, inlier_fraction=float(fraction),
                      points=final.count, iterations=iterations, converged=not reason, degenerate=degenerate,
-                     residual_sigma=float(np.sqrt(final.chi2 / max(final.count - 3, 1))), reason=reason)
+                     residual_sigma=float(np.sqrt(final.chi2 / max(final.count - free, 1))), reason=reason,
+                     tilt=x[3:].copy() if free_tilt else np.zeros(3))
 
 
 def frame_costs(prev: Pyramid, curr: Pyramid, candidates, options: AlignOptions = AlignOptions()) -> np.ndarray:
-    """How badly each candidate displacement (K, 3) explains the frames -> (K,): the mean
-    truncated cost (``_truncated_cost``) of frame k's points on the finest level."""
+    """How badly each candidate displacement (K, 3), or pose with its tilt (K, 6), explains the
+    frames -> (K,): the mean truncated cost (``_truncated_cost``) of frame k's points on the
+    finest level."""
     o = options
     points = curr.level(o.strides[-1]).valid_points(o.max_points)
-    return _truncated_cost(prev.level(o.strides[-1]), points, np.asarray(candidates, np.float64).reshape(-1, 3),
-                           o.depth_diff_max[-1], o)
+    return _truncated_cost(prev.level(o.strides[-1]), points, candidates, o.depth_diff_max[-1], o)
 
 
 def align(prev_depth: np.ndarray, curr_depth: np.ndarray, intrinsics: Intrinsics, init, *,
-          prior: Prior | None = None, options: AlignOptions = AlignOptions()) -> Alignment:
+          prior: Prior | None = None, options: AlignOptions = AlignOptions(), free_tilt: bool = False) -> Alignment:
     """Align frame k's depth (``curr_depth``) to frame k-1's (``prev_depth``) from ``init``.
 
     Depths are float metres (NaN invalid) or uint16 millimetres (0 invalid) at the resolution
     of ``intrinsics``; depth outside ``[depth_min, depth_max]`` is ignored.
     """
     return align_pyramids(options.pyramid(prev_depth, intrinsics), options.pyramid(curr_depth, intrinsics), init,
-                          prior=prior, options=options)
+                          prior=prior, options=options, free_tilt=free_tilt)
 
 
 def warm_up() -> None:

@@ -183,13 +183,19 @@ class Estimator:
             hypotheses.append(np.asarray(net, np.float64))
         mean, spread = self.calibration.motion(action)
         hypotheses.append(mean)
+        # A pair without an action (stored as STOP) is a hand-held camera's, or a robot's that says
+        # nothing of its steps: its height, roll and pitch move too, and the alignment frees them.
+        # A robot's camera is rigidly and level mounted: three more unknowns would only add variance.
+        free_tilt = action is None or int(action) == Action.STOP
         alignment = verdict = None
         verified = []
         for i, start in enumerate(hypotheses):
             sigma = self.calibration.network(action) if (net is not None and i == 0) else spread
             alignment = align_pyramids(prev, curr, start, prior=Prior.from_sigma(start, sigma),
-                                       options=self.align_options)
-            costs = frame_costs(prev, curr, np.stack([alignment.delta, start]), self.align_options)
+                                       options=self.align_options, free_tilt=free_tilt)
+            # The start is judged at the alignment's tilt: the tilt is a nuisance, not its claim.
+            costs = frame_costs(prev, curr, np.stack([alignment.pose, np.concatenate([start, alignment.tilt])]),
+                                self.align_options)
             verdict = verify(alignment, start, sigma, costs=(float(costs[0]), float(costs[1])),
                              options=self.verify_options)
             if verdict.accepted:

@@ -215,3 +215,39 @@ def test_a_start_already_right_is_not_moved_by_a_search_within_the_cost_noise(tm
     assert kept.converged and np.all(np.abs(kept.delta - truth) < (0.005, 0.01, 0.003)), kept.delta
     moved = align(prev, curr, store.intrinsics, (0.0, 0.0, 0.0), options=AlignOptions(search_margin=0.0))
     assert abs(moved.delta[1] - truth[1]) > 0.03
+
+
+@pytest.mark.parametrize("normal", [(-0.8, 0.5, 0.33), (-0.3, -0.6, -0.74)])
+def test_the_tilted_normal_equations_are_the_derivatives_of_their_cost(normal):
+    """Against one plane every association reads the same plane row, so the cost is smooth in
+    the pose: the gradient the tilted kernel accumulates (sum w r J) is half the cost's central
+    difference in each of the six unknowns, and at zero tilt its planar block is the planar
+    kernel's."""
+    from cvo_ros.align import kernels
+
+    n = np.asarray(normal) / np.linalg.norm(normal)
+    rng = np.random.default_rng(1)
+    h, w, fx, fy, cx, cy = 80, 120, 40.0, 40.0, 59.5, 39.5   # wide: no point leaves the view
+    points = np.stack([rng.uniform(1.5, 2.5, 300), rng.uniform(-1.0, 1.0, 300), rng.uniform(-0.5, 0.5, 300)], 1)
+    points -= np.outer(points @ n - (points @ n).mean() + rng.normal(0, 0.004, 300), n)  # near one plane
+    plane = np.array([*n, -float((points @ n).mean()), 2.0], np.float32)
+    planes = np.tile(plane, (h * w, 1))
+    points = points.astype(np.float32)
+    # depth_diff_max wide, no depth-dependent noise, Huber beyond reach: no weight changes.
+    args = (1e3, 0.1, 0.003, 0.0, 10.0, 3.0)
+
+    def chi2(pose):
+        return kernels.linearise_tilted(planes, h, w, fx, fy, cx, cy, points, np.asarray(pose, float), *args)[2]
+
+    pose = np.array([0.01, -0.02, 0.03, 0.01, 0.02, -0.015])
+    hess, grad, _, count, _ = kernels.linearise_tilted(planes, h, w, fx, fy, cx, cy, points, pose, *args)
+    assert count == len(points)
+    eps = 1e-6
+    numeric = [(chi2(pose + eps * e) - chi2(pose - eps * e)) / (2 * eps) for e in np.eye(6)]
+    assert np.allclose(grad, np.asarray(numeric) / 2, rtol=1e-4, atol=1e-6 * np.abs(grad).max()), (grad, numeric)
+    assert np.all(np.linalg.eigvalsh(hess) > -1e-6 * np.abs(hess).max())
+
+    level = np.array([*pose[:3], 0.0, 0.0, 0.0])
+    h6, g6, c6, *_ = kernels.linearise_tilted(planes, h, w, fx, fy, cx, cy, points, level, *args)
+    h3, g3, c3, *_ = kernels.linearise(planes, h, w, fx, fy, cx, cy, points, *pose[:3], *args)
+    assert np.allclose(h6[:3, :3], h3, rtol=1e-9) and np.allclose(g6[:3], g3, rtol=1e-9) and np.isclose(c6, c3)

@@ -182,14 +182,17 @@ def _mm(depth):
     return metres_to_millimetres(depth)
 
 
-def test_an_action_free_stream_comes_out_better_than_zero_motion(tmp_path):
+@pytest.mark.parametrize("seed, wobble", [(3, False), (5, True)])
+def test_an_action_free_stream_comes_out_better_than_zero_motion(tmp_path, seed, wobble):
     """Hand-held-like motion (2.5 cm / 1 degree sub-steps, no actions): the network trained on
-    0.25 m / 30 degree steps is not asked, the alignment starts from zero motion."""
+    0.25 m / 30 degree steps is not asked, the alignment starts from zero motion. With the
+    camera wobbling in height, roll and pitch as a hand-held one does, the alignment frees the
+    tilt: held level, this stream came out 3x worse than zero motion (0.92e-3 against 0.30e-3)."""
     from cvo_ros.model import pretrained_path
     from cvo_ros.model.evaluate import evaluate_checkpoint
     from cvo_ros.sim.generate import handheld_bag
 
-    bag = handheld_bag(tmp_path / "handheld", seed=3, frames=60, width=170, height=96)
+    bag = handheld_bag(tmp_path / "handheld", seed=seed, frames=60, width=170, height=96, wobble_camera=wobble)
     doc = evaluate_checkpoint(pretrained_path(), [bag], modes=("learned", "hybrid", "geometric"))
     overall = doc["overall"]
     assert overall["count"] == 59 and set(overall["learned"]["by_action"]) == {"stop"}
