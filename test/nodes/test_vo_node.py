@@ -11,13 +11,13 @@ from graph_tools import Listener, node_command, play, spawn, stop, tiny_checkpoi
 torch.set_num_threads(1)
 
 
-def offline_estimates(bag, checkpoint, mode="learned", limit=None):
+def offline_estimates(bag, checkpoint, mode="learned", limit=None, pair_all=False):
     """stamp -> the offline Estimator's ``Estimate`` in ``mode`` (what ``cvo eval`` computes)."""
     from cvo_ros.bagio import iter_pairs, read_frames
     from cvo_ros.model import Estimator
 
     est = Estimator.from_checkpoint(checkpoint, mode=mode)
-    pairs = list(iter_pairs(read_frames(bag)))[:limit]
+    pairs = list(iter_pairs(read_frames(bag, pair_all=pair_all)))[:limit]
     return {p.stamp: est.estimate(p.prev, p.curr, p.action) for p in pairs}
 
 
@@ -120,6 +120,39 @@ def test_hybrid_on_a_shipped_bag_is_verified_and_equal_to_offline(tmp_path, ros_
         diag = listener.diagnostics["vo_node"]
         assert diag["mode"] == "hybrid" and float(diag["verified_share"]) > 0.9
         assert diag["verified"] == str(sum(e.verified for e in offline.values()))
+    finally:
+        rc = stop(vo)
+        listener.close()
+    assert rc == 0, (tmp_path / "vo.log").read_text()
+
+
+def test_a_wobbling_hand_held_stream_is_estimated_as_offline_and_beats_zero_motion(tmp_path, ros_env):
+    """An action-free stream (``pair_all``) from a camera that also moves in height, roll and
+    pitch: the node in its default mode frees the tilt as the Estimator does offline, and every
+    published step is closer to the truth than zero motion would be, on the whole."""
+    from cvo_ros import geometry
+    from cvo_ros.bagio import iter_pairs, read_frames
+    from cvo_ros.model import pretrained_path
+    from cvo_ros.sim.generate import handheld_bag
+
+    bag = handheld_bag(tmp_path / "handheld", seed=5, frames=40, width=170, height=96, wobble_camera=True)
+    offline = offline_estimates(bag, pretrained_path(), "hybrid", pair_all=True)
+    truth = {p.stamp: geometry.relative(p.prev.pose, p.curr.pose) for p in iter_pairs(read_frames(bag, pair_all=True))}
+    assert len(offline) == len(truth) == 39
+    listener = Listener()
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"diagnostics_period": 0.3, "threads": 1, "pair_all": True}),
+               ros_env, tmp_path / "vo.log")
+    try:
+        listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
+        play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"], rate=2.0)
+        listener.wait(lambda: len(listener.displacements) >= len(offline), 60, "all estimates", [vo])
+        got = {stamp: d for stamp, d, _ in listener.displacements}
+        assert sorted(got) == sorted(offline)
+        for stamp, e in offline.items():
+            np.testing.assert_allclose(got[stamp], e.delta, atol=1e-5)
+        loss = np.mean([np.sum((np.asarray(got[s]) - truth[s]) ** 2) for s in truth])
+        zero = np.mean([np.sum(np.asarray(truth[s]) ** 2) for s in truth])
+        assert loss < 0.5 * zero, (loss, zero)
     finally:
         rc = stop(vo)
         listener.close()
