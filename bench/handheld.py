@@ -2,10 +2,11 @@
 
 Simulated hand-held streams (``handheld_bag``: the oracle's walk in sub-steps of about 2.5 cm
 and 1 degree, no actions), rendered with the camera level and with it wobbling as a hand-held
-one does (``wobble``: about 1.3 cm and half a degree between frames). Every pair is aligned
-from zero motion with no prior (what ``geometric`` and ``hybrid`` do without an action), held
-level (the robot's three unknowns) and with the tilt free (the relative height, roll and pitch
-as unknowns too, what the Estimator does for action-free pairs), and checked by the same gate.
+one does (``wobble``: about 1.3 cm and half a degree between frames). Every pair is aligned as
+``geometric`` and ``hybrid`` align a pair without an action (from zero motion, the action-free
+motion prior of the checkpoint's calibration, the same gate), held level (the robot's three
+unknowns) and with the tilt free (the relative height, roll and pitch as unknowns too, what the
+Estimator does for such pairs).
 Printed per stream and method: the loss (paper eq. 1, x 1e-3) against zero motion's, the
 median pair, the verified share, and the time per pair (both frames' pyramids made once).
 
@@ -34,11 +35,14 @@ sys.path.insert(0, str(REPO))
 def main() -> int:
     from tqdm import tqdm
 
-    from cvo_ros.align import AlignOptions, VerifyOptions, align_pyramids, frame_costs, verify, warm_up
+    from cvo_ros.align import AlignOptions, Prior, VerifyOptions, align_pyramids, frame_costs, verify, warm_up
+    from cvo_ros.model import load_checkpoint, pretrained_path
+    from cvo_ros.model.calibration import Calibration
     from cvo_ros.model.evaluate import pair_sources
     from cvo_ros.sim.generate import handheld_bag
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", default=None, help="whose calibration (default: the shipped model's)")
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--size", default="341x192")
@@ -48,9 +52,12 @@ def main() -> int:
 
     warm_up()
     options, gate = AlignOptions(), VerifyOptions()
-    free_sigma = np.full(3, np.inf)  # no action: no prior, every gate open but the frames' own
+    _, meta = load_checkpoint(args.checkpoint or pretrained_path())
+    start, spread = Calibration.from_meta(meta).motion(None)
+    prior = Prior.from_sigma(start, spread)
     results = {}
-    print(f"hand-held streams: seed {args.seed}, {args.frames} frames at {width} x {height}; losses x 1e-3")
+    print(f"hand-held streams: seed {args.seed}, {args.frames} frames at {width} x {height}; prior: zero motion "
+          f"+- {np.round(spread, 3)} (m, m, rad); losses x 1e-3")
     print(f"{'stream':<10}{'method':<14}{'loss':>9}{'zero':>9}{'ratio':>8}{'median':>10}{'verified':>10}{'ms/pair':>9}")
     with tempfile.TemporaryDirectory() as tmp:
         for stream, wobble in (("level", False), ("wobbling", True)):
@@ -67,13 +74,11 @@ def main() -> int:
                 for i in tqdm(range(len(store)), desc=f"{stream}, {method}", unit="pair", leave=False):
                     prev, curr = pyramids[int(store.prev[i])], pyramids[int(store.curr[i])]
                     t0 = time.perf_counter()
-                    a = align_pyramids(prev, curr, np.zeros(3), options=options, free_tilt=free_tilt)
-                    costs = frame_costs(prev, curr, np.stack([a.pose, np.concatenate([np.zeros(3), a.tilt])]),
-                                        options)
-                    ok = verify(a, np.zeros(3), free_sigma, costs=(float(costs[0]), float(costs[1])),
-                                options=gate).accepted
+                    a = align_pyramids(prev, curr, start, prior=prior, options=options, free_tilt=free_tilt)
+                    costs = frame_costs(prev, curr, np.stack([a.pose, np.concatenate([start, a.tilt])]), options)
+                    ok = verify(a, start, spread, costs=(float(costs[0]), float(costs[1])), options=gate).accepted
                     seconds += time.perf_counter() - t0
-                    deltas.append(a.delta if ok else np.zeros(3))   # unverified: zero motion goes out
+                    deltas.append(a.delta if ok else start)   # unverified: the prior's mean goes out
                     verified.append(ok)
                 loss = ((np.asarray(deltas) - truth) ** 2).sum(axis=1) * 1e3
                 row = {"pairs": len(store), "loss": float(loss.mean()), "zero": float(zero.mean()),

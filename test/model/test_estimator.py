@@ -176,6 +176,20 @@ def test_calibration_round_trips_through_checkpoint_meta():
     assert np.isinf(old.motion_sigma).all()
 
 
+def test_no_action_has_a_hand_held_camera_s_motion_prior_unless_one_was_measured():
+    from cvo_ros.model.calibration import ACTION_FREE_SPREAD
+
+    for c in (calibration(), Calibration.from_meta({"val_rmse": {"dx": 0.1, "dy": 0.2, "dyaw": 0.3}})):
+        mean, sigma = c.motion(None)
+        np.testing.assert_array_equal(mean, 0.0)
+        np.testing.assert_array_equal(sigma, ACTION_FREE_SPREAD)
+        assert np.array_equal(c.motion(Action.STOP)[1], sigma)
+        assert np.isinf(c.motion_sigma[Action.STOP]).all()   # what the calibration itself says: unmeasured
+    measured = calibration()
+    measured.motion_sigma[Action.STOP] = (0.01, 0.02, 0.03)
+    np.testing.assert_array_equal(measured.motion(None)[1], (0.01, 0.02, 0.03))
+
+
 def _mm(depth):
     from cvo_ros.types import metres_to_millimetres
 
