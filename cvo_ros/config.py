@@ -39,7 +39,8 @@ class DataConfig:
     noise: bool = True
     compressed: bool = False          # simulator: JPEG colour and PNG depth in the bags (7x smaller)
     styles: str = ""                  # simulator: visual styles in blocks ("scandi,classic"); "" drawn per apartment
-    motion: Literal["discrete", "continuous"] = "discrete"  # simulator: steps, or velocity commands per frame
+    motion: Literal["discrete", "continuous", "handheld"] = "discrete"  # simulator: steps, velocity commands per
+    #                                                    frame, or a hand-held camera's sub-steps without actions
     limit: int | None = None          # use only the first N apartments of the sequence
 
 

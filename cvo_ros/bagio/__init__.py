@@ -10,6 +10,7 @@ Public API::
         bag.topics                         # {"rgb/image": TopicInfo("sensor_msgs/msg/Image", 1)}
         for topic, log_time_ns, msg in bag.messages(): ...
     for pair in iter_pairs(read_frames("out")): ...   # Pair(prev, curr, action, target, collision)
+    for pair in bag_pairs("out"): ...      # the same, or every consecutive pair of an action-free bag
     summary("out").lines()                 # what a bag holds, for `cvo info`
 
 - :mod:`.convert`: message builders (rosbags objects of the pinned Jazzy store) and decoders
@@ -25,7 +26,7 @@ Errors: :class:`cvo_ros.errors.BagError` for bags, :class:`cvo_ros.errors.Messag
 """
 
 from . import convert
-from .frames import FrameSync, Pairer, SyncStats, bag_stream, iter_pairs, read_frames
+from .frames import FrameSync, Pairer, SyncStats, bag_pairs, bag_stream, has_actions, iter_pairs, read_frames
 from .layout import write_frame, write_scene
 from .reader import BagReader, TopicInfo
 from .summary import BagSummary, summary
@@ -41,8 +42,10 @@ __all__ = [
     "SyncStats",
     "TopicInfo",
     "Topics",
+    "bag_pairs",
     "bag_stream",
     "convert",
+    "has_actions",
     "iter_pairs",
     "read_frames",
     "summary",

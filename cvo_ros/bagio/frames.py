@@ -538,7 +538,7 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
 
 
 def read_frames(bag_path, *, topics: Topics = Topics(), pair_all: bool = False, require_pose: bool = False,
-                strict: bool = True, recover: bool = False) -> Iterator[Frame]:
+                strict: bool = True, recover: bool = False, max_gap_ns: int | None = None) -> Iterator[Frame]:
     """The synchronised frames of a bag, in time order (see :class:`FrameSync`).
 
     Frames carry RGB ``uint8 (H, W, 3)`` and depth ``float32 (H, W)`` metres whether the bag
@@ -548,6 +548,29 @@ def read_frames(bag_path, *, topics: Topics = Topics(), pair_all: bool = False, 
     """
     from .reader import BagReader
 
-    sync = FrameSync(require_pose=require_pose, pair_all=pair_all, eager=False, topics=topics)
+    sync = FrameSync(require_pose=require_pose, pair_all=pair_all, eager=False, topics=topics, max_gap_ns=max_gap_ns)
     with BagReader(bag_path, recover=recover) as reader:
         yield from bag_stream(reader, topics=topics, sync=sync, strict=strict)
+
+
+# An action-free stream has no steps to end its episodes: a gap this long does (the simulator
+# leaves 1 s between episodes; a camera at 10 Hz or faster, 0.1 s at most between frames).
+ACTION_FREE_MAX_GAP_NS = 500_000_000
+
+
+def has_actions(bag_path, *, topics: Topics = Topics()) -> bool:
+    """Whether a bag carries any ``action`` message (a robot's steps or commands)."""
+    from .reader import BagReader
+
+    with BagReader(bag_path) as reader:
+        info = reader.topics.get(topics.action) or reader.topics.get("/" + topics.action)
+    return bool(info and info.count)
+
+
+def bag_pairs(bag_path, *, topics: Topics = Topics()) -> Iterator[Pair]:
+    """A bag's frame pairs as the offline tools take them: by its actions, or, for a bag with
+    none (a hand-held camera), every consecutive pair, an episode ending at a gap of over
+    ``ACTION_FREE_MAX_GAP_NS``."""
+    action_free = not has_actions(bag_path, topics=topics)
+    return iter_pairs(read_frames(bag_path, topics=topics, pair_all=action_free,
+                                  max_gap_ns=ACTION_FREE_MAX_GAP_NS if action_free else None))

@@ -537,14 +537,14 @@ def load_apartment_at(dataset, apartment_id: str, *, sizes, progress: bool = Fal
 
     ``directories``: ``{size: folder}`` to write that size's stores as shards ``folder/<split>``
     (streamed from then on) instead of holding them in memory."""
-    from ..bagio import iter_pairs, read_frames
+    from ..bagio import bag_pairs
     from ..dataset import Dataset, load_dataset
 
     if not isinstance(dataset, Dataset):
         dataset = load_dataset(dataset)
     info = dataset.apartment(apartment_id)
     bag = dataset.bag_path(apartment_id)
-    pairs = iter_pairs(read_frames(bag))
+    pairs = bag_pairs(bag)
     if progress:
         from tqdm import tqdm
 

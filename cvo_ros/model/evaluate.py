@@ -175,7 +175,7 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
     """
     from pathlib import Path
 
-    from ..bagio import iter_pairs, read_frames
+    from ..bagio import bag_pairs
     from ..dataset import DATASET_FILE, load_dataset
     from .data import PairStore, build_stores_at, load_apartment_at
 
@@ -205,7 +205,7 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
             name = path.stem if path.is_file() else path.name
             if apartments is not None and name not in apartments:
                 continue
-            pairs = iter_pairs(read_frames(path, pair_all=not _has_actions(path)))
+            pairs = bag_pairs(path)
             rows = {}
             if tracks is not None:
                 pairs = (p for _, p in _tapped((("all", p) for p in pairs), rows))
@@ -246,11 +246,11 @@ def _tapped(named_pairs, rows: dict):
 
 def _tracked_apartment(dataset, apt: str, *, sizes, progress: bool, rows: dict):
     """``data.load_apartment_at`` with the pairs' stamps and poses kept in ``rows`` (same one pass)."""
-    from ..bagio import iter_pairs, read_frames
+    from ..bagio import bag_pairs
     from .data import build_stores_at
 
     info = dataset.apartment(apt)
-    pairs = iter_pairs(read_frames(dataset.bag_path(apt)))
+    pairs = bag_pairs(dataset.bag_path(apt))
     if progress:
         from tqdm import tqdm
 
@@ -263,19 +263,11 @@ def _tracked_apartment(dataset, apt: str, *, sizes, progress: bool, rows: dict):
     return out
 
 
-def _has_actions(bag) -> bool:
-    from ..bagio import BagReader, Topics
-
-    with BagReader(bag) as reader:
-        info = reader.topics.get(Topics().action) or reader.topics.get("/" + Topics().action)
-    return bool(info and info.count)
-
-
 def native_size(data) -> tuple[int, int]:
     """The frames' own resolution, from the first pair of the first data argument."""
     from pathlib import Path
 
-    from ..bagio import iter_pairs, read_frames
+    from ..bagio import bag_pairs
     from ..dataset import DATASET_FILE, load_dataset
     from ..errors import DatasetError
 
@@ -285,7 +277,7 @@ def native_size(data) -> tuple[int, int]:
         bag = dataset.bag_path(dataset.ids[0])
     else:
         bag = path
-    for pair in iter_pairs(read_frames(bag, pair_all=not _has_actions(bag))):
+    for pair in bag_pairs(bag):
         h, w = pair.curr.depth.shape
         return w, h
     raise DatasetError(f"{bag}: no frame pairs to evaluate")

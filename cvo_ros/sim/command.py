@@ -27,9 +27,10 @@ def add_arguments(parser) -> None:
                         help="visual styles in blocks over the sequence, e.g. scandi,classic (held-out apartments "
                              "cycle through them); default: each apartment draws one. Known: "
                              + ", ".join(STYLE_NAMES))
-    parser.add_argument("--motion", choices=("discrete", "continuous"), default="discrete",
-                        help="discrete 0.25 m / 30 degree steps (default), or velocity commands at the frame rate "
-                             "(their step per frame on `action`)")
+    parser.add_argument("--motion", choices=("discrete", "continuous", "handheld"), default="discrete",
+                        help="discrete 0.25 m / 30 degree steps (default), velocity commands at the frame rate "
+                             "(their step per frame on `action`), or a hand-held camera: the walk in 2.5 cm / "
+                             "1 degree sub-steps, the camera wobbling in height, roll and pitch, no actions")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

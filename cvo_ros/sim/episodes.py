@@ -28,7 +28,7 @@ MAX_GOAL_M = 10.0
 MAX_STEPS = 90
 STUCK_COLLISIONS = 4      # this many collisions within STUCK_WINDOW steps end an episode
 STUCK_WINDOW = 8
-MOTIONS = ("discrete", "continuous")
+MOTIONS = ("discrete", "continuous", "handheld")
 FRAME_PERIOD_S = 0.1          # continuous motion: one command per frame of the 10 Hz recording
 MAX_CONTINUOUS_FRAMES = 300   # 30 s
 HEADING_GAIN = 2.0            # rad/s of angular speed per radian of heading error
@@ -151,7 +151,7 @@ def plan_episodes(apartment: Apartment, rng: np.random.Generator, *, frames: int
     ``noise`` False walks with exact actions (the geometry tests use it). Episodes shorter
     than ``min_frames`` (start next to the goal) are drawn again. ``motion`` "discrete": the
     oracle's 0.25 m / 30 degree steps (``walk``); "continuous": velocity commands at the frame
-    rate (``drive``).
+    rate (``drive``); "handheld": the walk in a hand-held camera's sub-steps (``subdivided``).
     """
     if motion not in MOTIONS:
         raise SimError(f"unknown motion {motion!r} (known: {', '.join(MOTIONS)})")
@@ -179,6 +179,9 @@ def plan_episodes(apartment: Apartment, rng: np.random.Generator, *, frames: int
             episode = drive(grid, follower, start, rng if noise else None)
         else:
             episode = walk(grid, follower, start, rng if noise else None)
+            if motion == "handheld":  # a clip as long as a walk's steps: data sets split by episode
+                episode = subdivided(episode)
+                episode = episode.truncated(min(episode.frames, MAX_STEPS))
         if episode.frames < min(min_frames, frames - total):
             continue
         if total + episode.frames > frames:

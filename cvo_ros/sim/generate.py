@@ -47,7 +47,7 @@ class ApartmentJob:
     jpeg_quality: int = JPEG_QUALITY
     actuation_noise: bool | None = None  # None: as ``noise``
     style: str | None = None  # None: the style the apartment draws (styles.drawn_style)
-    motion: str = "discrete"  # or "continuous": velocity commands at the frame rate
+    motion: str = "discrete"  # or "continuous" (velocity commands at the frame rate), "handheld" (episodes.MOTIONS)
 
     @property
     def noisy_motion(self) -> bool:
@@ -120,13 +120,16 @@ def simulate_apartment(job: ApartmentJob, *, progress=None, gl=None) -> Apartmen
     if bag.exists():
         shutil.rmtree(bag)
     bank = sn.NoiseBank(sensor_rng)
+    handheld = job.motion == "handheld"
     with Renderer(to_mjcf(apt, width=job.width, height=job.height), width=job.width, height=job.height,
                   gl=gl) as renderer:
         setup = time.perf_counter() - start
         rec = record_bag(
-            bag, scene_id=job.apartment_id, episodes=episodes, render=renderer.render, intrinsics=intr,
-            rgb_noise=bank.rgb if job.noise else None, depth_noise=bank.depth if job.noise else None,
-            compressed=job.compressed, jpeg_quality=job.jpeg_quality, on_frame=progress,
+            bag, scene_id=job.apartment_id, episodes=episodes,
+            render=_wobbling(renderer, job.seed, job.index, job.frames) if handheld else renderer.render,
+            intrinsics=intr, rgb_noise=bank.rgb if job.noise else None,
+            depth_noise=bank.depth if job.noise else None, compressed=job.compressed, jpeg_quality=job.jpeg_quality,
+            on_frame=progress, actions=not handheld,
         )
     rec.timings.setup += setup
     rec.timings.apartments += 1
@@ -155,6 +158,14 @@ def wobble(rng: np.random.Generator, frames: int) -> np.ndarray:
     return out
 
 
+def _wobbling(renderer, seed: int, index: int, frames: int):
+    """``renderer.render`` with a hand-held camera's tilt, frame after frame (``record_bag``
+    renders each frame once, in order), from a stream of its own: the walk and the sensor noise
+    stay what they are without it."""
+    tilts = iter(wobble(np.random.default_rng([int(seed), int(index), WOBBLE_STREAM]), frames))
+    return lambda pose: renderer.render(pose, next(tilts))
+
+
 def handheld_bag(path, *, seed: int, index: int = 0, frames: int = 60, width: int = 341, height: int = 192,
                  noise: bool = True, compressed: bool = False, wobble_camera: bool = False) -> Path:
     """A stream like a hand-held camera's, for action-free odometry: the oracle's walk in
@@ -180,14 +191,11 @@ def handheld_bag(path, *, seed: int, index: int = 0, frames: int = 60, width: in
         if total >= frames - 1:
             break
     bank = sn.NoiseBank(sensor_rng)
-    # A stream of its own, so that the level stream stays what it always was.
-    tilts = iter(wobble(np.random.default_rng([int(seed), int(index), WOBBLE_STREAM]), total)) if wobble_camera else None
     path = Path(path)
     if path.exists():
         shutil.rmtree(path)
     with Renderer(to_mjcf(apt, width=width, height=height), width=width, height=height) as renderer:
-        # record_bag renders each frame once, in order: the tilts follow the frames.
-        render = renderer.render if tilts is None else (lambda pose: renderer.render(pose, next(tilts)))
+        render = _wobbling(renderer, seed, index, total) if wobble_camera else renderer.render
         record_bag(path, scene_id=apt.id, episodes=episodes, render=render,
                    intrinsics=camera_intrinsics(width, height), rgb_noise=bank.rgb if noise else None,
                    depth_noise=bank.depth if noise else None, compressed=compressed, actions=False)
