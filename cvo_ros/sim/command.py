@@ -60,10 +60,14 @@ def run(args) -> int:
     print(f"wrote {data.root}: {len(data.apartments)} apartments, {st['frames']} frames, {st['episodes']} episodes "
           f"in {seconds:.1f} s ({st['frames'] / seconds:.0f} frames/s)")
     print("styles: " + ", ".join(f"{a.id} {a.style}" for a in data.apartments))
-    print(f"{'action':<8} {'steps':>7} {'share':>7} {'collisions':>10} {'rate':>6}")
-    for name in ("forward", "left", "right", "total"):
-        row = st[name]
-        print(f"{name:<8} {row['steps']:>7} {row['share']:>7.1%} {row['collisions']:>10} {row['collision_rate']:>6.1%}")
+    if st["total"]["steps"]:
+        print(f"{'action':<8} {'steps':>7} {'share':>7} {'collisions':>10} {'rate':>6}")
+        for name in ("forward", "left", "right", "total"):
+            row = st[name]
+            print(f"{name:<8} {row['steps']:>7} {row['share']:>7.1%} {row['collisions']:>10} "
+                  f"{row['collision_rate']:>6.1%}")
+    else:
+        print(f"no actions: a hand-held camera's streams, {st['frames'] - st['episodes']} consecutive pairs")
     per = timings.per_frame_ms()
     print("ms per frame (per worker): " + ", ".join(f"{k} {v:.2f}" for k, v in per.items()))
     return 0

@@ -296,7 +296,9 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     ``actuation_noise`` says otherwise, actuation noise too. ``styles`` (names, or a comma-separated
     string) lays those visual styles out in blocks over the sequence and cycles them over the
     held-out apartments (``styles.assign_styles``); empty: each apartment draws its own. ``motion``
-    "continuous" drives with velocity commands at the frame rate instead of discrete steps. ``compressed`` writes jpeg colour (``jpeg_quality``) and compressedDepth instead
+    "continuous" drives with velocity commands at the frame rate instead of discrete steps;
+    "handheld" records a hand-held camera's streams (sub-steps, a wobbling camera, no actions).
+    ``compressed`` writes jpeg colour (``jpeg_quality``) and compressedDepth instead
     of raw images. ``workers`` > 1 renders apartments in parallel processes. ``timings``, when
     given, accumulates the seconds spent per stage over all apartments.
     """
