@@ -5,7 +5,8 @@ from __future__ import annotations
 
 def add_arguments(parser) -> None:
     parser.add_argument("paths", nargs="+", metavar="BAG", help="bag folders, .mcap / .db3 files or data set folders")
-    parser.add_argument("--pair-all", action="store_true", help="pair every consecutive frame (action-free streams)")
+    parser.add_argument("--pair-all", action="store_true", default=None,
+                        help="pair every consecutive frame (default: only for bags without actions, as cvo eval does)")
     parser.add_argument("--recover", action="store_true", help="describe what survives of a broken recording")
 
 

@@ -558,19 +558,27 @@ def read_frames(bag_path, *, topics: Topics = Topics(), pair_all: bool = False, 
 ACTION_FREE_MAX_GAP_NS = 500_000_000
 
 
+def carries_actions(bag_topics: dict, topics: Topics = Topics()) -> bool:
+    """Whether a bag's topics (``BagReader.topics``) hold any ``action`` message."""
+    info = bag_topics.get(topics.action) or bag_topics.get("/" + topics.action)
+    return bool(info and info.count)
+
+
 def has_actions(bag_path, *, topics: Topics = Topics()) -> bool:
     """Whether a bag carries any ``action`` message (a robot's steps or commands)."""
     from .reader import BagReader
 
     with BagReader(bag_path) as reader:
-        info = reader.topics.get(topics.action) or reader.topics.get("/" + topics.action)
-    return bool(info and info.count)
+        return carries_actions(reader.topics, topics)
+
+
+def pairing(action_free: bool) -> dict:
+    """FrameSync's pairing options for a bag as the offline tools take it: by its actions, or,
+    for a bag with none (a hand-held camera), every consecutive pair, an episode ending at a
+    gap of over ``ACTION_FREE_MAX_GAP_NS``."""
+    return {"pair_all": True, "max_gap_ns": ACTION_FREE_MAX_GAP_NS} if action_free else {"pair_all": False}
 
 
 def bag_pairs(bag_path, *, topics: Topics = Topics()) -> Iterator[Pair]:
-    """A bag's frame pairs as the offline tools take them: by its actions, or, for a bag with
-    none (a hand-held camera), every consecutive pair, an episode ending at a gap of over
-    ``ACTION_FREE_MAX_GAP_NS``."""
-    action_free = not has_actions(bag_path, topics=topics)
-    return iter_pairs(read_frames(bag_path, topics=topics, pair_all=action_free,
-                                  max_gap_ns=ACTION_FREE_MAX_GAP_NS if action_free else None))
+    """A bag's frame pairs as the offline tools take them (``pairing``)."""
+    return iter_pairs(read_frames(bag_path, topics=topics, **pairing(not has_actions(bag_path, topics=topics))))

@@ -6,7 +6,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .frames import FrameSync, Pairer, bag_stream
+from .frames import FrameSync, Pairer, bag_stream, carries_actions, pairing
 from .reader import BagReader, TopicInfo
 from .topics import Topics
 
@@ -55,16 +55,19 @@ class BagSummary:
         return out
 
 
-def summary(bag_path, *, topics: Topics = Topics(), pair_all: bool = False, recover: bool = False) -> BagSummary:
+def summary(bag_path, *, topics: Topics = Topics(), pair_all: bool | None = None, recover: bool = False) -> BagSummary:
     """Describe a bag. Images are not decoded, so this is quick even on large bags.
 
-    ``recover`` describes what survives of a killed recording (``recovered`` says what was wrong).
+    ``pair_all`` None pairs it as ``cvo eval`` does (``frames.pairing``: frame by frame when it
+    carries no actions); True or False forces that. ``recover`` describes what survives of a
+    killed recording (``recovered`` says what was wrong).
     """
-    sync = FrameSync(pair_all=pair_all, eager=False, topics=topics)
     pairer = Pairer()
     frames = pairs = collisions = 0
     episodes, scenes, actions = set(), [], Counter()
     with BagReader(bag_path, recover=recover) as reader:
+        options = pairing(not carries_actions(reader.topics, topics)) if pair_all is None else {"pair_all": pair_all}
+        sync = FrameSync(eager=False, topics=topics, **options)
         for frame in bag_stream(reader, topics=topics, sync=sync, decode=False):
             frames += 1
             episodes.add(frame.episode)

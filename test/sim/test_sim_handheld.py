@@ -45,6 +45,16 @@ def test_its_pairs_stay_within_episodes_and_are_a_hand_held_camera_s_steps(handh
         assert len(stores["train"]) and {int(a) for s in stores.values() for a in s.action} == {0}  # STOP: none
 
 
+def test_cvo_info_pairs_it_as_cvo_eval_does(handheld):
+    from cvo_ros.bagio import summary
+
+    for apt in handheld.ids:
+        info, bag = handheld.apartment(apt), handheld.bag_path(apt)
+        described = summary(bag)
+        assert described.pairs == FRAMES - info.episodes and described.episodes == info.episodes
+        assert summary(bag, pair_all=False).pairs == 0      # by actions, as a robot's bag: none
+
+
 def test_cvo_eval_on_it_beats_zero_motion(handheld):
     from cvo_ros.model import pretrained_path
     from cvo_ros.model.evaluate import evaluate_checkpoint
