@@ -22,6 +22,8 @@ from ..types import Frame, Pair
 from . import health as h
 
 RGB_ENCODINGS = {"rgb8": 3, "bgr8": 3}
+# Frames in a row without an action before a node that pairs by actions says why none pairs.
+BARE_FRAMES_HINT = 10
 DEPTH_ENCODINGS = {"32FC1": 4, "16UC1": 2}
 _EPS = 1e-6
 
@@ -72,6 +74,7 @@ class Ingest:
         self.transport: dict[str, str] = {}          # camera ("rgb", "depth") -> "raw" | "compressed"
         self.pairer = Pairer()
         self._dropped_before = 0
+        self._bare, self._told_bare = 0, False   # frames in a row without an action; the hint given
         self.sync = None
         self._reset()
 
@@ -108,6 +111,13 @@ class Ingest:
             pair = self.pairer.push(frame)
             if pair is not None:
                 out.append(pair)
+            self._bare = 0 if frame.action is not None else self._bare + 1
+            if not self.pair_all and self._bare == BARE_FRAMES_HINT and not self._told_bare:
+                # A hand-held camera on a node left at its default publishes nothing: say why, once.
+                self._told_bare = True
+                self.log(f"{BARE_FRAMES_HINT} frames in a row came without an action, so none of them pairs (a "
+                         f"robot's pairs are its steps): for a hand-held camera or another stream without actions, "
+                         f"set pair_all:=true")
         return out
 
     # -- helpers -----------------------------------------------------------------------------

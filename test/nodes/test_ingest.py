@@ -3,6 +3,8 @@ reading the bag offline gives; bad messages are counted by reason and change not
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from cvo_ros.bagio import BagReader, Topics, convert, iter_pairs, read_frames
@@ -195,3 +197,20 @@ def test_each_camera_is_read_from_the_first_transport_that_arrives(tmp_path):
     assert sum(health.bad.values()) == 0
     assert health.values["rgb_transport"] == "raw" and health.values["depth_transport"] == "compressed"
     assert health.counts["rgb_compressed_ignored"] == 5 and health.counts["depth_raw_ignored"] == 5
+
+
+def test_a_stream_without_actions_on_a_node_that_pairs_by_actions_says_why_nothing_pairs():
+    from cvo_ros.types import Frame, Intrinsics
+
+    intr = Intrinsics.from_hfov(W, H, 70.0)
+    bare = [Frame(stamp=k, rgb=np.zeros((H, W, 3), np.uint8), depth=np.ones((H, W), np.float32), intrinsics=intr,
+                  action=None, index=k, episode=k) for k in range(25)]
+    for pair_all, told in ((False, 1), (True, 0)):
+        lines = []
+        ingest = Ingest(health=Health("t"), pair_all=pair_all, log=lines.append)
+        ingest.pairs(bare)
+        assert sum("pair_all:=true" in line for line in lines) == told, lines
+    lines = []
+    ingest = Ingest(health=Health("t"), log=lines.append)
+    ingest.pairs([dataclasses.replace(f, action=1 if f.index % 5 else None) for f in bare])  # a robot's steps
+    assert not lines
