@@ -237,7 +237,8 @@ class PairStore:
             curr=np.concatenate([s.curr + o for s, o in zip(stores, offsets)]),
             action=cat("action"), target=cat("target"), collision=cat("collision"),
             episode=cat("episode"), scene=np.concatenate([s.scene.astype(str) for s in stores]),
-            intrinsics=stores[0].intrinsics,
+            # An empty store (a split with no episode) knows no camera: the first that does says it.
+            intrinsics=next((s.intrinsics for s in stores if s.intrinsics is not None), None),
             weight=None if all(s.weight is None for s in stores) else np.concatenate(
                 [np.ones((len(s), 3), np.float32) if s.weight is None else s.weight for s in stores]),
         )

@@ -30,7 +30,7 @@ import numpy as np
 from ..align import (Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, frame_costs,
                      verify, warm_up)
 from ..config import ESTIMATE_MODES as MODES
-from ..errors import CheckpointError
+from ..errors import CheckpointError, DatasetError
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres
 from .calibration import Calibration
 from .preprocess import pack, prepare_frame
@@ -298,8 +298,9 @@ class Estimator:
         if self.mode != "geometric" and network is None:
             network = self.predict_store(store, progress=progress)
         intr = align_store.intrinsics
-        if self.mode != "learned" and intr is None:
-            raise ValueError("the alignment needs the store's intrinsics (camera_info)")
+        if self.mode != "learned" and intr is None and len(align_store):
+            raise DatasetError("the alignment needs the frames' intrinsics, and these pairs have none "
+                               "(no camera_info in their bag)")
         cache: dict[int, Pyramid] = {}
 
         def pyramid(i: int) -> Pyramid:

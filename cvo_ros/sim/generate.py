@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 GENERATOR = "cvo_ros.sim 2 (procedural apartments and textures, styles, MuJoCo)"
 SPLIT_STREAM = 7
 LOOK_STREAM = 11  # materials, textures, pictures, clutter, lights: apart from the layout
-WOBBLE_STREAM = 13  # a hand-held camera's height, roll and pitch (handheld_bag)
+WOBBLE_STREAM = 13  # a hand-held camera's height, roll and pitch (--motion handheld, handheld_bag)
 MAPS_FOLDER = "maps"  # floor plans for RViz / nav2 (maps.py), beside the bags
 
 

@@ -73,6 +73,11 @@ def test_subset_compacts_frames_and_concat_offsets(pairs):
     torch.testing.assert_close(both.batch([2, 31]).x, store.batch([0, 29]).x)
     with pytest.raises(DatasetError, match="resolution"):
         PairStore.concat([sub, PairStore.from_pairs(pairs[:2], width=10, height=5)])
+    # An empty split knows no camera: concatenated first, it once left `cvo eval --split all`
+    # without intrinsics (an apartment of two episodes, one of them its test split).
+    assert store.intrinsics is not None
+    joined = PairStore.concat([PairStore.empty(width=20, height=10), store])
+    assert joined.intrinsics == store.intrinsics and len(joined) == len(store)
 
 
 def test_save_load_round_trip(tmp_path, pairs):

@@ -245,3 +245,18 @@ def test_hybrid_on_a_stream_equals_its_steps_done_one_after_the_other():
         np.testing.assert_array_equal(out.delta, ref.delta)
         np.testing.assert_array_equal(out.covariance, ref.covariance)
         assert out.source == ref.source
+
+
+def test_pairs_without_intrinsics_are_a_clear_error_for_the_alignment():
+    import dataclasses
+
+    from cvo_ros.errors import DatasetError
+    from cvo_ros.model.data import PairStore
+    from cvo_ros.model.synthetic import synthetic_pairs
+
+    est = estimator("geometric")
+    assert est.estimate_store(PairStore.empty(width=40, height=20)) == []   # no pairs: nothing to align
+    store = dataclasses.replace(PairStore.from_pairs(synthetic_pairs(3, width=40, height=20), width=40, height=20),
+                                intrinsics=None)
+    with pytest.raises(DatasetError, match="intrinsics"):
+        est.estimate_store(store)
