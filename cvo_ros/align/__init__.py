@@ -7,6 +7,8 @@ Public API::
     result = align(prev_depth, curr_depth, intrinsics, init=(0.25, 0.0, 0.0),
                    prior=Prior.from_sigma(mean, sigma))
     result.delta, result.covariance, result.inlier_fraction, result.converged
+    handheld = align(prev_depth, curr_depth, intrinsics, init=(0.0, 0.0, 0.0), free_tilt=True)
+    handheld.delta, handheld.tilt        # planar marginals; the relative (dz, roll, pitch)
 """
 
 from .planar import Alignment, AlignOptions, Prior, align, align_pyramids, frame_costs, warm_up

@@ -392,5 +392,6 @@ def warm_up() -> None:
     intrinsics = Intrinsics.from_hfov(64, 48, 70.0)
     rows = np.linspace(1.5, 2.5, 48, dtype=np.float32)[:, None]
     depth = np.repeat(rows, 64, axis=1) + np.linspace(0.0, 0.3, 64, dtype=np.float32)[None, :]
-    align(depth, depth, intrinsics, (0.0, 0.0, 0.0), options=AlignOptions(strides=(4, 2),
-          iteration_number_per_pyramid_level=(1, 1), depth_diff_max=(0.3, 0.1)))
+    for free_tilt in (False, True):  # the robot's kernels and a hand-held camera's
+        align(depth, depth, intrinsics, (0.0, 0.0, 0.0), options=AlignOptions(strides=(4, 2),
+              iteration_number_per_pyramid_level=(1, 1), depth_diff_max=(0.3, 0.1)), free_tilt=free_tilt)
