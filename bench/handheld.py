@@ -4,11 +4,12 @@ Simulated hand-held streams (``handheld_bag``: the oracle's walk in sub-steps of
 and 1 degree, no actions), rendered with the camera level and with it wobbling as a hand-held
 one does (``wobble``: about 1.3 cm and half a degree between frames). Every pair is aligned as
 ``geometric`` and ``hybrid`` align a pair without an action (from zero motion, the action-free
-motion prior of the checkpoint's calibration, the same gate), held level (the robot's three
-unknowns) and with the tilt free (the relative height, roll and pitch as unknowns too, what the
-Estimator does for such pairs).
+motion prior of the checkpoint's calibration, the same gate): held level (the robot's three
+unknowns), with the tilt free (the relative height, roll and pitch as unknowns too), and with
+the tilt free and the translation refined by the colour images (``align.photometric``): what the
+Estimator does for such pairs.
 Printed per stream and method: the loss (paper eq. 1, x 1e-3) against zero motion's, the
-median pair, the verified share, and the time per pair (both frames' pyramids made once).
+median pair, the verified share, and the time per pair (each frame's pyramid and colour made once).
 
 Goal (the verified-odometry issue): action-free streams at least as good as zero motion.
 
@@ -36,6 +37,7 @@ def main() -> int:
     from tqdm import tqdm
 
     from cvo_ros.align import AlignOptions, Prior, VerifyOptions, align_pyramids, frame_costs, verify, warm_up
+    from cvo_ros.align.photometric import PhotoOptions, photo_frame, refine_translation
     from cvo_ros.model import load_checkpoint, pretrained_path
     from cvo_ros.model.calibration import Calibration
     from cvo_ros.model.evaluate import pair_sources
@@ -51,7 +53,7 @@ def main() -> int:
     width, height = (int(v) for v in args.size.split("x"))
 
     warm_up()
-    options, gate = AlignOptions(), VerifyOptions()
+    options, gate, colour = AlignOptions(), VerifyOptions(), PhotoOptions()
     _, meta = load_checkpoint(args.checkpoint or pretrained_path())
     start, spread = Calibration.from_meta(meta).motion(None)
     prior = Prior.from_sigma(start, spread)
@@ -65,11 +67,13 @@ def main() -> int:
                                wobble_camera=wobble)
             (_, _, stores, _), = pair_sources([bag], split="all", sizes=[(width, height)])
             store = stores[(width, height)]
-            pyramids = {i: options.pyramid(store.depth[i], store.intrinsics)
-                        for i in np.unique(np.concatenate([store.prev, store.curr]))}
+            frames = np.unique(np.concatenate([store.prev, store.curr]))
+            pyramids = {i: options.pyramid(store.depth[i], store.intrinsics) for i in frames}
+            photos = {i: photo_frame(store.rgb[i], store.depth[i], store.intrinsics, colour) for i in frames}
             truth = store.target.astype(np.float64)
             zero = (truth ** 2).sum(axis=1) * 1e3
-            for method, free_tilt in (("held level", False), ("tilt free", True)):
+            for method, free_tilt, refine in (("held level", False, False), ("tilt free", True, False),
+                                              ("+ colour", True, True)):
                 deltas, verified, seconds = [], [], 0.0
                 for i in tqdm(range(len(store)), desc=f"{stream}, {method}", unit="pair", leave=False):
                     prev, curr = pyramids[int(store.prev[i])], pyramids[int(store.curr[i])]
@@ -77,8 +81,12 @@ def main() -> int:
                     a = align_pyramids(prev, curr, start, prior=prior, options=options, free_tilt=free_tilt)
                     costs = frame_costs(prev, curr, np.stack([a.pose, np.concatenate([start, a.tilt])]), options)
                     ok = verify(a, start, spread, costs=(float(costs[0]), float(costs[1])), options=gate).accepted
+                    delta = a.delta
+                    if ok and refine:
+                        p, c = int(store.prev[i]), int(store.curr[i])
+                        delta = refine_translation(photos[p], photos[c], a.pose, colour)[0][:3]
                     seconds += time.perf_counter() - t0
-                    deltas.append(a.delta if ok else start)   # unverified: the prior's mean goes out
+                    deltas.append(delta if ok else start)   # unverified: the prior's mean goes out
                     verified.append(ok)
                 loss = ((np.asarray(deltas) - truth) ** 2).sum(axis=1) * 1e3
                 row = {"pairs": len(store), "loss": float(loss.mean()), "zero": float(zero.mean()),
@@ -88,8 +96,8 @@ def main() -> int:
                 print(f"{stream:<10}{method:<14}{row['loss']:>9.4f}{row['zero']:>9.4f}"
                       f"{row['loss'] / row['zero']:>7.3f}x{row['median']:>10.5f}{row['verified']:>9.1%}"
                       f"{row['ms_per_pair']:>9.2f}")
-    met = all(r["loss"] <= r["zero"] for k, r in results.items() if k.endswith("tilt free"))
-    print(f"goal (tilt free, every stream at least as good as zero motion): {'met' if met else 'not met'}")
+    met = all(r["loss"] <= r["zero"] for k, r in results.items() if k.endswith("+ colour"))
+    print(f"goal (as the Estimator aligns, every stream at least as good as zero motion): {'met' if met else 'not met'}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2))
     return 0

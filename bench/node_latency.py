@@ -92,7 +92,9 @@ def pipeline_timings(checkpoint, frames, mode, hz):
             net = hybrid.predict(prev, curr, curr.action)
             p = hybrid.pyramid(prev)
             t = time.perf_counter()
-            hybrid.refine(net, curr.action, p, hybrid.pyramid_stored(_mm(curr.depth), curr.intrinsics))
+            # The alignment stage: the new frame's pyramid, the alignments, the colour refinement.
+            hybrid.refine(net, curr.action, p, hybrid.pyramid_stored(_mm(curr.depth), curr.intrinsics),
+                          photos=hybrid.photos(prev, curr))
             align.append(time.perf_counter() - t)
             t = time.perf_counter()
             est.estimate(prev, curr, curr.action)

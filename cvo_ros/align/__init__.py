@@ -9,6 +9,10 @@ Public API::
     result.delta, result.covariance, result.inlier_fraction, result.converged
     handheld = align(prev_depth, curr_depth, intrinsics, init=(0.0, 0.0, 0.0), free_tilt=True)
     handheld.delta, handheld.tilt        # planar marginals; the relative (dz, roll, pitch)
+
+    from cvo_ros.align.photometric import photo_frame, refine_translation
+    pose, moved = refine_translation(photo_frame(prev_rgb, prev_depth, intrinsics),
+                                     photo_frame(curr_rgb, curr_depth, intrinsics), result.pose)
 """
 
 from .planar import Alignment, AlignOptions, Prior, align, align_pyramids, frame_costs, warm_up

@@ -222,6 +222,41 @@ def truncated_cost_tilted(planes, h, w, fx, fy, cx, cy, points, candidates, dept
     return out
 
 
+# -- photometric ------------------------------------------------------------------------------
+
+
+@njit(cache=True, nogil=True)
+def photometric_cost(gray, fx, fy, cx, cy, points, intensity, candidates, depth_min, truncation):
+    """Mean over frame k's points (N, 3, level frame) of ``min(|I_{k-1}(pi(p)) - I_k|,
+    truncation)`` per candidate pose (K, 6), ``I_{k-1}`` sampled bilinearly in ``gray`` (H, W);
+    a point that leaves the image, or comes closer than ``depth_min``, costs ``truncation``."""
+    h, w = gray.shape
+    out = np.zeros(candidates.shape[0])
+    if points.shape[0] == 0:
+        return out
+    for m in range(candidates.shape[0]):
+        rot = _rotation(candidates[m, 2], candidates[m, 4], candidates[m, 5])
+        dx, dy, dz = candidates[m, 0], candidates[m, 1], candidates[m, 3]
+        total = 0.0
+        for n in range(points.shape[0]):
+            _, px, py, pz = _moved_tilted(points, n, rot, dx, dy, dz)
+            if not px > depth_min:
+                total += truncation
+                continue
+            u = cx - fx * py / px
+            v = cy - fy * pz / px
+            if not (0.0 <= u < w - 1 and 0.0 <= v < h - 1):
+                total += truncation
+                continue
+            j, i = int(u), int(v)
+            a, b = u - j, v - i
+            sample = ((1.0 - a) * (1.0 - b) * gray[i, j] + a * (1.0 - b) * gray[i, j + 1]
+                      + (1.0 - a) * b * gray[i + 1, j] + a * b * gray[i + 1, j + 1])
+            total += min(abs(sample - intensity[n]), truncation)
+        out[m] = total / points.shape[0]
+    return out
+
+
 # -- pyramid levels ------------------------------------------------------------------------------
 # float32 throughout, each constant rounded to float32 first and each sum taken in the order
 # of the whole-array numpy code these loops replaced, so that the levels (and every figure made

@@ -7,7 +7,7 @@ covariance, whether the frames verified it):
 - ``hybrid``: network -> alignment -> verification. The network's estimate starts a planar
   RGB-D alignment (``cvo_ros.align``) and is its Gaussian prior; the alignment is published
   when it converged, enough of the image agrees and it lies within the network's error for
-  that action. Otherwise a second alignment starts from the action's expected motion and is
+  that action, its translation refined by the colour images (``align.photometric``). Otherwise a second alignment starts from the action's expected motion and is
   checked against it; failing both, the network's estimate is published, unverified, with
   the network's variance. Where the network's error for the action was never measured
   (no action: hand-held and other action-free streams) it is not run at all.
@@ -29,6 +29,7 @@ import numpy as np
 
 from ..align import (Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, frame_costs,
                      verify, warm_up)
+from ..align.photometric import PhotoFrame, PhotoOptions, photo_frame, refine_translation
 from ..config import ESTIMATE_MODES as MODES
 from ..errors import CheckpointError, DatasetError
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres
@@ -43,7 +44,8 @@ class Estimate:
 
     ``verified``: an alignment the frames confirmed; ``source``: ``alignment``, ``network``
     or ``prior`` (the action's expected motion, zero motion for no action). ``network`` is the
-    network's own estimate when it ran; ``alignment`` / ``verdict`` the last alignment tried.
+    network's own estimate when it ran; ``alignment`` / ``verdict`` the last alignment tried;
+    ``photometric``: the colour images moved the verified alignment's translation.
     """
 
     delta: np.ndarray
@@ -53,6 +55,7 @@ class Estimate:
     network: np.ndarray | None = None
     alignment: Alignment | None = None
     verdict: Verdict | None = None
+    photometric: bool = False
 
 
 def _diag(sigma) -> np.ndarray:
@@ -80,7 +83,8 @@ class Estimator:
 
     def __init__(self, model=None, meta: dict | None = None, *, mode: str = "learned",
                  calibration: Calibration | None = None, align_options: AlignOptions = AlignOptions(),
-                 verify_options: VerifyOptions = VerifyOptions(), device: str = "cpu"):
+                 verify_options: VerifyOptions = VerifyOptions(), photo_options: PhotoOptions = PhotoOptions(),
+                 device: str = "cpu"):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         if model is None and mode != "geometric":
@@ -90,6 +94,7 @@ class Estimator:
         self.calibration = calibration or Calibration.from_meta(self.meta)
         self.align_options = align_options
         self.verify_options = verify_options
+        self.photo_options = photo_options
         self.device = device
         self.model = None if model is None else model.to(device).eval()
         self._forward = self.model
@@ -100,6 +105,7 @@ class Estimator:
                 raise CheckpointError(f"model is {size[0]}x{size[1]} but meta says {self.width}x{self.height}")
         self._prepared = _LastTwo()
         self._pyramids = _LastTwo()
+        self._photos = _LastTwo()
         self._depths = _LastTwo()
         self._input = None
         self._lock = threading.Lock()
@@ -117,7 +123,8 @@ class Estimator:
 
         from .checkpoint import load_checkpoint
 
-        options = {k: expect.pop(k) for k in ("align_options", "verify_options", "calibration") if k in expect}
+        options = {k: expect.pop(k) for k in ("align_options", "verify_options", "photo_options", "calibration")
+                   if k in expect}
         model, meta = load_checkpoint(path, **expect)
         if device == "cpu":
             model = model.to(memory_format=torch.channels_last)
@@ -159,7 +166,7 @@ class Estimator:
             if net is None:
                 raise ValueError(f"this model (action={self.meta.get('action')!r}) needs the commanded action")
             return self.network_estimate(net, action)
-        return self.refine(net, action, self.pyramid(prev), self.pyramid(curr))
+        return self.refine(net, action, self.pyramid(prev), self.pyramid(curr), photos=self.photos(prev, curr))
 
     def _network_applies(self, action) -> bool:
         if self.mode == "learned":
@@ -169,8 +176,10 @@ class Estimator:
     def network_estimate(self, net: np.ndarray, action) -> Estimate:
         return Estimate(np.asarray(net, np.float64), _diag(self.calibration.network(action)), False, "network", net)
 
-    def refine(self, net: np.ndarray | None, action, prev: Pyramid, curr: Pyramid) -> Estimate:
-        """Align, verify, and choose what to publish (``hybrid`` / ``geometric``).
+    def refine(self, net: np.ndarray | None, action, prev: Pyramid, curr: Pyramid,
+               photos: tuple[PhotoFrame, PhotoFrame] | None = None) -> Estimate:
+        """Align, verify, and choose what to publish (``hybrid`` / ``geometric``); ``photos``
+        (the two frames' ``PhotoFrame``) refine the published alignment's translation.
 
         The alignment runs from each start there is (the network's estimate, the action's mean
         motion), each verified against its own start; of those verified, the one that explains
@@ -203,7 +212,11 @@ class Estimator:
         if verified:
             _, _, best, best_verdict = min(verified, key=lambda v: v[:2])
             scale = np.diag(self.calibration.alignment_scale)
-            return Estimate(best.delta, scale @ best.covariance @ scale, True, "alignment", net, best, best_verdict)
+            delta, moved = best.delta, False
+            if photos is not None:
+                pose, moved = refine_translation(*photos, best.pose, self.photo_options)
+                delta = pose[:3]
+            return Estimate(delta, scale @ best.covariance @ scale, True, "alignment", net, best, best_verdict, moved)
         if net is not None:
             e = self.network_estimate(net, action)
             return Estimate(e.delta, e.covariance, False, "network", net, alignment, verdict)
@@ -217,6 +230,14 @@ class Estimator:
     def _depth_mm(self, frame: Frame) -> np.ndarray:
         """``frame``'s depth in stored form (uint16 mm), made once for the network and the alignment."""
         return self._depths.get(frame, lambda: _depth_mm(frame.depth))
+
+    def photos(self, prev: Frame, curr: Frame) -> tuple[PhotoFrame, PhotoFrame] | None:
+        """The two frames' ``PhotoFrame`` (cached for the last two frames), None when the
+        photometric refinement is off."""
+        if not self.photo_options.enabled:
+            return None
+        return tuple(self._photos.get(f, lambda f=f: photo_frame(f.rgb, self._depth_mm(f), _intrinsics(f),
+                                                                   self.photo_options)) for f in (prev, curr))
 
     def pyramid_stored(self, depth_mm: np.ndarray, intrinsics: Intrinsics) -> Pyramid:
         """A stored depth image (uint16 mm, at ``intrinsics``' resolution) -> its pyramid."""
@@ -302,6 +323,7 @@ class Estimator:
             raise DatasetError("the alignment needs the frames' intrinsics, and these pairs have none "
                                "(no camera_info in their bag)")
         cache: dict[int, Pyramid] = {}
+        photo_cache: dict[int, PhotoFrame] = {}
 
         def pyramid(i: int) -> Pyramid:
             if i not in cache:
@@ -309,6 +331,18 @@ class Estimator:
                     cache.clear()
                 cache[i] = self.pyramid_stored(align_store.depth[i], intr)
             return cache[i]
+
+        def photos(i: int) -> tuple[PhotoFrame, PhotoFrame] | None:
+            if not self.photo_options.enabled:
+                return None
+            out = []
+            for k in (int(align_store.prev[i]), int(align_store.curr[i])):
+                if k not in photo_cache:
+                    if len(photo_cache) > 2:
+                        photo_cache.clear()
+                    photo_cache[k] = photo_frame(align_store.rgb[k], align_store.depth[k], intr, self.photo_options)
+                out.append(photo_cache[k])
+            return tuple(out)
 
         rows = range(len(store))
         if progress:
@@ -324,7 +358,8 @@ class Estimator:
                 continue
             if net is not None and not self.calibration.informative(action):
                 net = None
-            out.append(self.refine(net, action, pyramid(int(align_store.prev[i])), pyramid(int(align_store.curr[i]))))
+            out.append(self.refine(net, action, pyramid(int(align_store.prev[i])), pyramid(int(align_store.curr[i])),
+                                   photos=photos(i)))
         return out
 
 

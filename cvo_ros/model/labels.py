@@ -147,7 +147,8 @@ def label_pair(estimator, pair, net: np.ndarray | None = None) -> tuple[np.ndarr
     action = int(pair.action)
     if estimator.mode == "geometric" or not estimator.calibration.informative(action):
         net = None
-    e = estimator.refine(net, action, estimator.pyramid(pair.prev), estimator.pyramid(pair.curr))
+    e = estimator.refine(net, action, estimator.pyramid(pair.prev), estimator.pyramid(pair.curr),
+                         photos=estimator.photos(pair.prev, pair.curr))
     if not e.verified:
         return np.full(3, np.nan), np.full((3, 3), np.nan)
     return np.asarray(e.delta, np.float64), np.asarray(e.covariance, np.float64)
