@@ -12,9 +12,9 @@ then the lateral again, within ``search`` metres, ``step`` apart; the rotation a
 and the pose whose mean truncated grey-level difference is lowest is kept when it is at
 least ``margin`` (relative) below the alignment's own.
 
-On every pair of the shipped bags, the hybrid estimate improved from 0.080e-3 to 0.014e-3
-(paper loss), and on a simulated hand-held data set's test pairs from 0.028e-3 to 0.0024e-3
-(measured with a numpy prototype of this search).
+With it (paper loss, x 1e-3, `cvo eval`): on every pair of the shipped bags the hybrid estimate
+went from 0.080 to 0.017 (their test split 0.059 to 0.014); on a simulated hand-held data set
+(1776 pairs, the camera wobbling) from 0.019 to 0.006, against 0.348 for zero motion.
 """
 
 from __future__ import annotations
