@@ -96,7 +96,8 @@ class VoNode(Node):
         # 36 ms at 5 ms; 30, 30, 30 and 38 ms at 0.5 ms (the medians alike).
         sys.setswitchinterval(p.switch_interval)
         for key in ("frames", "pairs", "estimates", "estimates_prior", "pairs_dropped", "pairs_failed",
-                    "scene_changes", "stream_restarts", "model_updates", "verified", "unverified"):
+                    "scene_changes", "stream_restarts", "model_updates", "verified", "unverified",
+                    "photometric"):
             self.health.count(key, 0)  # present in /diagnostics from the start
         self.health.set("mode", p.mode)
         self.ingest = Ingest(health=self.health, pair_all=p.pair_all, max_invalid_depth=p.max_invalid_depth,
@@ -240,6 +241,8 @@ class VoNode(Node):
             self.health.count(f"estimates_v{active.version}")
             self.health.count("verified" if estimate.verified else "unverified")
             self.health.count(f"source_{estimate.source}")
+            if estimate.photometric:  # the colour images moved the alignment's translation
+                self.health.count("photometric")
         estimated = time.perf_counter()
         self.publish_estimate(pair, d, covariance * self.params.covariance_scale)
         published = time.perf_counter()

@@ -120,6 +120,8 @@ def test_hybrid_on_a_shipped_bag_is_verified_and_equal_to_offline(tmp_path, ros_
         diag = listener.diagnostics["vo_node"]
         assert diag["mode"] == "hybrid" and float(diag["verified_share"]) > 0.9
         assert diag["verified"] == str(sum(e.verified for e in offline.values()))
+        refined = sum(e.photometric for e in offline.values())   # the colour images moved these
+        assert diag["photometric"] == str(refined) and 0 < refined < len(offline)
     finally:
         rc = stop(vo)
         listener.close()
