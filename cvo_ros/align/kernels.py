@@ -18,7 +18,8 @@ association needs ``p_x > depth_min``, the pixel inside the image, a normal ther
 A hand-held camera's alignment (``planar``'s ``free_tilt``) also frees the relative height,
 roll and pitch: ``p = Rz(yaw) Ry(pitch) Rx(roll) q + (dx, dy, dz)``, a pose ``(dx, dy, yaw, dz,
 roll, pitch)``, in kernels of their own (``*_tilted``): folded into the planar ones, the
-general rotation and the branches slowed the VO node's planar path by 8 %.
+general rotation and the branches slowed the VO node's planar path by 8 %, and an inlined
+helper for the per-point truncated term, shared by both, slowed both truncated costs by 25 %.
 """
 
 from __future__ import annotations

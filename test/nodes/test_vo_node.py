@@ -96,16 +96,11 @@ def test_started_without_arguments_it_runs_the_shipped_checkpoint(tmp_path, ros_
     assert rc == 0
 
 
-def test_hybrid_on_a_shipped_bag_is_verified_and_equal_to_offline(tmp_path, ros_env):
-    """Real geometry (a shipped apartment, compressed images): the frames verify the alignments."""
-    from pathlib import Path
-
-    from cvo_ros.model import pretrained_path
-
-    bag = Path(__file__).resolve().parents[2] / "bags" / "apt_003_s2026"
-    offline = offline_estimates(bag, pretrained_path(), "hybrid")
+def replay_against_offline(bag, offline, params, tmp_path, ros_env):
+    """Replay ``bag`` at twice its rate through a VO node with ``params``: every pair gets one
+    estimate, equal to ``offline``'s (stamp -> Estimate) -> (stamp -> delta, the node's diagnostics)."""
     listener = Listener()
-    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"diagnostics_period": 0.3, "threads": 1}), ros_env,
+    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"diagnostics_period": 0.3, "threads": 1, **params}), ros_env,
                tmp_path / "vo.log")
     try:
         listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
@@ -117,15 +112,27 @@ def test_hybrid_on_a_shipped_bag_is_verified_and_equal_to_offline(tmp_path, ros_
             np.testing.assert_allclose(got[stamp], e.delta, atol=1e-5)
         listener.wait(lambda: listener.diagnostics["vo_node"].get("estimates") == str(len(offline)), 10,
                       "diagnostics to count them", [vo])
-        diag = listener.diagnostics["vo_node"]
-        assert diag["mode"] == "hybrid" and float(diag["verified_share"]) > 0.9
-        assert diag["verified"] == str(sum(e.verified for e in offline.values()))
-        refined = sum(e.photometric for e in offline.values())   # the colour images moved these
-        assert diag["photometric"] == str(refined) and 0 < refined < len(offline)
+        diag = dict(listener.diagnostics["vo_node"])
     finally:
         rc = stop(vo)
         listener.close()
     assert rc == 0, (tmp_path / "vo.log").read_text()
+    return got, diag
+
+
+def test_hybrid_on_a_shipped_bag_is_verified_and_equal_to_offline(tmp_path, ros_env):
+    """Real geometry (a shipped apartment, compressed images): the frames verify the alignments."""
+    from pathlib import Path
+
+    from cvo_ros.model import pretrained_path
+
+    bag = Path(__file__).resolve().parents[2] / "bags" / "apt_003_s2026"
+    offline = offline_estimates(bag, pretrained_path(), "hybrid")
+    _, diag = replay_against_offline(bag, offline, {}, tmp_path, ros_env)
+    assert diag["mode"] == "hybrid" and float(diag["verified_share"]) > 0.9
+    assert diag["verified"] == str(sum(e.verified for e in offline.values()))
+    refined = sum(e.photometric for e in offline.values())   # the colour images moved these
+    assert diag["photometric"] == str(refined) and 0 < refined < len(offline)
 
 
 def test_a_wobbling_hand_held_stream_is_estimated_as_offline_and_beats_zero_motion(tmp_path, ros_env):
@@ -141,21 +148,7 @@ def test_a_wobbling_hand_held_stream_is_estimated_as_offline_and_beats_zero_moti
     offline = offline_estimates(bag, pretrained_path(), "hybrid", pair_all=True)
     truth = {p.stamp: geometry.relative(p.prev.pose, p.curr.pose) for p in iter_pairs(read_frames(bag, pair_all=True))}
     assert len(offline) == len(truth) == 39
-    listener = Listener()
-    vo = spawn(node_command("cvo_ros.nodes.vo_node", {"diagnostics_period": 0.3, "threads": 1, "pair_all": True}),
-               ros_env, tmp_path / "vo.log")
-    try:
-        listener.wait(lambda: "vo_node" in listener.diagnostics, 60, "the VO node to start", [vo])
-        play([bag], ros_env, tmp_path / "play.log", wait_nodes=["vo_node"], rate=2.0)
-        listener.wait(lambda: len(listener.displacements) >= len(offline), 60, "all estimates", [vo])
-        got = {stamp: d for stamp, d, _ in listener.displacements}
-        assert sorted(got) == sorted(offline)
-        for stamp, e in offline.items():
-            np.testing.assert_allclose(got[stamp], e.delta, atol=1e-5)
-        loss = np.mean([np.sum((np.asarray(got[s]) - truth[s]) ** 2) for s in truth])
-        zero = np.mean([np.sum(np.asarray(truth[s]) ** 2) for s in truth])
-        assert loss < 0.5 * zero, (loss, zero)
-    finally:
-        rc = stop(vo)
-        listener.close()
-    assert rc == 0, (tmp_path / "vo.log").read_text()
+    got, _ = replay_against_offline(bag, offline, {"pair_all": True}, tmp_path, ros_env)
+    loss = np.mean([np.sum((np.asarray(got[s]) - truth[s]) ** 2) for s in truth])
+    zero = np.mean([np.sum(np.asarray(truth[s]) ** 2) for s in truth])
+    assert loss < 0.5 * zero, (loss, zero)
