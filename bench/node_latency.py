@@ -4,10 +4,12 @@ Three figures, measured in one run so that load from other processes hits all of
 
 1. in this process, on the frames of a shipped bag: the bare forward pass (batch 1, 1 thread,
    eval, inference_mode, traced as the node's Estimator runs it), the alignment (``hybrid``:
-   pyramid of the new frame, alignment, verification) and the whole Estimator in ``--mode``,
-   back to back; then the whole Estimator again, paced at --hz as the node is: on an
-   otherwise idle virtual machine the same work measures slower when the core sleeps between
-   frames, and the node's own overhead is its latency less this paced figure;
+   pyramid of the new frame, alignments, verification, colour refinement) and the whole
+   Estimator in ``--mode`` as the node runs it (``hybrid``: the motion prior's alignment on a
+   second thread during the forward pass), back to back; then the whole Estimator again,
+   paced at --hz as the node is: on an otherwise idle virtual machine the same work measures
+   slower when the core sleeps between frames, and the node's own overhead is its latency
+   less this paced figure;
 2. the VO node as its own process in ``--mode``, fed those frames live at --hz (default 30)
    by a publisher here: the end-to-end latency from publishing a frame's last message
    (rgb/image) to receiving its cvo/displacement, and the sustained estimate rate;
@@ -70,11 +72,14 @@ def bag_frames(bag, limit: int = 150):
 def pipeline_timings(checkpoint, frames, mode, hz):
     """The bare forward, the alignment and the whole estimate back to back, and the whole
     estimate again paced at ``hz`` (the node's cadence), in this process."""
+    from concurrent.futures import ThreadPoolExecutor
+
     import torch
 
     from cvo_ros.model import Estimator
 
     torch.set_num_threads(1)
+    pool = ThreadPoolExecutor(1) if mode == "hybrid" else None
     est = Estimator.from_checkpoint(checkpoint, mode=mode)
     est.warm_up()  # as the node does: the forward below is then the one the node runs (traced)
     hybrid = Estimator(est.model, est.meta, mode="hybrid")
@@ -97,7 +102,7 @@ def pipeline_timings(checkpoint, frames, mode, hz):
                           photos=hybrid.photos(prev, curr))
             align.append(time.perf_counter() - t)
             t = time.perf_counter()
-            est.estimate(prev, curr, curr.action)
+            est.estimate(prev, curr, curr.action, pool=pool)
             whole.append(time.perf_counter() - t)
         paced = []
         start = time.perf_counter()
@@ -106,8 +111,10 @@ def pipeline_timings(checkpoint, frames, mode, hz):
             if wait > 0:
                 time.sleep(wait)
             t = time.perf_counter()
-            est.estimate(prev, curr, curr.action)
+            est.estimate(prev, curr, curr.action, pool=pool)
             paced.append(time.perf_counter() - t)
+    if pool is not None:
+        pool.shutdown()
     return _ms(bare), _ms(align), _ms(whole), _ms(paced)
 
 
@@ -130,7 +137,7 @@ class Feeder:
         from cvo_ros.nodes.qos import LATCHED, STREAM
 
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        rclpy.init(args=[], context=self.context)  # not this script's own arguments
         self.node = rclpy.create_node("bench_feeder", context=self.context)
         n = self.node
         self.pub = {

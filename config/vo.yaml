@@ -9,6 +9,8 @@ vo_node:
     images: both              # camera transports: both (each camera read from the first to arrive) | raw | compressed
     pair_all: false           # true: pair every consecutive frame (streams without action commands)
     threads: 1                # torch threads of the inference thread
+    align_thread: true        # hybrid: the alignment from the action's expected motion runs on a second thread
+                              # during the forward pass (the same estimates, sooner on two cores)
     switch_interval: 0.0005   # seconds: the process's GIL switch interval (Python's default 0.005); shorter keeps
                               # the estimate from waiting up to that long behind the executor thread's Python
     covariance_scale: 1.0     # scales every published covariance (the estimator's own, calibrated per pair)

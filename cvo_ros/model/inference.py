@@ -23,6 +23,7 @@ pyramids are cached the same way, so each frame of a stream is prepared once.
 from __future__ import annotations
 
 import threading
+from concurrent.futures import Executor
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,6 +57,15 @@ class Estimate:
     alignment: Alignment | None = None
     verdict: Verdict | None = None
     photometric: bool = False
+
+
+@dataclass(frozen=True)
+class _Tried:
+    """One alignment tried: its truncated cost over the frames, the alignment, its verdict."""
+
+    cost: float
+    alignment: Alignment
+    verdict: Verdict
 
 
 def _diag(sigma) -> np.ndarray:
@@ -154,19 +164,38 @@ class Estimator:
         return self.meta.get("action", "none") != "none"
 
     # -- the pipeline ------------------------------------------------------------------------
-    def estimate(self, prev: Frame, curr: Frame, action: Action | int | None = None) -> Estimate:
-        """One pair through this estimator's mode."""
-        # One thread, in turn: the new frame's pyramid (under a millisecond, compiled) costs
-        # less than handing it to another core, whose idle wake-up on a virtual machine
-        # measured slower than the work (paced at 30 Hz: 17.6 against 19.9 ms a pair).
+    def estimate(self, prev: Frame, curr: Frame, action: Action | int | None = None, *,
+                 pool: Executor | None = None) -> Estimate:
+        """One pair through this estimator's mode. With a ``pool`` (one worker is enough), the
+        alignment from the action's expected motion, which needs no network, runs there during
+        the network's forward pass: the same estimate, sooner (torch and the alignment's kernels
+        release the GIL). ``pool`` is the caller's: no estimator starts a thread of its own."""
         net = None
-        if self.mode != "geometric" and self._network_applies(action):
-            net = self.predict(prev, curr, action)
+        wants_network = self.mode != "geometric" and self._network_applies(action)
         if self.mode == "learned":
-            if net is None:
+            if not wants_network:
                 raise ValueError(f"this model (action={self.meta.get('action')!r}) needs the commanded action")
-            return self.network_estimate(net, action)
-        return self.refine(net, action, self.pyramid(prev), self.pyramid(curr), photos=self.photos(prev, curr))
+            return self.network_estimate(self.predict(prev, curr, action), action)
+        if pool is None or not wants_network:
+            # One thread, in turn: the new frame's pyramid (under a millisecond, compiled) costs
+            # less than handing it to another core, whose idle wake-up on a virtual machine
+            # measured slower than the work (paced at 30 Hz: 17.6 against 19.9 ms a pair).
+            if wants_network:
+                net = self.predict(prev, curr, action)
+            return self.refine(net, action, self.pyramid(prev), self.pyramid(curr), photos=self.photos(prev, curr))
+        for frame in (prev, curr):
+            self._depth_mm(frame)  # made here, then only read by both threads
+        # Only the worker touches the pyramid and photo caches, only this thread the network's.
+        side = pool.submit(self._motion_side, prev, curr, action)
+        net = self.predict(prev, curr, action)
+        curr_pyramid, photos, motion = side.result()
+        return self.refine(net, action, self.pyramid(prev), curr_pyramid, photos=photos, motion=motion)
+
+    def _motion_side(self, prev: Frame, curr: Frame, action) -> tuple[Pyramid, tuple | None, _Tried]:
+        p, c = self.pyramid(prev), self.pyramid(curr)
+        photos = self.photos(prev, curr)
+        mean, spread = self.calibration.motion(action)
+        return c, photos, self._align_from(p, c, mean, spread, action)
 
     def _network_applies(self, action) -> bool:
         if self.mode == "learned":
@@ -177,9 +206,10 @@ class Estimator:
         return Estimate(np.asarray(net, np.float64), _diag(self.calibration.network(action)), False, "network", net)
 
     def refine(self, net: np.ndarray | None, action, prev: Pyramid, curr: Pyramid,
-               photos: tuple[PhotoFrame, PhotoFrame] | None = None) -> Estimate:
+               photos: tuple[PhotoFrame, PhotoFrame] | None = None, *, motion: _Tried | None = None) -> Estimate:
         """Align, verify, and choose what to publish (``hybrid`` / ``geometric``); ``photos``
-        (the two frames' ``PhotoFrame``) refine the published alignment's translation.
+        (the two frames' ``PhotoFrame``) refine the published alignment's translation;
+        ``motion``: the alignment from the action's expected motion, already tried.
 
         The alignment runs from each start there is (the network's estimate, the action's mean
         motion), each verified against its own start; of those verified, the one that explains
@@ -187,40 +217,42 @@ class Estimator:
         about a sideways slip (0.3 m, 7 sigma, on one forward step of the shipped bags) draws its
         alignment into a wrong minimum that still passes its gate; the motion prior's wider
         search finds the slip, and the frames tell the two apart."""
-        hypotheses = []
-        if net is not None:
-            hypotheses.append(np.asarray(net, np.float64))
         mean, spread = self.calibration.motion(action)
-        hypotheses.append(mean)
+        tried = []  # in order of preference on a tie: the network's start first
+        if net is not None:
+            tried.append(self._align_from(prev, curr, np.asarray(net, np.float64), self.calibration.network(action),
+                                          action))
+        tried.append(motion if motion is not None else self._align_from(prev, curr, mean, spread, action))
+        verified = [(t.cost, i, t) for i, t in enumerate(tried) if t.verdict.accepted]
+        if verified:
+            best = min(verified, key=lambda v: v[:2])[2]
+            scale = np.diag(self.calibration.alignment_scale)
+            delta, moved = best.alignment.delta, False
+            if photos is not None:
+                pose, moved = refine_translation(*photos, best.alignment.pose, self.photo_options)
+                delta = pose[:3]
+            return Estimate(delta, scale @ best.alignment.covariance @ scale, True, "alignment", net, best.alignment,
+                            best.verdict, moved)
+        last = tried[-1]
+        if net is not None:
+            e = self.network_estimate(net, action)
+            return Estimate(e.delta, e.covariance, False, "network", net, last.alignment, last.verdict)
+        return Estimate(mean.copy(), _diag(spread), False, "prior", None, last.alignment, last.verdict)
+
+    def _align_from(self, prev: Pyramid, curr: Pyramid, start: np.ndarray, sigma, action) -> _Tried:
+        """One alignment from ``start``, held by a prior of ``sigma`` there and verified against it."""
         # A pair without an action (stored as STOP) is a hand-held camera's, or a robot's that says
         # nothing of its steps: its height, roll and pitch move too, and the alignment frees them.
         # A robot's camera is rigidly and level mounted: three more unknowns would only add variance.
         free_tilt = action is None or int(action) == Action.STOP
-        alignment = verdict = None
-        verified = []
-        for i, start in enumerate(hypotheses):
-            sigma = self.calibration.network(action) if (net is not None and i == 0) else spread
-            alignment = align_pyramids(prev, curr, start, prior=Prior.from_sigma(start, sigma),
-                                       options=self.align_options, free_tilt=free_tilt)
-            # The start is judged at the alignment's tilt: the tilt is a nuisance, not its claim.
-            costs = frame_costs(prev, curr, np.stack([alignment.pose, np.concatenate([start, alignment.tilt])]),
-                                self.align_options)
-            verdict = verify(alignment, start, sigma, costs=(float(costs[0]), float(costs[1])),
-                             options=self.verify_options)
-            if verdict.accepted:
-                verified.append((float(costs[0]), i, alignment, verdict))
-        if verified:
-            _, _, best, best_verdict = min(verified, key=lambda v: v[:2])
-            scale = np.diag(self.calibration.alignment_scale)
-            delta, moved = best.delta, False
-            if photos is not None:
-                pose, moved = refine_translation(*photos, best.pose, self.photo_options)
-                delta = pose[:3]
-            return Estimate(delta, scale @ best.covariance @ scale, True, "alignment", net, best, best_verdict, moved)
-        if net is not None:
-            e = self.network_estimate(net, action)
-            return Estimate(e.delta, e.covariance, False, "network", net, alignment, verdict)
-        return Estimate(mean.copy(), _diag(spread), False, "prior", None, alignment, verdict)
+        alignment = align_pyramids(prev, curr, start, prior=Prior.from_sigma(start, sigma),
+                                   options=self.align_options, free_tilt=free_tilt)
+        # The start is judged at the alignment's tilt: the tilt is a nuisance, not its claim.
+        costs = frame_costs(prev, curr, np.stack([alignment.pose, np.concatenate([start, alignment.tilt])]),
+                            self.align_options)
+        verdict = verify(alignment, start, sigma, costs=(float(costs[0]), float(costs[1])),
+                         options=self.verify_options)
+        return _Tried(float(costs[0]), alignment, verdict)
 
     # -- alignment inputs --------------------------------------------------------------------
     def pyramid(self, frame: Frame) -> Pyramid:

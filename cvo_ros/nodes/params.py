@@ -30,6 +30,7 @@ class VoParams:
     images: str = "both"              # camera transports: both (the first to arrive is used) | raw | compressed
     pair_all: bool = False            # pair every consecutive frame (action-free streams)
     threads: int = 1                  # torch threads for inference
+    align_thread: bool = True         # hybrid: the alignment from the action's motion runs on a thread of its own meanwhile
     switch_interval: float = 0.0005   # seconds: this process's GIL switch interval (Python's default 0.005)
     covariance_scale: float = 1.0     # multiplies every published covariance (the Estimator's, calibrated)
     max_queue: int = 100              # pairs waiting for inference before the oldest is dropped

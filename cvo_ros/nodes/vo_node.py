@@ -5,7 +5,9 @@ first transport that arrives, ``images`` restricts it), the intrinsics, the acti
 scene changes; pairs frames with the shared ``FrameSync`` / ``Pairer``; estimates each pair
 with the shared ``Estimator`` in an inference thread; publishes ``cvo/displacement``
 (PoseWithCovarianceStamped, frame k in frame k-1) and ``odom`` (integrated), and
-``/diagnostics``.
+``/diagnostics``. In ``hybrid`` mode (with ``align_thread``) the alignment from the action's
+expected motion runs on a second thread during the network's forward pass: the same estimates,
+about 5 ms sooner a pair on two cores.
 
 Model updates: on ``cvo/model_updated`` it loads the announced checkpoint in a background
 thread and swaps it in between two pairs, but only a checkpoint inside ``model_dir`` (default:
@@ -40,6 +42,7 @@ import collections
 import sys
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -119,6 +122,10 @@ class VoNode(Node):
         self._wake = threading.Condition()
         self._stop = False
         self._warm = threading.Event()
+        # Hybrid mode's second alignment (from the action's expected motion) needs no network,
+        # so it runs here while the forward pass runs there, each on a core of its own.
+        self._align_pool = (ThreadPoolExecutor(1, thread_name_prefix="vo-align")
+                            if p.mode == "hybrid" and p.align_thread else None)
         self._worker = threading.Thread(target=self._run_inference, name="vo-inference")
         self._worker.start()
         self._warm.wait()  # subscribed only once the first pair costs what every other does
@@ -224,7 +231,7 @@ class VoNode(Node):
         active = self.slot.active  # read once: this pair is computed wholly by this model
         start = time.perf_counter()
         try:
-            estimate = active.estimator.estimate(pair.prev, pair.curr, pair.action)
+            estimate = active.estimator.estimate(pair.prev, pair.curr, pair.action, pool=self._align_pool)
             d = np.asarray(estimate.delta, dtype=np.float64).reshape(3)
             if not np.all(np.isfinite(d)):
                 raise CvoError(f"non-finite estimate {d}")
@@ -310,6 +317,8 @@ class VoNode(Node):
             self._stop = True
             self._wake.notify_all()
         self._worker.join()
+        if self._align_pool is not None:
+            self._align_pool.shutdown()
 
 
 def main(args=None) -> int:

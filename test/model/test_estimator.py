@@ -218,7 +218,10 @@ def test_an_action_free_stream_comes_out_better_than_zero_motion(tmp_path, seed,
 
 def test_hybrid_on_a_stream_equals_its_steps_done_one_after_the_other():
     # estimate() caches each frame's stored depth, network input and pyramid for the next pair:
-    # the result must be what the steps give done one by one on fresh inputs.
+    # the result must be what the steps give done one by one on fresh inputs, and the same
+    # again with the motion prior's alignment on a worker thread during the forward pass.
+    from concurrent.futures import ThreadPoolExecutor
+
     from cvo_ros import geometry
     from cvo_ros.types import Frame
 
@@ -234,10 +237,16 @@ def test_hybrid_on_a_stream_equals_its_steps_done_one_after_the_other():
         action = None if k == 0 else (Action.FORWARD if steps[k - 1][0] else
                                       Action.LEFT if steps[k - 1][2] > 0 else Action.RIGHT)
         frames.append(Frame(stamp=k, rgb=rgb, depth=depth, intrinsics=K, action=action, index=k))
-    streamed, stepwise = estimator("hybrid"), estimator("hybrid")
+    streamed, stepwise, pooled = estimator("hybrid"), estimator("hybrid"), estimator("hybrid")
     stepwise.model.load_state_dict(streamed.model.state_dict())
+    pooled.model.load_state_dict(streamed.model.state_dict())
+    pool = ThreadPoolExecutor(1)
     for prev, curr in zip(frames, frames[1:]):
         out = streamed.estimate(prev, curr, curr.action)
+        overlapped = pooled.estimate(prev, curr, curr.action, pool=pool)
+        np.testing.assert_array_equal(overlapped.delta, out.delta)
+        np.testing.assert_array_equal(overlapped.covariance, out.covariance)
+        assert (overlapped.source, overlapped.photometric) == (out.source, out.photometric)
         net = stepwise.predict(prev, curr, curr.action)
         ref = stepwise.refine(net, curr.action, stepwise.pyramid_stored(_mm(prev.depth), K),
                               stepwise.pyramid_stored(_mm(curr.depth), K))
@@ -245,6 +254,7 @@ def test_hybrid_on_a_stream_equals_its_steps_done_one_after_the_other():
         np.testing.assert_array_equal(out.delta, ref.delta)
         np.testing.assert_array_equal(out.covariance, ref.covariance)
         assert out.source == ref.source
+    pool.shutdown()
 
 
 def test_pairs_without_intrinsics_are_a_clear_error_for_the_alignment():
