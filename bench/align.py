@@ -10,10 +10,13 @@ distance to the start under its calibrated per-action error, chi-square 3 dof at
 falling back to the start when it fails; for Open3D a result is "converged" whenever it
 returns, since its own flag verifies nothing.
 
-Time per pair: ours includes building the new frame's pyramid (each frame's is built once
-in a stream) and every alignment tried, after the kernels' one-off load (``warm_up``);
-Open3D's includes building and downsampling both clouds and their normals. Both on one
-thread, in one run, interleaved pair by pair.
+Ours is run twice on each pair: on the depth alone, as Open3D is, and as the Estimator
+publishes it, the translation then refined by the colour images (``align.photometric``).
+
+Time per pair: ours includes building the new frame's pyramid (and, with the colour, its
+grey levels; each frame's are built once in a stream) and every alignment tried, after the
+kernels' one-off load (``warm_up``); Open3D's includes building and downsampling both clouds
+and their normals. All on one thread, in one run, interleaved pair by pair.
 
     python bench/align.py            # needs requirements-bench.txt (make bench installs it)
 """
@@ -34,6 +37,7 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cvo_ros.align import LEVEL_FROM_OPTICAL, VerifyOptions, mahalanobis2  # noqa: E402
+from cvo_ros.align.photometric import photo_frame  # noqa: E402
 from cvo_ros.model import Estimator, pretrained_path  # noqa: E402
 from cvo_ros.model.data import PairStore  # noqa: E402
 from cvo_ros.model.evaluate import action_prior, native_size, pair_sources  # noqa: E402
@@ -103,14 +107,14 @@ def main() -> None:
     cal, gate = hybrid.calibration, VerifyOptions().gate
     sizes = [(hybrid.width, hybrid.height), native_size([args.data])]
     parts = list(pair_sources([args.data], split=args.split, sizes=sizes))
-    rows = {k: [] for k in ("target", "action", "net", "prior", "ours", "ours_ver", "ours_sigma", "o3d_net", "o3d_net_gated",
-                            "o3d_prior", "o3d_prior_gated")}
-    t_ours, t_o3d = [], []
+    rows = {k: [] for k in ("target", "action", "net", "prior", "ours", "ours_ver", "ours_sigma", "ours_colour",
+                            "o3d_net", "o3d_net_gated", "o3d_prior", "o3d_prior_gated")}
+    t_ours, t_colour, t_o3d = [], [], []
     for _, _, stores, _ in parts:
         store, fine = stores[sizes[0]], stores[sizes[1]]
         network = hybrid.predict_store(store)
         intr = fine.intrinsics
-        pyramids = {}
+        pyramids, photos = {}, {}
         for i in range(len(store)):
             a = int(store.action[i])
             p, c = int(fine.prev[i]), int(fine.curr[i])
@@ -119,19 +123,27 @@ def main() -> None:
             if p not in pyramids:          # an episode's first frame; later ones were pair i-1's current
                 pyramids = {p: hybrid.pyramid_stored(fine.depth[p], intr)}
             pyramids[c] = hybrid.pyramid_stored(fine.depth[c], intr)
-            out = hybrid.refine(network[i], a, pyramids[p], pyramids[c])
             t1 = time.perf_counter()
-            o_net = open3d_icp(o3d, fine.depth[p], fine.depth[c], intr, network[i], args.voxel, args.max_distance)
+            out = hybrid.refine(network[i], a, pyramids[p], pyramids[c])
             t2 = time.perf_counter()
+            for k in (p, c):           # the new frame's grey levels, and an episode's first
+                if k not in photos:
+                    photos[k] = photo_frame(fine.rgb[k], fine.depth[k], intr, hybrid.photo_options)
+            coloured = hybrid.refine(network[i], a, pyramids[p], pyramids[c], photos=(photos[p], photos[c]))
+            t3 = time.perf_counter()
+            o_net = open3d_icp(o3d, fine.depth[p], fine.depth[c], intr, network[i], args.voxel, args.max_distance)
+            t4 = time.perf_counter()
             o_prior = open3d_icp(o3d, fine.depth[p], fine.depth[c], intr, mean, args.voxel, args.max_distance)
-            pyramids = {c: pyramids[c]}
-            t_ours.append(t1 - t0)
-            t_o3d.append(t2 - t1)
+            t_ours.append(t2 - t0)
+            t_colour.append(t1 - t0 + t3 - t2)  # the same pyramids, built once
+            t_o3d.append(t4 - t3)
+            pyramids, photos = {c: pyramids[c]}, {c: photos[c]}
             net_ok = mahalanobis2(o_net, network[i], cal.network(a)) <= gate
             prior_ok = mahalanobis2(o_prior, mean, spread) <= gate
             for key, value in (("target", store.target[i]), ("action", a), ("net", network[i]), ("prior", mean),
                                ("ours", out.delta), ("ours_ver", out.verified),
-                               ("ours_sigma", np.sqrt(np.diag(out.covariance))), ("o3d_net", o_net),
+                               ("ours_sigma", np.sqrt(np.diag(out.covariance))), ("ours_colour", coloured.delta),
+                               ("o3d_net", o_net),
                                ("o3d_net_gated", o_net if net_ok else network[i]), ("o3d_prior", o_prior),
                                ("o3d_prior_gated", o_prior if prior_ok else mean)):
                 rows[key].append(value)
@@ -146,6 +158,7 @@ def main() -> None:
           f"dead reckoning {dead * 1e3:.3f}")
     print(f"{'method':<44} {'loss':>8} {'x dead':>7} {'fwd':>7} {'left':>7} {'right':>7}")
     methods = [("network alone (learned)", "net"), ("this project, hybrid (network start, gated)", "ours"),
+               ("  the same, refined by the colour images", "ours_colour"),
                ("Open3D ICP, network start, ungated", "o3d_net"), ("Open3D ICP, network start, same gate", "o3d_net_gated"),
                ("Open3D ICP, action-prior start, ungated", "o3d_prior"),
                ("Open3D ICP, action-prior start, gated", "o3d_prior_gated")]
@@ -155,7 +168,7 @@ def main() -> None:
         figures[key] = total
         parts_ = " ".join(f"{loss(r[key], target, m) * 1e3:>7.3f}" for m in by.values())
         print(f"{name:<44} {total * 1e3:>8.3f} {total / dead:>7.3f} {parts_}")
-    ms_ours, ms_o3d = np.array(t_ours) * 1e3, np.array(t_o3d) * 1e3
+    ms_ours, ms_colour, ms_o3d = np.array(t_ours) * 1e3, np.array(t_colour) * 1e3, np.array(t_o3d) * 1e3
     print(f"\nverified by this project's gate: {100 * r['ours_ver'].mean():.1f} %")
     z = np.abs(r["ours"] - target) / r["ours_sigma"]
     calibrated = np.median(z[r["ours_ver"]], axis=0)
@@ -163,14 +176,17 @@ def main() -> None:
           f"pairs, {np.round(np.median(z, axis=0), 3).tolist()} on all (0.674 is calibrated)")
     print(f"time per pair, one thread: this project {statistics.median(ms_ours):.2f} ms median, "
           f"{ms_ours.mean():.2f} ms mean, p95 {np.percentile(ms_ours, 95):.2f} ms; "
-          f"Open3D {statistics.median(ms_o3d):.2f} ms median, {ms_o3d.mean():.2f} ms mean")
+          f"Open3D {statistics.median(ms_o3d):.2f} ms median, {ms_o3d.mean():.2f} ms mean; this project with the "
+          f"colour refinement {statistics.median(ms_colour):.2f} ms median, {ms_colour.mean():.2f} ms mean, p95 "
+          f"{np.percentile(ms_colour, 95):.2f} ms")
     print("\ngoals: hybrid <= 0.05x dead reckoning: "
           f"{figures['ours'] / dead:.3f}x ({'met' if figures['ours'] <= 0.05 * dead else 'NOT met'}); "
           f"<= 0.3x Open3D gated ICP ({figures['o3d_net_gated'] * 1e3:.3f}): "
           f"{figures['ours'] / figures['o3d_net_gated']:.3f}x "
           f"({'met' if figures['ours'] <= 0.3 * figures['o3d_net_gated'] else 'NOT met'}); "
-          f"alignment <= 8 ms per pair: {ms_ours.mean():.2f} ms mean "
-          f"({'met' if ms_ours.mean() <= 8.0 else 'NOT met'}); median |error / sigma| within 0.5-0.9: "
+          f"alignment <= 8 ms per pair: {ms_ours.mean():.2f} ms mean on the depth "
+          f"({'met' if ms_ours.mean() <= 8.0 else 'NOT met'}), {ms_colour.mean():.2f} ms with the colour "
+          f"({'met' if ms_colour.mean() <= 8.0 else 'NOT met'}); median |error / sigma| within 0.5-0.9: "
           f"{'met' if np.all((calibrated >= 0.5) & (calibrated <= 0.9)) else 'NOT met'}")
 
 

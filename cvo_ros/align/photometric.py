@@ -98,9 +98,16 @@ def photometric_costs(prev: PhotoFrame, curr: PhotoFrame, candidates, options: P
     c = c.reshape(-1, c.shape[-1]) if c.ndim > 1 else c.reshape(1, -1)
     if c.shape[1] == 3:
         c = np.concatenate([c, np.zeros((len(c), 3))], axis=1)
+    zero = np.zeros(1)
+    return np.array([_line(prev, curr, pose, 0, zero, options)[0] for pose in c])
+
+
+def _line(prev: PhotoFrame, curr: PhotoFrame, pose: np.ndarray, axis: int, offsets: np.ndarray,
+          options: PhotoOptions) -> np.ndarray:
     k = prev.intrinsics
-    return kernels.photometric_cost(prev.gray, k.fx, k.fy, k.cx, k.cy, curr.points, curr.intensity,
-                                    np.ascontiguousarray(c), float(options.depth_min), float(options.truncation))
+    return kernels.photometric_line_cost(prev.gray, k.fx, k.fy, k.cx, k.cy, curr.points, curr.intensity,
+                                         np.ascontiguousarray(pose, np.float64), axis, offsets,
+                                         float(options.depth_min), float(options.truncation))
 
 
 def refine_translation(prev: PhotoFrame, curr: PhotoFrame, pose, options: PhotoOptions = PhotoOptions()):
@@ -113,11 +120,19 @@ def refine_translation(prev: PhotoFrame, curr: PhotoFrame, pose, options: PhotoO
     offsets = np.arange(-options.search, options.search + options.step / 2, options.step)
     x = start.copy()
     for axis in (1, 0, 1):
-        candidates = np.repeat(x[None], len(offsets), axis=0)
-        candidates[:, axis] += offsets
-        cost = photometric_costs(prev, curr, candidates, options)
-        x = candidates[int(np.argmin(cost))]
+        best = int(np.argmin(_line(prev, curr, x, axis, offsets, options)))
+        x = x.copy()
+        x[axis] += offsets[best]
     before, after = photometric_costs(prev, curr, np.stack([start, x]), options)
     if after < (1.0 - options.margin) * before:
         return x, True
     return start, False
+
+
+def warm_up() -> None:
+    """Load the refinement's compiled kernel now (from its on-disk cache), not at a stream's first pair."""
+    intrinsics = Intrinsics.from_hfov(32, 24, 70.0)
+    rng = np.random.default_rng(0)
+    frame = photo_frame(rng.integers(0, 255, (24, 32, 3), dtype=np.uint8), np.full((24, 32), 2.0, np.float32),
+                        intrinsics, PhotoOptions(stride=1, blur=0.0))
+    refine_translation(frame, frame, np.zeros(6))

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..align import (Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, frame_costs,
                      verify, warm_up)
+from ..align import photometric
 from ..align.photometric import PhotoFrame, PhotoOptions, photo_frame, refine_translation
 from ..config import ESTIMATE_MODES as MODES
 from ..errors import CheckpointError, DatasetError
@@ -152,6 +153,8 @@ class Estimator:
                 self.predict_stored(zeros_rgb, zeros_depth, zeros_rgb, zeros_depth, np.ones(1, np.int64))
         if self.mode != "learned":
             warm_up()
+            if self.photo_options.enabled:
+                photometric.warm_up()
 
     def forward(self, x, action):
         """The network on a packed batch ``x`` (B, 8, h, w) and action ids (B,): after
