@@ -1,5 +1,5 @@
 """The alignment's inner loops, compiled (numba): projective association, point-to-plane
-linearisation, the truncated cost of candidate starts, the colour images' cost along a line
+linearisation, a level's Gauss-Newton iterations, the truncated cost of candidate starts, the colour images' cost along a line
 of candidate translations, and the pyramid's levels.
 
 Each loop visits a level's source points once and accumulates what the Gauss-Newton step
@@ -222,6 +222,90 @@ def truncated_cost_tilted(planes, h, w, fx, fy, cx, cy, points, candidates, dept
             total += min(r * r / _variance(qx, planes[k, 4], noise_a, noise_b), 9.0)
         out[m] = total / points.shape[0]
     return out
+
+
+# -- Gauss-Newton ------------------------------------------------------------------------------
+# One level's iterations as one call: in Python, each step's bookkeeping around the
+# linearisation (scaling, the priors, the solve, the clamp) cost more than the linearisation.
+
+
+@njit(cache=True, nogil=True)
+def _solve(a, b):
+    """``a x = b`` for a small system: LU with partial pivoting; a singular ``a`` (an unobserved
+    direction and no prior on it) gets the least-squares solution, a non-finite one NaN."""
+    n = b.shape[0]
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return np.full(n, np.nan)
+    m, y = a.copy(), b.copy()
+    for k in range(n):
+        p, big = k, abs(m[k, k])
+        for i in range(k + 1, n):
+            if abs(m[i, k]) > big:
+                p, big = i, abs(m[i, k])
+        if big == 0.0:
+            return np.linalg.lstsq(a, b, rcond=n * 2.220446049250313e-16)[0]
+        if p != k:
+            for j in range(n):
+                m[k, j], m[p, j] = m[p, j], m[k, j]
+            y[k], y[p] = y[p], y[k]
+        for i in range(k + 1, n):
+            f = m[i, k] / m[k, k]
+            for j in range(k + 1, n):
+                m[i, j] -= f * m[k, j]
+            y[i] -= f * y[k]
+    x = np.empty(n)
+    for k in range(n - 1, -1, -1):
+        total = y[k]
+        for j in range(k + 1, n):
+            total -= m[k, j] * x[j]
+        x[k] = total / m[k, k]
+    return x
+
+
+@njit(cache=True, nogil=True)
+def gauss_newton(planes, h, w, fx, fy, cx, cy, points, x0, iters, depth_diff_max, depth_min, noise_a, noise_b,
+                 huber_delta, inlier_sigma, covariance_scale, mean, planar, tilt, max_step, tolerance, step0):
+    """At most ``iters`` steps from ``x0`` (3: planar, or 6: with the tilt) -> (x, last step,
+    steps). Each solves ``(H / (kappa sigma^2) + tilt + planar) delta = -(g / (kappa sigma^2) +
+    (planar + tilt) (x - mean))``, clamped to ``max_step`` per component, direction kept (a
+    nearly singular system must not throw the estimate metres away in one step); the level ends when a step is under ``tolerance``, or fewer than 3 points associate. When the
+    last two steps point against each other, projective association is flipping between two
+    pixel assignments, and the midpoint is returned. ``step0``: the step before this level's."""
+    free = x0.shape[0]
+    x, step = x0.copy(), step0.copy()
+    last = np.full(free, np.nan)
+    iterations = 0
+    information = planar + tilt
+    for _ in range(iters):
+        if free == 6:
+            hess, grad, chi2, count, _ = linearise_tilted(planes, h, w, fx, fy, cx, cy, points, x, depth_diff_max,
+                                                          depth_min, noise_a, noise_b, huber_delta, inlier_sigma)
+        else:
+            hess, grad, chi2, count, _ = linearise(planes, h, w, fx, fy, cx, cy, points, x[0], x[1], x[2],
+                                                   depth_diff_max, depth_min, noise_a, noise_b, huber_delta,
+                                                   inlier_sigma)
+        if count < 3:
+            break
+        scale = covariance_scale * max(chi2 / max(count - free, 1), 0.25)
+        info = hess / scale + tilt + planar
+        rhs = np.empty(free)
+        for i in range(free):
+            prior = 0.0
+            for j in range(free):
+                prior += information[i, j] * (x[j] - mean[j])
+            rhs[i] = -(grad[i] / scale + prior)
+        last = step
+        step = _solve(info, rhs)
+        biggest = np.max(np.abs(step))
+        if biggest > max_step:
+            step = step * (max_step / biggest)
+        x = x + step
+        iterations += 1
+        if np.max(np.abs(step)) < tolerance:
+            break
+    if iterations > 0 and np.all(np.isfinite(last)) and np.dot(step, last) < 0.0:
+        x, step = x - step / 2, step / 2
+    return x, step, iterations
 
 
 # -- photometric ------------------------------------------------------------------------------

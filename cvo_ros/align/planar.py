@@ -216,20 +216,6 @@ def _search(target: Level, points: np.ndarray, x: np.ndarray, axis: int, half_wi
     return candidates[best] if cost[best] < (1.0 - o.search_margin) * cost[k] else x
 
 
-def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    try:
-        return np.linalg.solve(a, b)
-    except np.linalg.LinAlgError:   # singular: no information along some direction
-        return np.linalg.lstsq(a, b, rcond=None)[0]
-
-
-def _clamp(step: np.ndarray, max_step: float) -> np.ndarray:
-    """A Gauss-Newton step shrunk (direction kept) to at most ``max_step`` per component: a
-    nearly singular system must not throw the estimate metres away in one step."""
-    biggest = float(np.max(np.abs(step)))
-    return step if biggest <= max_step else step * (max_step / biggest)
-
-
 @dataclass(frozen=True)
 class _Beliefs:
     """The Gaussian terms the normal equations add, over the free unknowns: the planar prior
@@ -275,25 +261,13 @@ def _gauss_newton(target: Level, points: np.ndarray, x: np.ndarray, iters: int, 
                   o: AlignOptions, step: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """At most ``iters`` Gauss-Newton steps on one level from ``x`` (3, or 6 with the tilt) ->
     (estimate, last step, steps); ``step`` is the last step before this level's (returned when
-    none is taken)."""
-    x = np.array(x, np.float64)
-    last, iterations = None, 0
-    for _ in range(int(iters)):
-        system = _linearise(target, points, x, diff, o)
-        if system.count < 3:
-            break
-        info, _ = _posterior(system, beliefs, o)
-        grad = system.gradient / (o.covariance_scale * system.scale()) + beliefs.information @ (x - beliefs.mean)
-        last, step = step, _clamp(_solve(info, -grad), o.max_step)
-        x = x + step
-        iterations += 1
-        if np.max(np.abs(step)) < o.tolerance:
-            break
-    if last is not None and np.all(np.isfinite(last)) and float(step @ last) < 0:
-        # Projective association can flip between two pixel assignments, and Gauss-Newton
-        # then hops between their two optima: the midpoint is the estimate both support.
-        x, step = x - step / 2, step / 2
-    return x, step, iterations
+    none is taken). The iterations run compiled (``kernels.gauss_newton``)."""
+    x, step, iterations = kernels.gauss_newton(
+        target.planes, *target.shape, target.fx, target.fy, target.cx, target.cy, points,
+        np.array(x, np.float64), int(iters), float(diff), o.depth_min, *o.depth_noise, o.huber_delta, o.inlier_sigma,
+        float(o.covariance_scale), beliefs.mean, beliefs.planar, beliefs.tilt, float(o.max_step), float(o.tolerance),
+        np.array(step, np.float64))
+    return x, step, int(iterations)
 
 
 def align_pyramids(prev: Pyramid, curr: Pyramid, init, *, prior: Prior | None = None,

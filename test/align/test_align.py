@@ -251,3 +251,17 @@ def test_the_tilted_normal_equations_are_the_derivatives_of_their_cost(normal):
     h6, g6, c6, *_ = kernels.linearise_tilted(planes, h, w, fx, fy, cx, cy, points, level, *args)
     h3, g3, c3, *_ = kernels.linearise(planes, h, w, fx, fy, cx, cy, points, *pose[:3], *args)
     assert np.allclose(h6[:3, :3], h3, rtol=1e-9) and np.allclose(g6[:3], g3, rtol=1e-9) and np.isclose(c6, c3)
+
+
+def test_the_compiled_solve_is_numpy_s_and_least_squares_where_a_direction_is_unobserved():
+    from cvo_ros.align import kernels
+
+    rng = np.random.default_rng(0)
+    for n in (3, 6):
+        j = rng.normal(size=(20, n))
+        a, b = j.T @ j, rng.normal(size=n)
+        np.testing.assert_allclose(kernels._solve(a, b), np.linalg.solve(a, b), rtol=1e-10, atol=1e-12)
+    # A blank wall seen head on: nothing along y or yaw, and no prior there.
+    a = np.diag([4.0, 0.0, 0.0])
+    np.testing.assert_allclose(kernels._solve(a, np.array([2.0, 1.0, -1.0])), [0.5, 0.0, 0.0], atol=1e-12)
+    assert np.all(np.isnan(kernels._solve(np.full((3, 3), np.nan), np.ones(3))))
