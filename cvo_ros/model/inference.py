@@ -23,7 +23,7 @@ pyramids are cached the same way, so each frame of a stream is prepared once.
 from __future__ import annotations
 
 import threading
-from concurrent.futures import Executor
+from concurrent.futures import Executor, wait
 from dataclasses import dataclass
 
 import numpy as np
@@ -180,9 +180,10 @@ class Estimator:
                 raise ValueError(f"this model (action={self.meta.get('action')!r}) needs the commanded action")
             return self.network_estimate(self.predict(prev, curr, action), action)
         if pool is None or not wants_network:
-            # One thread, in turn: the new frame's pyramid (under a millisecond, compiled) costs
-            # less than handing it to another core, whose idle wake-up on a virtual machine
-            # measured slower than the work (paced at 30 Hz: 17.6 against 19.9 ms a pair).
+            # In turn, on this thread. Handing another core only the new frame's pyramid (under a
+            # millisecond) measured slower than doing it here (paced at 30 Hz: 19.9 against 17.6 ms a
+            # pair: an idle core's wake-up on a virtual machine costs more than that work); the
+            # motion prior's whole alignment is worth the hand-off (bench/node_latency.py).
             if wants_network:
                 net = self.predict(prev, curr, action)
             return self.refine(net, action, self.pyramid(prev), self.pyramid(curr), photos=self.photos(prev, curr))
@@ -190,7 +191,11 @@ class Estimator:
             self._depth_mm(frame)  # made here, then only read by both threads
         # Only the worker touches the pyramid and photo caches, only this thread the network's.
         side = pool.submit(self._motion_side, prev, curr, action)
-        net = self.predict(prev, curr, action)
+        try:
+            net = self.predict(prev, curr, action)
+        except BaseException:
+            wait([side])  # no work of this pair outlives it
+            raise
         curr_pyramid, photos, motion = side.result()
         return self.refine(net, action, self.pyramid(prev), curr_pyramid, photos=photos, motion=motion)
 
