@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import Executor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -67,6 +67,7 @@ class _Tried:
     cost: float
     alignment: Alignment
     verdict: Verdict
+    refined: tuple[np.ndarray, bool] | None = None  # refine_translation of its pose, when worked out ahead
 
 
 def _diag(sigma) -> np.ndarray:
@@ -203,7 +204,12 @@ class Estimator:
         p, c = self.pyramid(prev), self.pyramid(curr)
         photos = self.photos(prev, curr)
         mean, spread = self.calibration.motion(action)
-        return c, photos, self._align_from(p, c, mean, spread, action)
+        tried = self._align_from(p, c, mean, spread, action)
+        if tried.verdict.accepted and photos is not None:
+            # Still within the forward pass (this thread's work ends well before it): the colour
+            # refinement is then ready should this alignment be the one published, half the pairs.
+            tried = replace(tried, refined=refine_translation(*photos, tried.alignment.pose, self.photo_options))
+        return c, photos, tried
 
     def _network_applies(self, action) -> bool:
         if self.mode == "learned":
@@ -237,7 +243,8 @@ class Estimator:
             scale = np.diag(self.calibration.alignment_scale)
             delta, moved = best.alignment.delta, False
             if photos is not None:
-                pose, moved = refine_translation(*photos, best.alignment.pose, self.photo_options)
+                pose, moved = (best.refined if best.refined is not None else
+                               refine_translation(*photos, best.alignment.pose, self.photo_options))
                 delta = pose[:3]
             return Estimate(delta, scale @ best.alignment.covariance @ scale, True, "alignment", net, best.alignment,
                             best.verdict, moved)
