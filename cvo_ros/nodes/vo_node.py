@@ -6,8 +6,9 @@ scene changes; pairs frames with the shared ``FrameSync`` / ``Pairer``; estimate
 with the shared ``Estimator`` in an inference thread; publishes ``cvo/displacement``
 (PoseWithCovarianceStamped, frame k in frame k-1) and ``odom`` (integrated), and
 ``/diagnostics``. In ``hybrid`` mode (with ``align_thread``) the alignment from the action's
-expected motion runs on a second thread during the network's forward pass: the same estimates,
-about 5 ms sooner a pair on two cores.
+expected motion (and its colour refinement) runs on a second thread during the network's forward
+pass: the same estimates, 4 ms sooner a pair on two cores (11.1 against 15.2 ms, median, in one
+process on the frames of ``bags/``).
 
 Model updates: on ``cvo/model_updated`` it loads the announced checkpoint in a background
 thread and swaps it in between two pairs, but only a checkpoint inside ``model_dir`` (default:
