@@ -263,6 +263,18 @@ def _solve(a, b):
 
 
 @njit(cache=True, nogil=True)
+def posterior(hess, chi2, count, covariance_scale, planar, tilt):
+    """The normal equations' information at a linearisation -> (data and both priors, the data
+    and the tilt's prior alone, the data's divisor ``kappa sigma^2``), where ``sigma^2`` is the
+    residuals' normalised variance, at least 1/4 (one pair cannot prove the model too
+    pessimistic); ``tilt`` is zeros for a planar alignment."""
+    variance = max(chi2 / max(count - hess.shape[0], 1), 0.25)
+    scale = covariance_scale * variance
+    data = hess / scale + tilt
+    return data + planar, data, scale
+
+
+@njit(cache=True, nogil=True)
 def gauss_newton(planes, h, w, fx, fy, cx, cy, points, x0, iters, depth_diff_max, depth_min, noise_a, noise_b,
                  huber_delta, inlier_sigma, covariance_scale, mean, planar, tilt, max_step, tolerance, step0):
     """At most ``iters`` steps from ``x0`` (3: planar, or 6: with the tilt) -> (x, last step,
@@ -286,8 +298,7 @@ def gauss_newton(planes, h, w, fx, fy, cx, cy, points, x0, iters, depth_diff_max
                                                    inlier_sigma)
         if count < 3:
             break
-        scale = covariance_scale * max(chi2 / max(count - free, 1), 0.25)
-        info = hess / scale + tilt + planar
+        info, _, scale = posterior(hess, chi2, count, covariance_scale, planar, tilt)
         rhs = np.empty(free)
         for i in range(free):
             prior = 0.0

@@ -168,10 +168,6 @@ class _System:
     inliers: int             # of them, |r| <= inlier_sigma * s
     sources: int             # source points tried
 
-    def scale(self) -> float:
-        """The residuals' normalised variance (at least 1/4: one pair cannot prove the model too pessimistic)."""
-        return max(self.chi2 / max(self.count - len(self.gradient), 1), 0.25)
-
 
 def _linearise(target: Level, points: np.ndarray, x: np.ndarray, depth_diff_max: float, o: AlignOptions) -> _System:
     """At ``x``: a displacement (3,), or a pose with its tilt (6,) ``(dx, dy, dyaw, dz, roll, pitch)``."""
@@ -224,7 +220,6 @@ class _Beliefs:
     mean: np.ndarray          # (free,)
     planar: np.ndarray        # (free, free): the planar prior's information
     tilt: np.ndarray          # (free, free): the tilt prior's information (zeros when planar)
-    information: np.ndarray   # (free, free): both
 
     @classmethod
     def of(cls, prior: Prior | None, free: int, o: AlignOptions) -> _Beliefs:
@@ -233,15 +228,14 @@ class _Beliefs:
             mean[:3], planar[:3, :3] = prior.mean, prior.information
         if free == 6:
             tilt[3:, 3:] = np.diag(1.0 / np.asarray(o.tilt_sigma, np.float64) ** 2)
-        return cls(mean, planar, tilt, planar + tilt)
+        return cls(mean, planar, tilt)
 
 
 def _posterior(system: _System, beliefs: _Beliefs, o: AlignOptions) -> tuple[np.ndarray, np.ndarray]:
     """(information of data and every prior, of the data and the tilt's prior alone), (free, free)."""
-    data = system.hessian / (o.covariance_scale * system.scale())
-    if len(beliefs.mean) == 6:
-        data = data + beliefs.tilt
-    return data + beliefs.planar, data
+    info, data, _ = kernels.posterior(system.hessian, system.chi2, system.count, float(o.covariance_scale),
+                                      beliefs.planar, beliefs.tilt)
+    return info, data
 
 
 def _inverse(info: np.ndarray) -> np.ndarray:

@@ -14,7 +14,8 @@ covariance, whether the frames verified it):
 - ``geometric``: the alignment from the action's expected motion (or from zero motion when
   there was no action), no network; unverified pairs get that expected motion and its spread.
 
-Used by ``cvo eval`` and by the VO node alike. Network inputs are prepared by
+Used by ``cvo eval`` and by the VO node alike; the node passes ``estimate`` a one-worker pool,
+on which the alignment from the action's expected motion runs beside the network's forward pass. Network inputs are prepared by
 ``preprocess`` (stored form at the model resolution, cached for the last two frames);
 alignment inputs are the stored depth (uint16 mm) at the frame's own resolution, whose
 pyramids are cached the same way, so each frame of a stream is prepared once.
