@@ -47,18 +47,24 @@ def pair(start, delta, **kw):
 
 
 
-def bags_slip():
-    """The forward step of the shipped bags that ended 0.2 m to the side (apt_000, test pair 11,
-    sensor noise and all) -> (prev depth, curr depth, intrinsics, true displacement)."""
+def bags_pair(apartment: str, split: str, i: int):
+    """Pair ``i`` of an apartment's split of the shipped bags, sensor noise and all ->
+    (prev depth, curr depth, intrinsics, true displacement, action)."""
     from pathlib import Path
 
     from cvo_ros.model.evaluate import native_size, pair_sources
 
     bags = Path(__file__).resolve().parents[1] / "bags"
     size = native_size([bags])
-    (_, _, stores, _), = pair_sources([bags], split="test", apartments=["apt_000_s2026"], sizes=[size])
+    (_, _, stores, _), = pair_sources([bags], split=split, apartments=[apartment], sizes=[size])
     store = stores[size]
-    i = 11
-    truth = store.target[i].astype(np.float64)
-    assert int(store.action[i]) == 1 and truth[1] < -0.15          # the pair the tests are about
-    return store.depth[store.prev[i]], store.depth[store.curr[i]], store.intrinsics, truth
+    return (store.depth[store.prev[i]], store.depth[store.curr[i]], store.intrinsics,
+            store.target[i].astype(np.float64), int(store.action[i]))
+
+
+def bags_slip():
+    """The forward step of the shipped bags that ended 0.2 m to the side (apt_000, test pair 11)
+    -> (prev depth, curr depth, intrinsics, true displacement)."""
+    prev, curr, intrinsics, truth, action = bags_pair("apt_000_s2026", "test", 11)
+    assert action == 1 and truth[1] < -0.15          # the pair the tests are about
+    return prev, curr, intrinsics, truth

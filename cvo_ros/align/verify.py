@@ -35,6 +35,10 @@ class VerifyOptions:
     reject_degenerate: bool = True
     refute_ratio: float = 0.5               # cost at the solution / cost at the reference, at most
     refute_min_inlier_fraction: float = 0.5
+    # Squared Mahalanobis distance (under the network's error) within which the network agrees
+    # with a verified alignment from the action's expected motion: that alignment is published
+    # without a second one from the network's estimate (see ``Estimator.refine``).
+    agreement: float = 4.0
 
 
 @dataclass(frozen=True)

@@ -4,19 +4,22 @@
 covariance, whether the frames verified it):
 
 - ``learned``: the network alone (the paper's model), with its calibrated per-action variance.
-- ``hybrid``: network -> alignment -> verification. The network's estimate starts a planar
-  RGB-D alignment (``cvo_ros.align``) and is its Gaussian prior; the alignment is published
-  when it converged, enough of the image agrees and it lies within the network's error for
-  that action, its translation refined by the colour images (``align.photometric``). Otherwise a second alignment starts from the action's expected motion and is
-  checked against it; failing both, the network's estimate is published, unverified, with
-  the network's variance. Where the network's error for the action was never measured
-  (no action: hand-held and other action-free streams) it is not run at all.
+- ``hybrid``: network -> alignment -> verification. A planar RGB-D alignment (``cvo_ros.align``)
+  starts from the action's expected motion, held by its spread, and is verified: it converged,
+  enough of the image agrees, and it lies within its start's error. When the network's
+  estimate agrees with it (within 2 sigma of the network's error for that action) it is
+  published; otherwise a second alignment starts from the network's estimate, held and
+  verified by the network's error, and of the two verified the one that explains the frames
+  best is. The published alignment's translation is refined by the colour images
+  (``align.photometric``). Failing verification, the network's estimate is published,
+  unverified, with the network's variance. Where the network's error for the action was
+  never measured (no action: hand-held and other action-free streams) it is not run at all.
 - ``geometric``: the alignment from the action's expected motion (or from zero motion when
   there was no action), no network; unverified pairs get that expected motion and its spread.
 
 Used by ``cvo eval`` and by the VO node alike; the node passes ``estimate`` a one-worker pool,
-on which the alignment from the action's expected motion runs beside the network's forward pass. Network inputs are prepared by
-``preprocess`` (stored form at the model resolution, cached for the last two frames);
+on which the alignment from the action's expected motion runs beside the network's forward
+pass. Network inputs are prepared by ``preprocess`` (stored form at the model resolution, cached for the last two frames);
 alignment inputs are the stored depth (uint16 mm) at the frame's own resolution, whose
 pyramids are cached the same way, so each frame of a stream is prepared once.
 """
@@ -30,7 +33,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..align import (Alignment, AlignOptions, Prior, Pyramid, Verdict, VerifyOptions, align_pyramids, frame_costs,
-                     verify, warm_up)
+                     mahalanobis2, verify, warm_up)
 from ..align import photometric
 from ..align.photometric import PhotoFrame, PhotoOptions, photo_frame, refine_translation
 from ..config import ESTIMATE_MODES as MODES
@@ -226,18 +229,28 @@ class Estimator:
         (the two frames' ``PhotoFrame``) refine the published alignment's translation;
         ``motion``: the alignment from the action's expected motion, already tried.
 
-        The alignment runs from each start there is (the network's estimate, the action's mean
-        motion), each verified against its own start; of those verified, the one that explains
-        the frames best (the lowest truncated cost) is published. A network confidently wrong
-        about a sideways slip (0.3 m, 7 sigma, on one forward step of the shipped bags) draws its
-        alignment into a wrong minimum that still passes its gate; the motion prior's wider
-        search finds the slip, and the frames tell the two apart."""
+        The alignment runs from the action's mean motion, verified against it. When the network's
+        estimate lies within ``agreement`` (2 sigma of its error) of that verified alignment, the
+        frames and the network agree, and it is published. Otherwise a second alignment starts
+        from the network's estimate, verified against it, and of the two verified the one that
+        explains the frames best (the lowest truncated cost) is published. A network confidently
+        wrong about a sideways slip (0.3 m, 7 sigma, on one forward step of the shipped bags)
+        draws its alignment into a wrong minimum that still passes its gate, and the motion
+        prior's wider search finds the slip; the other way round, the motion prior's alignment
+        can settle in a minimum beside the truth that the network, 2 to 4 sigma away, avoids
+        (on the training and validation pairs of the shipped bags, agreement up to 4 sigma
+        doubled the loss). Where they agree, the second alignment changes nothing but the time:
+        on those pairs agreement at 2 sigma (4 of every 5 pairs) gave 0.0178e-3 against 0.0186e-3
+        with both alignments always run, and 0.0109e-3 against 0.0140e-3 on the test pairs."""
         mean, spread = self.calibration.motion(action)
-        tried = []  # in order of preference on a tie: the network's start first
+        motion = motion if motion is not None else self._align_from(prev, curr, mean, spread, action)
+        tried = [motion]
         if net is not None:
-            tried.append(self._align_from(prev, curr, np.asarray(net, np.float64), self.calibration.network(action),
-                                          action))
-        tried.append(motion if motion is not None else self._align_from(prev, curr, mean, spread, action))
+            net = np.asarray(net, np.float64)
+            sigma = self.calibration.network(action)
+            if not (motion.verdict.accepted
+                    and mahalanobis2(motion.alignment.delta, net, sigma) <= self.verify_options.agreement):
+                tried.insert(0, self._align_from(prev, curr, net, sigma, action))  # first on a tie
         verified = [(t.cost, i, t) for i, t in enumerate(tried) if t.verdict.accepted]
         if verified:
             best = min(verified, key=lambda v: v[:2])[2]

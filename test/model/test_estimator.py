@@ -8,7 +8,7 @@ import pytest
 from cvo_ros.model import Estimator, build_model
 from cvo_ros.model.calibration import Calibration
 from cvo_ros.types import Action
-from scenes import K, bags_slip, pair
+from scenes import K, bags_pair, bags_slip, pair
 
 NET_SIGMA = (0.05, 0.06, 0.04)
 MOTION = np.array([0.25, 0.0, 0.0])
@@ -107,6 +107,43 @@ def test_of_both_starts_verified_the_alignment_that_explains_the_frames_best_is_
 
     alone = align_pyramids(p, c, net, prior=Prior.from_sigma(net, net_sigma[1]), options=est.align_options)
     assert verify(alone, net, net_sigma[1]).accepted and alone.delta[1] - truth[1] > 0.25
+
+
+def test_a_network_that_agrees_with_the_motion_prior_s_alignment_costs_no_second_alignment(scene, monkeypatch):
+    delta, prev, curr = scene
+    est = estimator("hybrid")
+    p, c = est.pyramid_stored(_mm(prev), K), est.pyramid_stored(_mm(curr), K)
+    starts = []
+    align_from = est._align_from
+    monkeypatch.setattr(est, "_align_from", lambda *a: starts.append(np.array(a[2])) or align_from(*a))
+    out = est.refine(delta + (0.02, -0.03, 0.02), Action.FORWARD, p, c)      # 0.8 sigma of the network's error
+    assert [s.tolist() for s in starts] == [MOTION.tolist()]
+    assert out.verified and np.all(np.abs(out.delta - delta) < 3e-3)
+    starts.clear()
+    out = est.refine(delta + (0.12, 0.0, 0.0), Action.FORWARD, p, c)         # 2.4 sigma: a second opinion
+    assert len(starts) == 2 and out.verified and np.all(np.abs(out.delta - delta) < 3e-3)
+
+
+def test_a_motion_prior_alignment_the_network_contradicts_gets_the_network_s_own():
+    # A forward step of the shipped bags that hit something: 1 cm forward, 6 degrees of yaw.
+    # From the action's 0.25 m, the alignment settles 0.2 m off, in a minimum its own gate
+    # accepts; the network (0.14 m, itself 0.13 m off) is 4 sigma from that, and its own
+    # alignment finds the step. Counted as agreeing up to its gate, the wrong one was published.
+    from dataclasses import replace
+
+    from cvo_ros.model import pretrained_path
+
+    prev, curr, intrinsics, truth, action = bags_pair("apt_003_s2026", "train", 52)
+    assert action == Action.FORWARD and truth[0] < 0.02
+    net = np.array([0.1398, -0.0138, -0.0804])         # the shipped network's estimate for it
+    est = Estimator.from_checkpoint(pretrained_path(), mode="hybrid")
+    p, c = est.pyramid_stored(prev, intrinsics), est.pyramid_stored(curr, intrinsics)
+    out = est.refine(net, action, p, c)
+    assert out.verified and np.all(np.abs(out.delta - truth) < (0.01, 0.01, 0.005)), out.delta
+    lenient = Estimator(est.model, est.meta, mode="hybrid",
+                        verify_options=replace(est.verify_options, agreement=est.verify_options.gate))
+    wrong = lenient.refine(net, action, p, c)
+    assert wrong.verified and np.abs(wrong.delta - truth)[:2].max() > 0.1, wrong.delta
 
 
 def test_geometric_aligns_from_the_motion_prior_or_from_zero(scene):
