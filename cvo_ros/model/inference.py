@@ -239,8 +239,8 @@ class Estimator:
         prior's wider search finds the slip; the other way round, the motion prior's alignment
         can settle in a minimum beside the truth that the network, 2 to 4 sigma away, avoids
         (on the training and validation pairs of the shipped bags, agreement up to 4 sigma
-        doubled the loss). Where they agree, the second alignment changes nothing but the time:
-        on those pairs agreement at 2 sigma (4 of every 5 pairs) gave 0.0178e-3 against 0.0186e-3
+        doubled the loss). Where they agree, a second alignment costs time and wins nothing: on
+        those pairs agreement at 2 sigma (4 of every 5 pairs) gave 0.0178e-3 against 0.0186e-3
         with both alignments always run, and 0.0109e-3 against 0.0140e-3 on the test pairs."""
         mean, spread = self.calibration.motion(action)
         motion = motion if motion is not None else self._align_from(prev, curr, mean, spread, action)
