@@ -1,16 +1,19 @@
 """Labels from the frames themselves: the verified alignments of stored pairs.
 
 A robot in a new apartment has no ground-truth pose. What it has is the hybrid estimate of
-each pair it drove: the planar alignment of the frames, started from (and held near, by its
-prior) the network in force, and accepted only when it converged, enough of the image agrees
-and it lies within the network's error for the action. Those verified alignments are the
+each pair it drove: the planar alignment of the frames from the action's expected motion,
+accepted only when it converged, enough of the image agrees and it lies within its start's
+error, and published when the network in force agrees with it; where the network disagrees,
+a second alignment starts from (and is held near) the network's estimate, and the frames
+choose between the two (``Estimator.refine``). Those verified alignments are the
 geometric labels; a pair whose alignment failed verification keeps no label (NaN), so it is
 never learned from. Each label keeps the alignment's calibrated covariance, from which the
 loss weights come: a label as uncertain as the network's own error counts half, a label far
 better than the network (nearly all of them) counts fully.
 
-Labels depend on the network they started from, so they are recomputed with the network in
-force each time an apartment is learned, and get better as the network does.
+Labels depend on the network in force (which pairs get a second alignment, and where it
+starts), so they are recomputed with it each time an apartment is learned, and get better as
+the network does.
 """
 
 from __future__ import annotations
@@ -121,7 +124,7 @@ def supervise(store, labels: Labels, supervision: str, calibration=None):
 
 def geometric_labels(estimator, store, *, align_store=None, network: np.ndarray | None = None,
                      progress: bool = False) -> Labels:
-    """The verified alignments of ``store``'s pairs, started from ``estimator``'s network.
+    """The verified alignments of ``store``'s pairs, as ``estimator``'s ``hybrid`` mode makes them.
 
     ``estimator``: an ``Estimator`` in ``hybrid`` (or ``geometric``) mode, holding the model
     in force; ``align_store``: the same pairs at the alignment's resolution (default ``store``);
