@@ -80,7 +80,7 @@ class TrainConfig:
                                       # beat them on validation leaves the model as it was
     max_steps: int | None = None      # stop each fit after this many optimiser steps (smoke runs, benchmarks)
     # What the targets are: ground_truth poses; geometric labels (the pairs' verified alignments,
-    # started from the network in force; unverified pairs carry none); auto: ground truth where
+    # as hybrid makes them with the network in force; unverified pairs carry none); auto: ground truth where
     # the pair has it, geometric otherwise.
     supervision: Literal["ground_truth", "geometric", "auto"] = "ground_truth"
 

@@ -1,7 +1,7 @@
 """An apartment's geometric labels, computed by the learner's worker in chunks that survive kill -9.
 
 The learner labels the pairs it is about to learn from with the verified alignments of their
-frames, started from the network in force (``cvo_ros.model.labels``). That takes a while on
+frames, as ``hybrid`` makes them with the network in force (``cvo_ros.model.labels``). That takes a while on
 a long apartment, and the worker may be killed meanwhile, so the labels are written as they
 come, ``CHUNK`` pairs to a file::
 

@@ -3,7 +3,7 @@
 Every synchronised frame (with its ground-truth pose, with ``train.supervision:=ground_truth``;
 without waiting for one otherwise) is written durably into the state directory as it arrives
 (``samples.SampleStore``). With ``geometric`` (or ``auto`` where a pair has no pose) the targets
-are the pairs' verified alignments, started from the network in force: no pose topic needed. A scene change closes the apartment; a
+are the pairs' verified alignments, made with the network in force: no pose topic needed. A scene change closes the apartment; a
 background worker turns it into an experience (its episodes split into train / val / test),
 learns it with the shared ``ContinualLearner`` and the configured strategy, saves the learner
 state and, if the update changed the model (with ``train.keep_initial``, only when it beat the

@@ -211,7 +211,7 @@ class Lifelong:
         (ground truth by 1); ``labels`` holds their statistics per split (against ground truth where the pairs
         have it) and ``test_truth`` the test pairs' ground truth.
 
-        The labels are the verified alignments started from the network in force, computed
+        The labels are the verified alignments made with the network in force, computed
         in chunks that a restart reuses (``apartment_labels``).
         """
         from ..model import Estimator
