@@ -580,5 +580,9 @@ def pairing(action_free: bool) -> dict:
 
 
 def bag_pairs(bag_path, *, topics: Topics = Topics()) -> Iterator[Pair]:
-    """A bag's frame pairs as the offline tools take them (``pairing``)."""
-    return iter_pairs(read_frames(bag_path, topics=topics, **pairing(not has_actions(bag_path, topics=topics))))
+    """A bag's frame pairs as the offline tools take them (``pairing``), the bag opened once."""
+    from .reader import BagReader
+
+    with BagReader(bag_path) as reader:
+        sync = FrameSync(eager=False, topics=topics, **pairing(not carries_actions(reader.topics, topics)))
+        yield from iter_pairs(bag_stream(reader, topics=topics, sync=sync))

@@ -383,27 +383,18 @@ class Estimator:
         if self.mode != "learned" and intr is None and len(align_store):
             raise DatasetError("the alignment needs the frames' intrinsics, and these pairs have none "
                                "(no camera_info in their bag)")
-        cache: dict[int, Pyramid] = {}
-        photo_cache: dict[int, PhotoFrame] = {}
+        cache: dict[int, tuple[Pyramid, PhotoFrame | None]] = {}
 
-        def pyramid(i: int) -> Pyramid:
-            if i not in cache:
+        def inputs(k: int) -> tuple[Pyramid, PhotoFrame | None]:
+            """Frame ``k``'s pyramid and grey levels (None with the refinement off), kept for the
+            last few frames: consecutive pairs share one."""
+            if k not in cache:
                 if len(cache) > 2:
                     cache.clear()
-                cache[i] = self.pyramid_stored(align_store.depth[i], intr)
-            return cache[i]
-
-        def photos(i: int) -> tuple[PhotoFrame, PhotoFrame] | None:
-            if not self.photo_options.enabled:
-                return None
-            out = []
-            for k in (int(align_store.prev[i]), int(align_store.curr[i])):
-                if k not in photo_cache:
-                    if len(photo_cache) > 2:
-                        photo_cache.clear()
-                    photo_cache[k] = photo_frame(align_store.rgb[k], align_store.depth[k], intr, self.photo_options)
-                out.append(photo_cache[k])
-            return tuple(out)
+                photo = (photo_frame(align_store.rgb[k], align_store.depth[k], intr, self.photo_options)
+                         if self.photo_options.enabled else None)
+                cache[k] = (self.pyramid_stored(align_store.depth[k], intr), photo)
+            return cache[k]
 
         rows = range(len(store))
         if progress:
@@ -419,8 +410,8 @@ class Estimator:
                 continue
             if net is not None and not self.calibration.informative(action):
                 net = None
-            out.append(self.refine(net, action, pyramid(int(align_store.prev[i])), pyramid(int(align_store.curr[i])),
-                                   photos=photos(i)))
+            (p, p_photo), (c, c_photo) = inputs(int(align_store.prev[i])), inputs(int(align_store.curr[i]))
+            out.append(self.refine(net, action, p, c, photos=(p_photo, c_photo) if self.photo_options.enabled else None))
         return out
 
 

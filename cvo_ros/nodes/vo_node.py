@@ -123,8 +123,8 @@ class VoNode(Node):
         self._wake = threading.Condition()
         self._stop = False
         self._warm = threading.Event()
-        # Hybrid mode's second alignment (from the action's expected motion) needs no network,
-        # so it runs here while the forward pass runs there, each on a core of its own.
+        # Hybrid mode's alignment from the action's expected motion needs no network, so it runs
+        # here while the forward pass runs there, each on a core of its own.
         self._align_pool = (ThreadPoolExecutor(1, thread_name_prefix="vo-align")
                             if p.mode == "hybrid" and p.align_thread else None)
         self._worker = threading.Thread(target=self._run_inference, name="vo-inference")
