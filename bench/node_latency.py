@@ -9,7 +9,9 @@ Three figures, measured in one run so that load from other processes hits all of
    second thread during the forward pass), back to back; then the whole Estimator again,
    paced at --hz as the node is: on an otherwise idle virtual machine the same work measures
    slower when the core sleeps between frames, and the node's own overhead is its latency
-   less this paced figure;
+   less this paced figure; and the bare forward pass four ways (back to back, paced with the
+   core sleeping, paced with the core kept busy, beside the alignment on another thread), which
+   say how much of the paced figure is the machine's;
 2. the VO node as its own process in ``--mode``, fed those frames live at --hz (default 30)
    by a publisher here: the end-to-end latency from publishing a frame's last message
    (rgb/image) to receiving its cvo/displacement, and the sustained estimate rate;
@@ -113,9 +115,53 @@ def pipeline_timings(checkpoint, frames, mode, hz):
             t = time.perf_counter()
             est.estimate(prev, curr, curr.action, pool=pool)
             paced.append(time.perf_counter() - t)
+        machine = machine_probes(est, hybrid, pairs, x, act, hz)
     if pool is not None:
         pool.shutdown()
-    return _ms(bare), _ms(align), _ms(whole), _ms(paced)
+    return _ms(bare), _ms(align), _ms(whole), _ms(paced), machine
+
+
+def machine_probes(est, hybrid, pairs, x, act, hz):
+    """The bare forward pass four ways, to tell the machine's part in the paced figures from the
+    pipeline's: back to back; paced at ``hz`` with the core sleeping between passes, as the
+    node's does; paced with the core kept busy until each pass is due; and back to back while
+    another thread runs the alignment, as the node's second thread does during the forward."""
+    def forward_times(n, hz=None, busy=False):
+        out = []
+        start = time.perf_counter()
+        for k in range(n):
+            due = start + k / hz if hz else 0.0
+            if busy:
+                while time.perf_counter() < due:
+                    pass
+            elif due - time.perf_counter() > 0:
+                time.sleep(due - time.perf_counter())
+            t = time.perf_counter()
+            est.forward(x, act)
+            out.append(time.perf_counter() - t)
+        return _ms(out)
+
+    def align_loop(stop):
+        while not stop.is_set():
+            for prev, curr in pairs[:20]:
+                if stop.is_set():
+                    return
+                hybrid.refine(None, curr.action, hybrid.pyramid(prev), hybrid.pyramid(curr),
+                              photos=hybrid.photos(prev, curr))
+
+    n = len(pairs)
+    probes = {"back_to_back": forward_times(n), "paced_sleeping": forward_times(n, hz),
+              "paced_busy": forward_times(n, hz, busy=True)}
+    stop = threading.Event()
+    other = threading.Thread(target=align_loop, args=(stop,), daemon=True)
+    other.start()
+    try:
+        time.sleep(0.05)
+        probes["beside_alignment"] = forward_times(n)
+    finally:
+        stop.set()
+        other.join()
+    return probes
 
 
 def _mm(depth):
@@ -317,18 +363,24 @@ def main() -> int:
 
     checkpoint = args.checkpoint or str(pretrained_path())
     frames = bag_frames(args.bag)
-    bare, align, whole, paced = pipeline_timings(checkpoint, frames, args.mode, args.hz)
+    bare, align, whole, paced, machine = pipeline_timings(checkpoint, frames, args.mode, args.hz)
     print(f"in-process, 1 thread, {bare['n']} pairs of {args.bag}: forward {bare['median']:.1f} ms median / "
           f"{bare['p95']:.1f} p95; alignment {align['median']:.1f} / {align['p95']:.1f} ms; "
           f"the {args.mode} Estimator {whole['median']:.1f} / {whole['p95']:.1f} ms back to back, "
           f"{paced['median']:.1f} / {paced['p95']:.1f} ms paced at {args.hz:g} Hz")
+    m = {k: f"{v['median']:.1f} / {v['p95']:.1f}" for k, v in machine.items()}
+    print(f"the machine, the bare forward (median / p95 ms): {m['back_to_back']} back to back, "
+          f"{m['paced_sleeping']} paced at {args.hz:g} Hz sleeping between passes (as the node does), "
+          f"{m['paced_busy']} paced with the core kept busy until each is due, {m['beside_alignment']} back to "
+          f"back beside the alignment on another thread (as during the node's forward pass)")
 
     feeder = Feeder(frames, args.hz)
     vo = _spawn("cvo_ros.nodes.vo_node", {"checkpoint": checkpoint, "threads": 1, "mode": args.mode,
                                            "images": "raw", **extra}, env, tmp / "vo.log")
     learner = None
     results = {"checkpoint": checkpoint, "mode": args.mode, "bag": args.bag, "hz": args.hz,
-               "forward_ms": bare, "alignment_ms": align, "estimate_ms": whole, "estimate_paced_ms": paced}
+               "forward_ms": bare, "alignment_ms": align, "estimate_ms": whole, "estimate_paced_ms": paced,
+               "forward_machine_ms": machine}
     try:
         if not feeder.wait_for(1):
             raise RuntimeError("the VO node did not subscribe within 60 s")
