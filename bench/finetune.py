@@ -16,7 +16,7 @@ Goal (the lifelong-learning issue, on the demo's apartments): at least 3 of 4 up
 published, their test loss at most 0.8x what it was before.
 
     .venv/bin/python bench/finetune.py [DATA] [--checkpoint CKPT] [--lr 1e-5 5e-5 2e-4]
-        [--apartments ID ...] [--threads 1] [--json FILE]
+        [--apartments ID ...] [--only PREFIX] [--threads 1] [--json FILE]
 
 DATA defaults to ``bags`` (the demo's apartments, their episodes split as ``dataset.yaml`` says;
 the learner node splits them by its own fractions). About 2.5 minutes on ``bags`` with the three default
@@ -61,6 +61,9 @@ def main() -> int:
     ap.add_argument("--lr", type=float, nargs="+", default=[1e-5, 5e-5, 2e-4],
                     help="learning rates to try, each from the checkpoint")
     ap.add_argument("--apartments", nargs="*", default=None)
+    ap.add_argument("--only", default="", metavar="PREFIX",
+                    help="train only the parameters whose names start with PREFIX (e.g. head, head.net.4), the "
+                         "rest frozen: fewer weights to throw off the optimum")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -71,7 +74,8 @@ def main() -> int:
     learner = LearnerParams().train
     rows = []
     print(f"{args.checkpoint} on {args.data}; the learner's training: batch {learner.batch_size}, "
-          f"{learner.epochs} epochs, patience {learner.patience} (its default lr: {learner.lr:g})")
+          f"{learner.epochs} epochs, patience {learner.patience} (its default lr: {learner.lr:g})"
+          + (f"; only the parameters {args.only}* trained" if args.only else ""))
     print(f"{'apartment':<16}{'pairs':>13}{'lr':>8}{'val bar':>9}{'1st':>7}{'guard':>9}{'test before':>13}"
           f"{'published':>11}{'forced (best epoch, median)':>32}")
     for apt in tqdm(args.apartments or list(dataset.ids), desc="apartments", unit="apt", leave=False):
@@ -85,6 +89,8 @@ def main() -> int:
             fits = {}
             for name, keep in (("guarded", True), ("forced", False)):
                 model = copy.deepcopy(base)
+                for name_, param in model.named_parameters():
+                    param.requires_grad_(name_.startswith(args.only))  # Adam skips a parameter with no gradient
                 config = dataclasses.replace(learner, lr=lr, keep_initial=keep, threads=args.threads)
                 fits[name] = (Trainer(model, config=config, progress=False).fit(train, val), _losses(model, test))
             (guarded, test1), (forced, test2) = fits["guarded"], fits["forced"]
