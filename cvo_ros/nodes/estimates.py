@@ -72,7 +72,7 @@ class ModelSlot:
             if self._closed or version <= newest:
                 return False
             self._wanted = (version, str(path), sha256)
-            if self._loading is None or not self._loading.is_alive():
+            if self._loading is None:  # else the loader takes this request before it ends (see _run)
                 self._loading = threading.Thread(target=self._run, name="model-loader")
                 self._loading.start()
             return True
@@ -84,6 +84,9 @@ class ModelSlot:
             with self._lock:
                 if self._closed or self._wanted is None or self._wanted[0] <= self.active.version:
                     self._wanted = None
+                    # Given up under the lock: a thread still alive on its way out would
+                    # otherwise look like a loader to the next request, which nobody then loads.
+                    self._loading = None
                     return
                 wanted = version, path, sha256 = self._wanted
             try:
@@ -102,7 +105,8 @@ class ModelSlot:
             self.done(new, None, path)
 
     def join(self, timeout: float | None = None) -> None:
-        thread = self._loading
+        with self._lock:
+            thread = self._loading
         if thread is not None:
             thread.join(timeout)
 

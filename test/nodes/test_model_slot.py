@@ -62,3 +62,43 @@ def test_swaps_whole_models_between_estimates_and_survives_a_bad_update(tmp_path
         np.testing.assert_allclose(d, ref[version], atol=1e-6)
     # The new model brings its own error figures (an uncalibrated checkpoint: its validation RMSE).
     np.testing.assert_allclose(slot.active.estimator.calibration.network(Action.LEFT), [0.1, 0.2, 0.3])
+
+
+def test_a_request_made_while_the_loader_ends_is_loaded(monkeypatch):
+    """The loader thread gives up when nothing newer is wanted; a request that comes while that
+    thread is still on its way out (alive, past its last look) must start a loader of its own."""
+    import cvo_ros.nodes.estimates as estimates
+
+    class Warm:
+        def warm_up(self):
+            pass
+
+    monkeypatch.setattr(estimates, "load_active",
+                        lambda path, *, version, mode="learned": estimates.ActiveModel(Warm(), {}, version, str(path)))
+    leaving, release = threading.Event(), threading.Event()
+
+    def tracer(frame, event, arg):
+        if frame.f_code.co_name != "_run" or leaving.is_set():
+            return None
+
+        def on_return(frame, event, arg):
+            if event == "return" and not leaving.is_set():
+                leaving.set()        # the first loader has given up and is returning ...
+                release.wait(30)     # ... held here, alive, until the next request is made
+            return on_return
+        return on_return
+
+    slot = ModelSlot(estimates.load_active("v0", version=0))
+    threading.settrace(tracer)
+    try:
+        assert slot.request("v1", version=1)
+        assert leaving.wait(30) and slot.active.version == 1
+        assert slot.request("v2", version=2)
+    finally:
+        threading.settrace(None)
+        release.set()
+    deadline = time.monotonic() + 30
+    while slot.active.version != 2 and time.monotonic() < deadline:
+        slot.join(1)
+    assert slot.active.version == 2
+    slot.close()
