@@ -93,6 +93,10 @@ class VoNode(Node):
             raise ConfigError(f"mode: expected one of {', '.join(ESTIMATE_MODES)}, got {p.mode!r}")
         if not p.switch_interval > 0:
             raise ConfigError(f"switch_interval: expected seconds > 0, got {p.switch_interval!r}")
+        if p.threads < 0:
+            raise ConfigError(f"threads: expected 0 (torch's default) or more, got {p.threads!r}")
+        if p.max_queue < 1:
+            raise ConfigError(f"max_queue: expected at least 1 pair, got {p.max_queue!r}")
         # The process's own setting, made once here. The inference thread gives the GIL up in
         # every numpy and torch call and then waits to get it back; at Python's 5 ms default it
         # can wait that long behind the executor thread's message handling, several times a
@@ -211,9 +215,9 @@ class VoNode(Node):
     def _run_inference(self):
         import torch
 
-        if self.params.threads:
-            torch.set_num_threads(self.params.threads)  # here only: no other thread of the node sets it
         try:
+            if self.params.threads:
+                torch.set_num_threads(self.params.threads)  # here only: no other thread of the node sets it
             self.slot.active.estimator.warm_up()
         except Exception as err:  # noqa: BLE001 - each pair then reports its own failure
             self.get_logger().error(f"warming up the estimator failed: {err!r}")
@@ -226,7 +230,11 @@ class VoNode(Node):
                 if self._stop:
                     return
                 pair, received = self._queue.popleft()
-            self._estimate(pair, received)
+            try:
+                self._estimate(pair, received)
+            except Exception as err:  # noqa: BLE001 - a thread that ended here would stop the odometry unseen
+                self.health.count("pairs_failed")
+                self.get_logger().error(f"publishing the estimate of the pair at stamp {pair.stamp} failed: {err!r}")
 
     def _estimate(self, pair: Pair, received: float) -> None:
         active = self.slot.active  # read once: this pair is computed wholly by this model
@@ -308,8 +316,9 @@ class VoNode(Node):
     def destroy_node(self):
         # Both threads end before the node's publishers and the ROS context go: the pair in
         # hand is still published, the waiting ones are dropped, a load in flight completes.
-        self.slot.close()
+        # The inference thread stops first, not after that load (seconds with its warm-up).
         self._stop_worker()
+        self.slot.close()
         self.recorder.close()
         return super().destroy_node()
 

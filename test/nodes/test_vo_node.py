@@ -152,3 +152,25 @@ def test_a_wobbling_hand_held_stream_is_estimated_as_offline_and_beats_zero_moti
     loss = np.mean([np.sum((np.asarray(got[s]) - truth[s]) ** 2) for s in truth])
     zero = np.mean([np.sum(np.asarray(truth[s]) ** 2) for s in truth])
     assert loss < 0.5 * zero, (loss, zero)
+
+
+def test_bad_parameters_stop_the_node_at_start_with_their_reason(tmp_path, ros_env):
+    """Each refused before any thread starts: a negative thread count had killed the inference
+    thread before the node's start-up wait ended (the process then hung, deaf to SIGINT), and an
+    empty queue raised in the first pair's callback."""
+    import rclpy
+
+    from cvo_ros.errors import ConfigError
+    from cvo_ros.nodes.vo_node import VoNode
+
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    for params, message in (({"threads": -1}, r"threads: expected 0 \(torch's default\) or more, got -1"),
+                            ({"max_queue": 0}, "max_queue: expected at least 1 pair, got 0"),
+                            ({"switch_interval": 0.0}, "switch_interval: expected seconds > 0"),
+                            ({"mode": "fast"}, "mode: expected one of")):
+        rclpy.init(args=node_command("unused", {"checkpoint": ckpt, "mode": "learned", **params})[3:])
+        try:
+            with pytest.raises(ConfigError, match=message):
+                VoNode()
+        finally:
+            rclpy.try_shutdown()
