@@ -13,6 +13,11 @@ STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Relia
                     durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# What a model-update subscriber keeps: a latched publisher keeps its last announcement, but a
+# reader history of one would keep only the last to arrive of all its publishers' (a learner's, an
+# operator's), which need not be the newest version, and the others would be lost unseen.
+ANNOUNCEMENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 # Topic types that are latched by design (suffix match, so remapped prefixes still apply).

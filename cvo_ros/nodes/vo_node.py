@@ -66,7 +66,7 @@ from .estimates import PRIOR_SIGMA, ModelSlot, load_active
 from .images import subscribe_images
 from .ingest import Ingest
 from .params import LearnerParams, VoParams, declare
-from .qos import DIAGNOSTICS, LATCHED, STREAM
+from .qos import ANNOUNCEMENTS, DIAGNOSTICS, LATCHED, STREAM
 from .record import open_recorder, record_ground_truth
 from .runner import run_node
 
@@ -152,7 +152,7 @@ class VoNode(Node):
         self.create_subscription(TwistStamped, t.action, self.on_action, STREAM)
         self.create_subscription(CameraInfo, t.camera_info, self.on_camera_info, LATCHED)
         subscribe_images(self, self.ingest, t, images=p.images, on_frames=self._frames, qos=STREAM)
-        self.create_subscription(String, t.model_updated, self.on_model_updated, LATCHED)
+        self.create_subscription(String, t.model_updated, self.on_model_updated, ANNOUNCEMENTS)
         record_ground_truth(self, self.recorder, t.pose, STREAM)
         self.create_timer(p.diagnostics_period, self.publish_diagnostics)
 

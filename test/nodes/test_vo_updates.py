@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import torch
@@ -95,3 +96,41 @@ def test_a_pair_the_model_fails_on_publishes_the_action_prior(tmp_path, ros_env)
         rc = stop(vo)
         listener.close()
     assert rc == 0
+
+
+def test_announcements_that_arrive_together_from_two_publishers_are_all_heard(tmp_path, ros_env):
+    """A latched publisher keeps its last announcement; the node's subscription must keep every
+    publisher's. Both arrive while the node is not spinning, as under load: a reader history of
+    one kept the later, and the test's fuzz of announcements beside a learner's then waited for one
+    the node never handled."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+
+    from cvo_ros.nodes.qos import LATCHED
+    from cvo_ros.nodes.vo_node import VoNode
+
+    ckpt = tiny_checkpoint(tmp_path / "model.pt")
+    rclpy.init(args=node_command("unused", {"checkpoint": ckpt, "mode": "learned", "model_dir": tmp_path})[3:])
+    node = other = None
+    try:
+        node, other = VoNode(), rclpy.create_node("announcers")
+        pubs = [other.create_publisher(String, "cvo/model_updated", LATCHED) for _ in range(2)]
+        deadline = time.monotonic() + 30
+        while any(p.get_subscription_count() < 1 for p in pubs) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        for k, pub in enumerate(pubs):
+            pub.publish(String(data="{not json " + str(k)))
+        time.sleep(1.0)  # both delivered into the node's reader before it takes either
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        deadline = time.monotonic() + 10
+        while node.health.counts.get("announcements", 0) < 2 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        executor.remove_node(node)
+        assert node.health.counts.get("announcements", 0) == 2
+    finally:
+        for n in (node, other):
+            if n is not None:
+                n.destroy_node()  # the VO node's threads end here, also when the test failed
+        rclpy.try_shutdown()
