@@ -39,5 +39,9 @@ class CheckpointError(CvoError):
     """A checkpoint is missing, unreadable, or does not fit the requested use."""
 
 
+class Cancelled(CvoError):
+    """Work stopped on its owner's request (a node shutting down); none of its results were kept."""
+
+
 class SimError(CvoError):
     """The simulator cannot build, render or move in an apartment."""

@@ -104,21 +104,24 @@ class ContinualLearner:
     def version(self) -> int:
         return len(self.seen)
 
-    def _trainer(self, index: int):
+    def _trainer(self, index: int, cancel=None):
         from .trainer import Trainer
 
         # A distinct seed per experience: batches are not shuffled identically every time.
         config = dataclasses.replace(self.train_config, seed=self.train_config.seed + index)
-        return Trainer(self.model, config=config, strategy=self.strategy, progress=self.progress)
+        return Trainer(self.model, config=config, strategy=self.strategy, progress=self.progress, cancel=cancel)
 
-    def learn(self, exp: Experience, *, state=None) -> LearnResult:
+    def learn(self, exp: Experience, *, state=None, cancel=None) -> LearnResult:
         """Train on ``exp.train`` with early stopping on ``exp.val``, through the strategy.
 
         ``state``: the fit's state file (``Trainer.fit``): a learn killed half way resumes
-        from its last epoch when called again on the learner state saved before it."""
+        from its last epoch when called again on the learner state saved before it.
+        ``cancel``: a ``threading.Event``; once set, the fit raises ``Cancelled`` at its next
+        batch, and this learner is then half way through the experience: its owner discards it
+        (a node shutting down; the state saved before stays the one on disk)."""
         from ..model.metrics import evaluate
 
-        trainer = self._trainer(exp.index)
+        trainer = self._trainer(exp.index, cancel)
         t0 = time.perf_counter()
         self.strategy.before_experience(exp, trainer)
         t1 = time.perf_counter()

@@ -29,6 +29,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time
 from pathlib import Path
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ import numpy as np
 import torch
 
 from ..config import TrainConfig, to_dict
-from ..errors import CheckpointError, ConfigError
+from ..errors import Cancelled, CheckpointError, ConfigError
 from ..model.data import augment_draws
 from ..model.metrics import evaluate
 from ..model.seeding import torch_seeded
@@ -101,8 +102,10 @@ class Trainer:
     """Adam on ``model`` with the settings of ``config`` (a ``TrainConfig``)."""
 
     def __init__(self, model: torch.nn.Module, *, config: TrainConfig | None = None, strategy=None,
-                 progress: bool = True, on_epoch: Callable[[EpochLog], None] | None = None):
+                 progress: bool = True, on_epoch: Callable[[EpochLog], None] | None = None,
+                 cancel: threading.Event | None = None):
         self.model = model
+        self.cancel = cancel  # set by the owner: the fit raises Cancelled at its next batch
         self.config = config or TrainConfig()
         self.strategy = strategy
         self.progress = progress
@@ -165,6 +168,8 @@ class Trainer:
         total, seen, weight = 0.0, 0, 0
         mixture = bool(getattr(self.model, "mixture", False))
         for start in starts:
+            if self.cancel is not None and self.cancel.is_set():
+                raise Cancelled("training stopped on request")
             if self._max_steps is not None and self._steps_done >= self._max_steps:
                 break
             idx = order[start:start + cfg.batch_size]

@@ -37,6 +37,7 @@ from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Bool, String
 
 from ..align import warm_up
+from ..errors import Cancelled
 from . import health as h
 from .images import subscribe_images
 from .ingest import Ingest
@@ -154,6 +155,9 @@ class LearnerNode(Node):
             self._busy.set()
             try:
                 self._learn(apt)
+            except Cancelled:
+                self.get_logger().info(f"stopped learning apartment {apt.scene}: learned again after a restart")
+                return
             except Exception as err:  # noqa: BLE001 - a failed experience is reported; buffering goes on
                 self.health.count("experiences_failed")
                 self.get_logger().error(f"learning apartment {apt.scene} failed: {err!r}\n"
@@ -165,7 +169,7 @@ class LearnerNode(Node):
 
     def _learn(self, apt: Apartment):
         t0 = time.perf_counter()
-        outcome = self.lifelong.learn(apt)
+        outcome = self.lifelong.learn(apt, cancel=self._stop)
         if outcome.status != "published":
             self.health.count(f"experiences_{outcome.status}")  # kept: learned, the model in force stays
             return
@@ -187,9 +191,11 @@ class LearnerNode(Node):
         self.pub_diag.publish(h.to_diagnostics(self.health, self.get_clock().now().to_msg()))
 
     def destroy_node(self):
+        # A learn in progress stops at its next training batch, and the worker ends before the
+        # node and the context go (a thread left inside torch at exit aborted the process). The
+        # apartment has no trained.json and is learned again after a restart.
         self._stop.set()
-        # A learn in progress is abandoned (daemon thread): its apartment has no trained.json and is
-        # learned again after a restart.
+        self._worker.join()
         return super().destroy_node()
 
 

@@ -274,8 +274,10 @@ class Lifelong:
         losses = {scene: self._test_loss(scene, apt, truth=truth) for scene, apt in self.tests.items()}
         return {scene: loss for scene, loss in losses.items() if loss is not None}
 
-    def learn(self, apt: Apartment) -> Outcome:
-        """Learn one closed apartment; publish the model only if the update changed it."""
+    def learn(self, apt: Apartment, *, cancel=None) -> Outcome:
+        """Learn one closed apartment; publish the model only if the update changed it.
+        ``cancel`` (a ``threading.Event``) stops the training at its next batch with ``Cancelled``:
+        nothing of it is saved, and the apartment stays to be learned."""
         from ..continual.engine import Experience
 
         stores = self.stores(apt)
@@ -291,7 +293,7 @@ class Lifelong:
         self.tests[apt.scene] = apt
         before, truth_before = self._losses(), self._losses(truth=True)
         result = self.learner.learn(Experience(apt.scene, self.learner.experiences, stores["train"], stores["val"],
-                                               stores["test"] if len(stores["test"]) else None))
+                                               stores["test"] if len(stores["test"]) else None), cancel=cancel)
         after, truth_after = self._losses(), self._losses(truth=True)
         if apt.scene in after:
             self.own_after[apt.scene] = after[apt.scene]

@@ -239,3 +239,41 @@ def test_a_failed_experience_is_counted_and_logged_with_its_traceback(tmp_path, 
     assert rc == 0, log
     assert "learning apartment apt_a failed" in log and "Traceback (most recent call last)" in log
     assert "in export_checkpoint" in log   # the frame where it failed
+
+
+def test_stopped_while_training_it_exits_0_and_learns_the_apartment_after_a_restart(tmp_path, ros_env):
+    """SIGINT during a long fit: the fit stops at its next batch and the worker ends before the
+    process does (a worker left inside torch at exit aborted it: rc 134). Nothing of the
+    stopped fit is kept, so a restart learns the apartment."""
+    from cvo_ros.nodes.samples import SampleStore
+    from cvo_ros.types import Action, Frame
+
+    state, ckpt = tmp_path / "state", tiny_checkpoint(tmp_path / "model.pt")
+    store, rng, t = SampleStore(state), np.random.default_rng(0), 10**9
+    store.begin("apt_a")
+    for episode in range(4):
+        for k in range(6):
+            t += 10**8
+            store.append(Frame(stamp=t, rgb=rng.integers(0, 255, (48, 64, 3), dtype=np.uint8),
+                               depth=rng.uniform(1, 3, (48, 64)).astype(np.float32),
+                               action=None if k == 0 else Action.FORWARD, pose=np.array([0.25 * k, 0.0, 0.0]),
+                               collision=False, scene="apt_a", episode=episode, index=k))
+    store.close()
+    listener = Listener()
+    long_fit = {**LEARN, "train.epochs": 100000, "train.patience": 100000, "train.batch_size": 4}
+    try:
+        learner = spawn(node_command("cvo_ros.nodes.learner_node", {"checkpoint": ckpt, "state_dir": state,
+                                                                    **long_fit}), ros_env, tmp_path / "a.log")
+        listener.wait(lambda: listener.diagnostics.get("learner_node", {}).get("training") == "True", 60,
+                      "the learner to train", [learner])
+        assert stop(learner, sig=signal.SIGINT, timeout=30) == 0, (tmp_path / "a.log").read_text()[-3000:]
+        assert "stopped learning apartment apt_a" in (tmp_path / "a.log").read_text()
+        assert SampleStore(state).apartments()[0].trained is None
+        learner = spawn(node_command("cvo_ros.nodes.learner_node", {"checkpoint": ckpt, "state_dir": state, **LEARN}),
+                        ros_env, tmp_path / "b.log")
+        listener.wait(lambda: listener.updates, 120, "the restarted learner's update", [learner])
+        assert stop(learner) == 0
+    finally:
+        stop(learner)
+        listener.close()
+    assert SampleStore(state).apartments()[0].trained is not None
