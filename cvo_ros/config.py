@@ -15,6 +15,7 @@ accepted for float fields; nothing else is converted.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import types
 import typing
@@ -64,6 +65,12 @@ class ModelConfig:
     init: str | None = None
 
 
+def require(ok: bool, name: str, expected: str, value) -> None:
+    """A ``ConfigError`` naming the field ``name`` unless ``ok``."""
+    if not ok:
+        raise ConfigError(f"{name}: expected {expected}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     lr: float = 2e-4
@@ -84,6 +91,17 @@ class TrainConfig:
     # the pair has it, geometric otherwise.
     supervision: Literal["ground_truth", "geometric", "auto"] = "ground_truth"
 
+    def __post_init__(self):
+        # Refused where a configuration is read, not met in every fit: a live learner failed each
+        # apartment (no batches) or used it up with no epoch at all, and then refused its own state.
+        for name in ("batch_size", "eval_batch_size", "epochs", "patience"):
+            require(getattr(self, name) >= 1, f"train.{name}", "at least 1", getattr(self, name))
+        require(self.threads is None or self.threads >= 0, "train.threads", "0 (torch's default) or more",
+                self.threads)
+        require(self.max_steps is None or self.max_steps >= 1, "train.max_steps", "at least 1 (none: no limit)",
+                self.max_steps)
+        require(math.isfinite(self.lr) and self.lr >= 0, "train.lr", "a learning rate >= 0", self.lr)
+
 
 @dataclass(frozen=True)
 class StrategyConfig:
@@ -95,6 +113,11 @@ class StrategyConfig:
     derpp_alpha: float = 0.5
     derpp_beta: float = 0.5
     options: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in ("ewc_lambda", "lwf_alpha", "memory", "derpp_alpha", "derpp_beta"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, f"strategy.{name}", "a number >= 0", value)
 
 
 @dataclass(frozen=True)

@@ -38,6 +38,40 @@ def test_a_wrong_type_is_refused_with_the_keys_path(tmp_path, text, message):
         load_config(write(tmp_path, text))
 
 
+@pytest.mark.parametrize("text,message", [
+    ("train:\n  batch_size: 0\n", r"train\.batch_size: expected at least 1, got 0"),
+    ("train:\n  epochs: 0\n", r"train\.epochs: expected at least 1, got 0"),
+    ("train:\n  eval_batch_size: -4\n", r"train\.eval_batch_size: expected at least 1, got -4"),
+    ("train:\n  patience: 0\n", r"train\.patience: expected at least 1, got 0"),
+    ("train:\n  threads: -1\n", r"train\.threads: expected 0 \(torch's default\) or more, got -1"),
+    ("train:\n  max_steps: 0\n", r"train\.max_steps: expected at least 1 \(none: no limit\), got 0"),
+    ("train:\n  lr: -1.0e-4\n", r"train\.lr: expected a learning rate >= 0, got -0\.0001"),
+    ("train:\n  lr: .nan\n", r"train\.lr: expected a learning rate >= 0, got nan"),
+    ("strategy:\n  memory: -5\n", r"strategy\.memory: expected a number >= 0, got -5\.0"),
+    ("strategy:\n  ewc_lambda: -1.0\n", r"strategy\.ewc_lambda: expected a number >= 0"),
+])
+def test_a_value_out_of_range_is_refused_at_load(tmp_path, text, message):
+    """Caught where the configuration is read: in a fit it failed every apartment (no batches) or
+    learned nothing and used the apartment up (no epoch)."""
+    with pytest.raises(ConfigError, match=message):
+        load_config(write(tmp_path, text))
+
+
+def test_node_parameters_out_of_range_are_refused():
+    from cvo_ros.nodes.params import LearnerParams, VoParams, build
+
+    for cls, values, message in (
+            (LearnerParams, {"train.batch_size": 0}, r"train\.batch_size: expected at least 1, got 0"),
+            (LearnerParams, {"val_fraction": 0.5, "test_fraction": 0.5}, r"val_fraction \+ test_fraction: expected less"),
+            (LearnerParams, {"test_fraction": -0.1}, r"test_fraction: expected a share in \[0, 1\)"),
+            (LearnerParams, {"diagnostics_period": 0.0}, r"diagnostics_period: expected seconds > 0, got 0\.0"),
+            (VoParams, {"max_invalid_depth": 1.5}, r"max_invalid_depth: expected a share in \[0, 1\], got 1\.5"),
+            (VoParams, {"max_queue": 0}, r"max_queue: expected at least 1 pair, got 0")):
+        with pytest.raises(ConfigError, match=message):
+            build(cls, values)
+    assert build(LearnerParams, {}) == LearnerParams() and build(VoParams, {}) == VoParams()
+
+
 @pytest.mark.parametrize("section,key,value", [
     ("strategy", "name", "ewcc"), ("model", "action", "embeding"), ("model", "backbone", "resnet34"),
     ("train", "lr_schedule", "linear"),

@@ -83,8 +83,6 @@ class Lifelong:
         if (p.width and p.width != self.width) or (p.height and p.height != self.height):
             raise ConfigError(f"learner resolution {p.width}x{p.height} does not fit the model's "
                               f"{self.width}x{self.height}")
-        if p.max_pairs < 0:
-            raise ConfigError(f"max_pairs must be >= 0 (0: every pair), got {p.max_pairs}")
         self.tests: dict[str, Apartment] = {}   # learned apartment -> where its held-out test pairs lie
         self.own_after: dict[str, float] = {}   # apartment -> test loss right after learning it
 

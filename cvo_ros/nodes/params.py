@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import yaml
 
 from ..bagio import Topics
-from ..config import StrategyConfig, TrainConfig, from_dict
+from ..config import ESTIMATE_MODES, StrategyConfig, TrainConfig, from_dict, require
 from ..errors import ConfigError
 
 
@@ -40,6 +40,15 @@ class VoParams:
     base_frame: str = "base_link"
     record: str = ""                  # write the outputs (and model updates, ground truth) to this new mcap bag; "" = off
     topics: Topics = field(default_factory=Topics)
+
+    def __post_init__(self):
+        # At start, with the reason: a negative thread count had killed the inference thread before
+        # the node's start-up wait ended, and an empty queue raised at the first pair.
+        require(self.mode in ESTIMATE_MODES, "mode", f"one of {', '.join(ESTIMATE_MODES)}", self.mode)
+        require(self.switch_interval > 0, "switch_interval", "seconds > 0", self.switch_interval)
+        require(self.threads >= 0, "threads", "0 (torch's default) or more", self.threads)
+        require(self.max_queue >= 1, "max_queue", "at least 1 pair", self.max_queue)
+        _check_common(self)
 
 
 def _learner_training() -> TrainConfig:
@@ -68,6 +77,22 @@ class LearnerParams:
     train: TrainConfig = field(default_factory=_learner_training)
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     topics: Topics = field(default_factory=Topics)
+
+    def __post_init__(self):
+        for name in ("val_fraction", "test_fraction"):
+            value = getattr(self, name)
+            require(0 <= value < 1, name, "a share in [0, 1)", value)
+        require(self.val_fraction + self.test_fraction < 1, "val_fraction + test_fraction",
+                "less than 1 (some pairs to train on)", self.val_fraction + self.test_fraction)
+        require(self.max_pairs >= 0, "max_pairs", "0 (every pair) or more", self.max_pairs)
+        _check_common(self)
+
+
+def _check_common(p) -> None:
+    """The fields both nodes have."""
+    require(0 <= p.max_invalid_depth <= 1, "max_invalid_depth", "a share in [0, 1]", p.max_invalid_depth)
+    # A period of 0 made the timer fire thousands of times a second, holding the executor.
+    require(p.diagnostics_period > 0, "diagnostics_period", "seconds > 0", p.diagnostics_period)
 
 
 def _optional(hint):

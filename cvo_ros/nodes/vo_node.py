@@ -57,8 +57,7 @@ from std_msgs.msg import String
 
 from .. import geometry
 from ..bagio import convert
-from ..config import ESTIMATE_MODES
-from ..errors import ConfigError, CvoError
+from ..errors import CvoError
 from ..types import Pair
 from . import announce
 from . import health as h
@@ -89,14 +88,6 @@ class VoNode(Node):
         super().__init__(NODE_NAME)
         self.params = p = declare(self, VoParams)
         self.health = h.Health(NODE_NAME)
-        if p.mode not in ESTIMATE_MODES:
-            raise ConfigError(f"mode: expected one of {', '.join(ESTIMATE_MODES)}, got {p.mode!r}")
-        if not p.switch_interval > 0:
-            raise ConfigError(f"switch_interval: expected seconds > 0, got {p.switch_interval!r}")
-        if p.threads < 0:
-            raise ConfigError(f"threads: expected 0 (torch's default) or more, got {p.threads!r}")
-        if p.max_queue < 1:
-            raise ConfigError(f"max_queue: expected at least 1 pair, got {p.max_queue!r}")
         # The process's own setting, made once here. The inference thread gives the GIL up in
         # every numpy and torch call and then waits to get it back; at Python's 5 ms default it
         # can wait that long behind the executor thread's message handling, several times a

@@ -188,7 +188,7 @@ def test_max_pairs_bounds_what_one_apartment_holds(tmp_path):
     info = life.learn(apt).info
     assert info["metrics"]["pairs"] == {"train": len(stores["train"]), "val": len(stores["val"]),
                                         "test": len(stores["test"]), "total": 12}
-    with pytest.raises(ConfigError, match="max_pairs must be >= 0"):
+    with pytest.raises(ConfigError, match=r"max_pairs: expected 0 \(every pair\) or more, got -1"):
         Lifelong(dataclasses.replace(params, max_pairs=-1, state_dir=str(tmp_path / "other")))
 
 
