@@ -76,7 +76,8 @@ class Apartment:
         return json.loads(file.read_text()) if file.exists() else None
 
     def frame_files(self) -> list[Path]:
-        return sorted(self.path.glob("f_*.npz"))
+        # By number, not by name: f_1000000 comes after f_999999.
+        return sorted(self.path.glob("f_*.npz"), key=lambda f: int(f.stem[2:]))
 
     def __len__(self) -> int:
         return len(self.frame_files())
@@ -154,11 +155,12 @@ class SampleStore:
 
     def apartments(self) -> list[Apartment]:
         out = []
-        for path in sorted(self.samples.iterdir()):
+        for path in self.samples.iterdir():
             m = _APT.match(path.name)
             if m and path.is_dir():
                 out.append(Apartment(path, int(m.group(1)), m.group(2)))
-        return out
+        # By number, not by name: 1000_b comes after 999_a (the next one is numbered after the last).
+        return sorted(out, key=lambda apt: apt.seq)
 
     def _resume(self, apt: Apartment) -> None:
         self.current = apt

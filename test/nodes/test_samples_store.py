@@ -63,3 +63,23 @@ def test_apartments_close_in_order(tmp_path):
     assert [x.seq for x in store.apartments()] == [0, 1]
     assert store.close() == b and b.closed and store.current is None
     assert SampleStore(tmp_path).current is None
+
+
+def test_apartments_and_frames_count_on_past_1000_and_1000000(tmp_path):
+    """Ordered by number, not by name: by name 1000_b came before 999_a, and the next apartment
+    took 1000 again (then its folder existed); so would a frame file after f_999999."""
+    store = SampleStore(tmp_path)
+    store.begin("a")
+    store._next_file = 999_999            # as after a million frames, without writing them
+    store.append(frame(0))
+    store.append(frame(1))
+    assert [f.name for f in store.current.frame_files()] == ["f_999999.npz", "f_1000000.npz"]
+    again = SampleStore(tmp_path)         # a restart resumes after the last one
+    again.append(frame(2))
+    assert [f.stamp for f in again.current.frames(images=False)] == [1000, 1001, 1002]
+    first = again.close()
+    first.path.rename(first.path.with_name("999_a"))
+    assert [again.begin(s).seq for s in ("b", "c")] == [1000, 1001]
+    again.close()
+    assert [(apt.seq, apt.scene) for apt in SampleStore(tmp_path).apartments()] == [(999, "a"), (1000, "b"),
+                                                                                   (1001, "c")]
