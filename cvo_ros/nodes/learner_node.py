@@ -127,7 +127,11 @@ class LearnerNode(Node):
         scene = str(msg.data)
         self._frames(self.ingest.on_scene(msg, topic=self.params.topics.scene))  # the old stream's last frames
         self.health.count("scene_changes")
-        finished = self.store.close()
+        try:
+            finished = self.store.close()
+        except OSError as err:  # a full disk, say: the node goes on; a restart closes the apartment
+            finished = None
+            self._store_failed(f"cannot mark the apartment before {scene!r} closed", err)
         if finished is not None:
             waiting = self._enqueue(finished)
             if waiting > 1:
@@ -135,8 +139,15 @@ class LearnerNode(Node):
                 self.get_logger().warning(f"scene change to {scene!r} while learning: apartment {finished.scene} "
                                           f"queued ({waiting - 1} ahead of it)")
         if scene:
-            self.store.begin(scene)
+            try:
+                self.store.begin(scene)
+            except OSError as err:
+                self._store_failed(f"cannot open apartment {scene!r}: its frames are not stored", err)
         self.health.set("scene", scene)
+
+    def _store_failed(self, what: str, err: OSError) -> None:
+        self.health.count("scene_changes_not_stored")
+        self.get_logger().error(f"{what}: {err}")
 
     # -- learning (worker thread) -------------------------------------------------------------
     def _enqueue(self, apt: Apartment) -> int:

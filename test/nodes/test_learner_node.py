@@ -277,3 +277,32 @@ def test_stopped_while_training_it_exits_0_and_learns_the_apartment_after_a_rest
         stop(learner)
         listener.close()
     assert SampleStore(state).apartments()[0].trained is not None
+
+
+def test_a_disk_error_at_a_scene_change_is_counted_and_the_node_goes_on(tmp_path, ros_env):
+    """Out of space when a scene change opens the next apartment: the callback raised into the
+    executor, which ended the node. Now it is counted and logged, frames until the next scene
+    change are not stored, and that one opens its apartment."""
+    import errno
+
+    import rclpy
+
+    node = None
+    try:
+        node = _start_in_process({"checkpoint": tiny_checkpoint(tmp_path / "model.pt"), "state_dir": tmp_path / "s"})
+        begin = node.store.begin
+
+        def full(scene):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        node.store.begin = full
+        node.on_scene(String(data="apt_a"))
+        assert node.health.counts["scene_changes_not_stored"] == 1 and node.store.current is None
+        node.store.begin = begin
+        node.on_scene(String(data="apt_b"))
+        assert node.store.current is not None and node.store.current.scene == "apt_b"
+        assert node.health.counts["scene_changes_not_stored"] == 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
