@@ -136,7 +136,11 @@ class Lifelong:
         pending = [a for a in store.apartments() if a.closed and a.trained is None]
         if self.learner.version != len(learned) + 1 or not pending:
             return  # nothing in that window (learning is sequential: at most one apartment can be in it)
-        apt, result = pending[0], self.learner.results[-1]
+        result = self.learner.results[-1]
+        # The one the saved experience is of: an earlier apartment whose learning failed waits too.
+        apt = next((a for a in pending if a.scene == result.experience), None)
+        if apt is None:
+            return
         outcome = self._finish(apt, result, {"recovered": True, "epochs": result.epochs,
                                              "best_epoch": result.best_epoch, "train_seconds": result.seconds})
         self.log(f"apartment {apt.scene}: learned as experience {self.learner.version} before the restart "

@@ -65,6 +65,22 @@ def test_learn_splits_by_episode_and_a_crash_before_marking_is_recovered(tmp_pat
     assert set(again.tests) == {"apt_a", "apt_b"}  # held-out sets rebuilt for the next forgetting figures
 
 
+def test_the_recovered_apartment_is_the_one_the_saved_experience_is_of(tmp_path):
+    """An apartment whose learning failed waits, unmarked, before the one a kill left unmarked:
+    the recovery marked the first waiting one (apt_a) with apt_c's experience, so apt_c was
+    learned twice and apt_a never."""
+    params = learner_params(tmp_path)
+    store = SampleStore(params.state_dir)
+    a, b = (stored_apartment(tmp_path, store, name, seed) for name, seed in (("apt_a", 1), ("apt_b", 2)))
+    life = Lifelong(params)
+    life.learn(b)                                     # apt_a's learning failed: it waits, unmarked
+    c = stored_apartment(tmp_path, store, "apt_c", 3)
+    assert life.learn(c).info["version"] == 2
+    (c.path / "trained.json").unlink()                # killed after saving the state, before marking
+    Lifelong(dataclasses.replace(params)).last_announcement(SampleStore(params.state_dir))
+    assert a.trained is None and c.trained["metrics"]["recovered"] and c.trained["version"] == 2
+
+
 def test_too_few_pairs_is_skipped(tmp_path):
     params = learner_params(tmp_path)
     store = SampleStore(params.state_dir)
