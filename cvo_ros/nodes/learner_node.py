@@ -25,10 +25,12 @@ learner, a restart must give the settings it was trained with (or it refuses to 
 from __future__ import annotations
 
 import json
+import os
 import queue
 import threading
 import time
 import traceback
+from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, TwistStamped
@@ -37,7 +39,7 @@ from sensor_msgs.msg import CameraInfo
 from std_msgs.msg import Bool, String
 
 from ..align import warm_up
-from ..errors import Cancelled
+from ..errors import Cancelled, ConfigError
 from . import health as h
 from .images import subscribe_images
 from .ingest import Ingest
@@ -50,6 +52,22 @@ from .samples import Apartment, SampleStore
 NODE_NAME = "learner_node"
 
 
+def lock_state_dir(state_dir: Path) -> int:
+    """An exclusive lock on ``state_dir`` for this process's life (its file descriptor; the
+    system releases it when the process ends, a kill -9 included). Two learners on one state
+    would resume the same apartment and overwrite each other's frames and learner states."""
+    import fcntl
+
+    state_dir.mkdir(parents=True, exist_ok=True)
+    fd = os.open(state_dir / "LOCK", os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise ConfigError(f"state_dir {state_dir} is in use by another learner (it holds {state_dir / 'LOCK'})") from None
+    return fd
+
+
 class LearnerNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
@@ -58,6 +76,14 @@ class LearnerNode(Node):
         for key in ("frames_stored", "scene_changes", h.SCENE_DURING_TRAINING, "model_updates", "experiences_kept",
                     "experiences_skipped", "experiences_failed"):
             self.health.count(key, 0)  # present in /diagnostics from the start
+        self._state_lock = lock_state_dir(Path(p.state_dir))
+        try:
+            self._start(p)
+        except BaseException:
+            os.close(self._state_lock)  # a node that could not start leaves its state free
+            raise
+
+    def _start(self, p: LearnerParams) -> None:
         log = self.get_logger()
         self.store = SampleStore(p.state_dir)
         self.lifelong = Lifelong(p, log=log.info)
@@ -207,6 +233,7 @@ class LearnerNode(Node):
         # apartment has no trained.json and is learned again after a restart.
         self._stop.set()
         self._worker.join()
+        os.close(self._state_lock)
         return super().destroy_node()
 
 

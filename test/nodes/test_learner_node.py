@@ -306,3 +306,25 @@ def test_a_disk_error_at_a_scene_change_is_counted_and_the_node_goes_on(tmp_path
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_a_second_learner_on_the_same_state_is_refused(tmp_path, ros_env):
+    """Two learners on one state_dir would resume the same apartment and overwrite each other's
+    frames: the second is refused at start, and the state is free again once the first stops."""
+    import rclpy
+
+    from cvo_ros.errors import ConfigError
+    from cvo_ros.nodes.learner_node import LearnerNode
+
+    params = {"checkpoint": tiny_checkpoint(tmp_path / "model.pt"), "state_dir": tmp_path / "state"}
+    first = None
+    try:
+        first = _start_in_process(params)
+        with pytest.raises(ConfigError, match="is in use by another learner"):
+            LearnerNode()  # same arguments, same process: a second open of the lock conflicts as another process's
+        first.destroy_node()
+        first = LearnerNode()
+    finally:
+        if first is not None:
+            first.destroy_node()
+        rclpy.try_shutdown()
