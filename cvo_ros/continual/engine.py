@@ -30,6 +30,7 @@ from pathlib import Path
 from ..config import StrategyConfig, TrainConfig, from_dict, to_dict
 from ..errors import CheckpointError
 from ..model.checkpoint import plain
+from ..model.shards import fsync_dir
 from .strategies import make_strategy
 
 STATE_POINTER = "CURRENT"
@@ -194,15 +195,22 @@ class ContinualLearner:
                    "strategy": to_dict(self.strategy_config), "seen": self.seen,
                    "results": [r.to_dict() for r in self.results]}
             (tmp / "learner.json").write_text(json.dumps(plain(doc), indent=1))
+            _fsync_tree(tmp)  # on the disk before CURRENT names it: a power cut then keeps a whole state
             os.replace(tmp, final)
+            fsync_dir(directory)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
         pointer = directory / (STATE_POINTER + ".tmp")
-        pointer.write_text(final.name + "\n")
+        with open(pointer, "w") as f:
+            f.write(final.name + "\n")
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(pointer, directory / STATE_POINTER)
-        # Only now that CURRENT names the new state may the older ones go.
-        for old in directory.glob("state-*"):
+        fsync_dir(directory)
+        # Only now that CURRENT names the new state may the older ones go, with what runs killed
+        # while saving left (each a model and a replay memory).
+        for old in [*directory.glob("state-*"), *directory.glob(".tmp-state-*")]:
             if old != final:
                 shutil.rmtree(old, ignore_errors=True)
         return final
@@ -295,3 +303,14 @@ def _load_tree(directory: Path, name: str) -> dict:
         return obj
 
     return restore(tree)
+
+
+def _fsync_tree(root: Path) -> None:
+    """Every file below ``root`` and every folder, ``root`` included, flushed to the disk."""
+    for path in sorted(root.rglob("*"), key=lambda p: -len(p.parts)):  # files and folders below first
+        if path.is_dir():
+            fsync_dir(path)
+        else:
+            with open(path, "rb") as f:
+                os.fsync(f.fileno())
+    fsync_dir(root)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
+from ..model.shards import fsync_dir
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres, millimetres_to_metres
 
 _APT = re.compile(r"^(\d{3,})_(.*)$")
@@ -40,14 +41,6 @@ _NO_DEPTH = np.zeros((0, 0), dtype=np.float32)
 _NO_RGB.flags.writeable = _NO_DEPTH.flags.writeable = False
 
 
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "wb") as f:
@@ -55,7 +48,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
 
 
 @dataclass(frozen=True)
@@ -177,7 +170,7 @@ class SampleStore:
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", scene) or "unnamed"
         path = self.samples / f"{seq:03d}_{safe}"
         path.mkdir()
-        _fsync_dir(self.samples)
+        fsync_dir(self.samples)
         self.current = Apartment(path, seq, scene)
         self._next_file, self._episode_offset, self._max_episode = 0, 0, -1
         return self.current

@@ -34,8 +34,11 @@ def test_state_round_trip_continues_identically(apartments, tmp_path, name):
     assert len(r.val_mae) == 3
     first = a.save_state(tmp_path / "state")
     a.learn(exp(apartments, 1))
+    torn = tmp_path / "state" / ".tmp-state-0002-99999"  # what a run killed while saving leaves
+    (torn / "strategy").mkdir(parents=True)
+    (torn / "model.pt").write_bytes(b"half a model")
     second = a.save_state(tmp_path / "state")          # a second save replaces the first atomically
-    assert second != first and not first.exists() and second.exists()
+    assert second != first and not first.exists() and second.exists() and not torn.exists()
     b = ContinualLearner.load_state(tmp_path / "state")
     assert b.seen == ["apt_000", "apt_001"] and b.experiences == 2
     assert b.strategy.experiences == a.strategy.experiences == 2
