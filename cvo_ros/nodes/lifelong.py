@@ -32,7 +32,7 @@ import numpy as np
 from ..bagio import iter_pairs
 from ..config import to_dict
 from ..dataset import split_episodes
-from ..errors import ConfigError
+from ..errors import Cancelled, ConfigError
 from .announce import CHECKPOINT_DIR, file_sha256
 from .samples import Apartment, SampleStore, atomic_write_bytes
 
@@ -65,12 +65,23 @@ def _null(_text: str) -> None:
 
 class Lifelong:
     def __init__(self, params, *, log: Callable[[str], None] = _null):
-        from ..continual.engine import ContinualLearner
-
         self.params = p = params
         self.log = log
         self.root = Path(p.state_dir)
         self.learner_dir = self.root / "learner"
+        self._load_learner()
+        self.width, self.height = int(self.learner.meta["width"]), int(self.learner.meta["height"])
+        if (p.width and p.width != self.width) or (p.height and p.height != self.height):
+            raise ConfigError(f"learner resolution {p.width}x{p.height} does not fit the model's "
+                              f"{self.width}x{self.height}")
+        self.tests: dict[str, Apartment] = {}   # learned apartment -> where its held-out test pairs lie
+        self.own_after: dict[str, float] = {}   # apartment -> test loss right after learning it
+
+    def _load_learner(self) -> None:
+        """The learner as its saved state has it (the initial model before any)."""
+        from ..continual.engine import ContinualLearner
+
+        p = self.params
         # The replay memory (replay, DER++) is a shard on disk: a batch of it in memory at a time.
         if (self.learner_dir / "CURRENT").exists():
             self.learner = ContinualLearner.load_state(self.learner_dir, memory_dir=self.root / "memory")
@@ -79,12 +90,6 @@ class Lifelong:
             model, meta = self._initial_model()
             self.learner = ContinualLearner(model, meta, train=p.train, strategy=p.strategy)
             self.learner.keep_memory_in(self.root / "memory")
-        self.width, self.height = int(self.learner.meta["width"]), int(self.learner.meta["height"])
-        if (p.width and p.width != self.width) or (p.height and p.height != self.height):
-            raise ConfigError(f"learner resolution {p.width}x{p.height} does not fit the model's "
-                              f"{self.width}x{self.height}")
-        self.tests: dict[str, Apartment] = {}   # learned apartment -> where its held-out test pairs lie
-        self.own_after: dict[str, float] = {}   # apartment -> test loss right after learning it
 
     def _initial_model(self):
         from ..errors import CheckpointError
@@ -280,8 +285,6 @@ class Lifelong:
         """Learn one closed apartment; publish the model only if the update changed it.
         ``cancel`` (a ``threading.Event``) stops the training at its next batch with ``Cancelled``:
         nothing of it is saved, and the apartment stays to be learned."""
-        from ..continual.engine import Experience
-
         stores = self.stores(apt)
         if stores is None:
             what = "with ground truth" if self.params.train.supervision == "ground_truth" else "labelled"
@@ -292,7 +295,24 @@ class Lifelong:
         stores["test"].save(apt.test_file)  # even empty: then there is nothing to rebuild after a restart
         if "test_truth" in stores:
             atomic_write_bytes(apt.test_truth_file, _npy(stores["test_truth"]))
+        known, experiences = apt.scene in self.tests, self.learner.experiences
         self.tests[apt.scene] = apt
+        try:
+            return self._learn_stores(apt, stores, cancel)
+        except Cancelled:
+            raise  # the process is ending: nothing to put back
+        except BaseException:
+            # A learn that failed half way (a fit, a full disk) left the model, the memory and the
+            # history ahead of the saved state, and the next save would have kept them: back to it.
+            self._load_learner()
+            if self.learner.experiences == experiences and not known:
+                self.tests.pop(apt.scene, None)
+                self.own_after.pop(apt.scene, None)
+            raise
+
+    def _learn_stores(self, apt: Apartment, stores: dict, cancel) -> Outcome:
+        from ..continual.engine import Experience
+
         before, truth_before = self._losses(), self._losses(truth=True)
         result = self.learner.learn(Experience(apt.scene, self.learner.experiences, stores["train"], stores["val"],
                                                stores["test"] if len(stores["test"]) else None), cancel=cancel)

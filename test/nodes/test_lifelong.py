@@ -81,6 +81,34 @@ def test_the_recovered_apartment_is_the_one_the_saved_experience_is_of(tmp_path)
     assert a.trained is None and c.trained["metrics"]["recovered"] and c.trained["version"] == 2
 
 
+def test_a_learn_that_fails_half_way_leaves_the_learner_as_saved(tmp_path, monkeypatch):
+    """The disk full when the state is saved, after the fit: the learner in memory held an
+    experience its state did not, and the next apartment's save kept it."""
+    import errno
+
+    from cvo_ros.continual.engine import ContinualLearner
+
+    params = learner_params(tmp_path)
+    store = SampleStore(params.state_dir)
+    a = stored_apartment(tmp_path, store, "apt_a", 1)
+    life = Lifelong(params)
+    start = {k: v.clone() for k, v in life.learner.model.state_dict().items()}
+    save = ContinualLearner.save_state
+
+    def full(self, directory):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(ContinualLearner, "save_state", full)
+    with pytest.raises(OSError, match="No space left"):
+        life.learn(a)
+    assert life.learner.experiences == 0 and a.trained is None and "apt_a" not in life.tests
+    assert all(torch.equal(v, start[k]) for k, v in life.learner.model.state_dict().items())
+    monkeypatch.setattr(ContinualLearner, "save_state", save)
+    b = stored_apartment(tmp_path, store, "apt_b", 2)
+    assert life.learn(b).info["version"] == 1
+    assert ContinualLearner.load_state(life.learner_dir).seen == ["apt_b"]
+
+
 def test_too_few_pairs_is_skipped(tmp_path):
     params = learner_params(tmp_path)
     store = SampleStore(params.state_dir)
