@@ -30,7 +30,7 @@ from pathlib import Path
 from ..config import StrategyConfig, TrainConfig, from_dict, to_dict
 from ..errors import CheckpointError
 from ..model.checkpoint import plain
-from ..model.shards import fsync_dir
+from ..model.shards import atomic_write_bytes, fsync_dir
 from .strategies import make_strategy
 
 STATE_POINTER = "CURRENT"
@@ -201,13 +201,7 @@ class ContinualLearner:
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
-        pointer = directory / (STATE_POINTER + ".tmp")
-        with open(pointer, "w") as f:
-            f.write(final.name + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(pointer, directory / STATE_POINTER)
-        fsync_dir(directory)
+        atomic_write_bytes(directory / STATE_POINTER, (final.name + "\n").encode())
         # Only now that CURRENT names the new state may the older ones go, with what runs killed
         # while saving left (each a model and a replay memory).
         for old in [*directory.glob("state-*"), *directory.glob(".tmp-state-*")]:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 import re
 from collections.abc import Container, Iterator
 from dataclasses import dataclass
@@ -31,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DatasetError
-from ..model.shards import fsync_dir
+from ..model.shards import atomic_write_bytes, fsync_dir
 from ..types import Action, Frame, Intrinsics, metres_to_millimetres, millimetres_to_metres
 
 _APT = re.compile(r"^(\d{3,})_(.*)$")
@@ -39,16 +38,6 @@ _APT = re.compile(r"^(\d{3,})_(.*)$")
 _NO_RGB = np.zeros((0, 0, 3), dtype=np.uint8)
 _NO_DEPTH = np.zeros((0, 0), dtype=np.float32)
 _NO_RGB.flags.writeable = _NO_DEPTH.flags.writeable = False
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    fsync_dir(path.parent)
 
 
 @dataclass(frozen=True)
