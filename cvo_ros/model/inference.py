@@ -79,17 +79,19 @@ def _diag(sigma) -> np.ndarray:
 
 
 class _LastTwo:
-    """A cache of the last two frames' prepared forms, keyed by the frame object."""
+    """A cache of the two most recently used frames' prepared forms, keyed by the frame object
+    (a stream's pair k reuses pair k-1's newer frame; a pair that reuses the older one keeps it)."""
 
     def __init__(self):
         self._items: list[tuple[object, object]] = []
 
     def get(self, key, make):
-        for obj, value in self._items:
+        for i, (obj, value) in enumerate(self._items):
             if obj is key:
+                self._items.append(self._items.pop(i))
                 return value
         value = make()
-        self._items = [self._items[-1], (key, value)] if self._items else [(key, value)]
+        self._items = self._items[-1:] + [(key, value)]
         return value
 
 

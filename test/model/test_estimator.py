@@ -307,3 +307,22 @@ def test_pairs_without_intrinsics_are_a_clear_error_for_the_alignment():
                                 intrinsics=None)
     with pytest.raises(DatasetError, match="intrinsics"):
         est.estimate_store(store)
+
+
+def test_the_frame_cache_keeps_the_two_most_recently_used_frames():
+    from cvo_ros.model.inference import _LastTwo
+
+    made = []
+    cache = _LastTwo()
+    a, b, c = object(), object(), object()
+
+    def get(frame):
+        return cache.get(frame, lambda: made.append(frame) or id(frame))
+
+    assert [get(a), get(b)] == [id(a), id(b)]
+    assert get(a) == id(a)  # a hit: a is now the newer of the two
+    get(c)                  # evicts b, not a
+    get(a)
+    assert made == [a, b, c]
+    get(b)
+    assert made == [a, b, c, b]
