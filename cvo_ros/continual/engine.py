@@ -84,7 +84,7 @@ class ContinualLearner:
         self.meta = dict(meta)
         self.train_config = train
         self.strategy_config = strategy
-        self.strategy = make_strategy(strategy)
+        self.strategy = make_strategy(strategy, seed=train.seed)
         self.progress = progress
         self.seen: list[str] = []
         self.results: list[LearnResult] = []

@@ -123,6 +123,29 @@ def test_replay_fraction_and_batches_mixed(apartments):
     assert sorted(torch.cat(drawn).tolist()) == list(range(16))
 
 
+def test_replay_draws_follow_the_run_s_seed_unless_pinned(apartments):
+    e0, e1 = exp(apartments, "apt_000"), exp(apartments, "apt_001", 1)
+
+    def draws(run_seed, **options):
+        replay = make_strategy(StrategyConfig(name="replay", memory=8, options=options), seed=run_seed)
+        replay.after_experience(e0, None)  # fills the memory; no training needed for the draws
+        store = replay.memory.store
+        chosen = [store.rgb[c].tobytes() for c in store.curr]
+        replay.before_experience(e1, None)
+        order = [replay.extra_batch(e1.train.batch(np.arange(s, s + 8))).index[8:].tolist() for s in range(0, 32, 8)]
+        return chosen, order
+
+    assert draws(0) == draws(0)
+    seed0, seed1 = draws(0), draws(1)
+    assert seed0[0] != seed1[0] and seed0[1] != seed1[1]  # another memory and another replay order
+    assert draws(0, seed=5) == draws(1, seed=5)
+    # The continual learner hands its strategy the run's seed.
+    from cvo_ros.continual.engine import ContinualLearner
+
+    learner = ContinualLearner(model(), {}, train=TrainConfig(seed=3), strategy=StrategyConfig(name="replay"))
+    assert learner.strategy.seed == 3
+
+
 def test_derpp_stores_outputs_and_weights_terms(apartments):
     derpp = make_strategy(StrategyConfig(name="derpp", memory=8, derpp_alpha=0.3, derpp_beta=0.7))
     m = model()

@@ -1,6 +1,6 @@
 """Continual-learning strategies, one short file each; ``STRATEGIES`` maps names to classes.
 
-``make_strategy(config)`` builds the one a ``StrategyConfig`` names. "joint" and "scratch"
+``make_strategy(config, seed=train.seed)`` builds the one a ``StrategyConfig`` names. "joint" and "scratch"
 are not strategies (they change what is trained on, not how): ``cvo_ros.continual.experiment``
 runs them.
 """
@@ -19,12 +19,12 @@ from .replay import Replay
 STRATEGIES = {"naive": Naive, "ewc": EWC, "lwf": LwF, "replay": Replay, "derpp": DerPP}
 
 
-def make_strategy(config: StrategyConfig) -> Strategy:
+def make_strategy(config: StrategyConfig, *, seed: int = 0) -> Strategy:
     try:
         cls = STRATEGIES[config.name]
     except KeyError as err:
         raise ConfigError(f"unknown strategy {config.name!r} (known: {', '.join(STRATEGIES)})") from err
-    return cls(config)
+    return cls(config, seed=seed)
 
 
 __all__ = ["STRATEGIES", "Strategy", "Naive", "EWC", "LwF", "Replay", "DerPP", "make_strategy"]

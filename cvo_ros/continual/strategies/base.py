@@ -53,14 +53,17 @@ def memory_mask(batch) -> torch.Tensor:
 class Strategy:
     """Naive finetuning behaviour; subclasses override the hooks they need.
 
-    Built from a ``StrategyConfig`` alone (``STRATEGIES[name](config)``); the model and data
-    reach it through the hooks. ``experiences`` counts the experiences completed.
+    Built from a ``StrategyConfig`` and the run's seed (``STRATEGIES[name](config, seed=...)``:
+    a strategy's own random draws follow ``train.seed``, so a repeat with another seed repeats
+    them too); the model and data reach it through the hooks. ``experiences`` counts the
+    experiences completed.
     """
 
     name = "base"
 
-    def __init__(self, config: StrategyConfig | None = None):
+    def __init__(self, config: StrategyConfig | None = None, *, seed: int = 0):
         self.config = config or StrategyConfig(name=self.name)
+        self.seed = int(seed)
         self.experiences = 0
 
     # -- hooks -------------------------------------------------------------------------

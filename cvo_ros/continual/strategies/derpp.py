@@ -25,8 +25,8 @@ from .replay import Replay
 class DerPP(Replay):
     name = "derpp"
 
-    def __init__(self, config=None):
-        super().__init__(config)
+    def __init__(self, config=None, *, seed: int = 0):
+        super().__init__(config, seed=seed)
         self.alpha = float(self.config.derpp_alpha)
         self.beta = float(self.config.derpp_beta)
 

@@ -23,8 +23,8 @@ from .base import Strategy, pose_loss
 class EWC(Strategy):
     name = "ewc"
 
-    def __init__(self, config=None):
-        super().__init__(config)
+    def __init__(self, config=None, *, seed: int = 0):
+        super().__init__(config, seed=seed)
         self.ewc_lambda = float(self.config.ewc_lambda)
         # At most this many mini-batches per Fisher estimate (None: the whole split).
         self.fisher_batches = self.config.options.get("fisher_batches")

@@ -19,8 +19,8 @@ from .base import Strategy, memory_mask, pose_loss
 class LwF(Strategy):
     name = "lwf"
 
-    def __init__(self, config=None):
-        super().__init__(config)
+    def __init__(self, config=None, *, seed: int = 0):
+        super().__init__(config, seed=seed)
         self.alpha = float(self.config.lwf_alpha)
         self.teacher = None
         self._teacher_state = None    # weights loaded before a model is at hand

@@ -23,11 +23,14 @@ from .base import Strategy
 class Replay(Strategy):
     name = "replay"
 
-    def __init__(self, config=None):
-        super().__init__(config)
-        self.memory = ReplayMemory(0, seed=int(self.config.options.get("seed", 0)))
+    def __init__(self, config=None, *, seed: int = 0):
+        super().__init__(config, seed=seed)
+        # The memory's choice of pairs and the replay order follow the run's seed, unless
+        # ``options: {seed: N}`` pins them.
+        base = int(self.config.options.get("seed", self.seed))
+        self.memory = ReplayMemory(0, seed=base)
         self.sampler = None
-        self.rng = np.random.default_rng(int(self.config.options.get("seed", 0)) + 1)
+        self.rng = np.random.default_rng(base + 1)
 
     def _ensure_capacity(self, exp) -> None:
         if self.memory.capacity == 0 and self.config.memory:
