@@ -270,6 +270,12 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
     memory_dir = None if progress_dir is None else progress_dir / f"memory-rank{world.rank}"
     if memory_dir is not None:
         learner.keep_memory_in(memory_dir)
+
+    def save_rows():
+        if rows_file is not None and world.is_main:
+            rows_file.parent.mkdir(parents=True, exist_ok=True)
+            _atomic_json(rows_file, {"key": key, "loss_matrix": loss_matrix, "mae": mae, "eval_seconds": eval_seconds,
+                                     "labels": labels})
     if rows_file is not None and rows_file.exists():
         saved = json.loads(rows_file.read_text())
         if saved.get("key") == key and (progress_dir / "learner" / STATE_POINTER).exists():
@@ -277,9 +283,10 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
             done = len(learner.seen)
             loss_matrix, mae, eval_seconds = saved["loss_matrix"][:done], saved["mae"], saved["eval_seconds"][:done]
             mae = {c: v[:done] for c, v in mae.items()}
+            labels = saved.get("labels", [])[:done]
             learned = list(learner.results)
             log.info("resuming after experience %d (%s) from %s", done, learner.seen[-1] if done else "-", progress_dir)
-        else:
+        elif saved.get("key") != key:
             log.info("%s holds the progress of another run: starting afresh", progress_dir)
     for index, apt in enumerate(data.ids):
         if index < len(learned) and index < len(loss_matrix):
@@ -287,6 +294,9 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
         if index >= len(learned):
             s, stats = supervised(config, learner.model, learner.checkpoint_meta(), data, apt)
             labels.append(stats)
+            # Saved before the learn: the labels come from the model in force before it, which a
+            # kill between the learner's state and its row would otherwise leave unrecorded.
+            save_rows()
             fit_state = None if progress_dir is None else progress_dir / f"fit-{index:03d}.pt"
             result = learner.learn(Experience(apt, index, s["train"], s["val"], s["test"]), state=fit_state)
             learned.append(result)
@@ -300,7 +310,7 @@ def run_sequence(config: ExperimentConfig, data: SequenceData, *, progress: bool
             mae[c].append(row_mae[c])
         if progress_dir is not None and world.is_main:
             learner.save_state(progress_dir / "learner")
-            _atomic_json(rows_file, {"key": key, "loss_matrix": loss_matrix, "mae": mae, "eval_seconds": eval_seconds})
+            save_rows()
             for old in progress_dir.glob("fit-*.pt"):
                 old.unlink(missing_ok=True)
         if world.is_main:

@@ -54,3 +54,44 @@ def test_compare_lays_both_supervisions_side_by_side(runs, capsys):
     assert main(["continual", "compare", str(out["ground_truth"]), str(out["geometric"])]) == 0
     text = capsys.readouterr().out
     assert "| Naive |" in text and "| Naive [geometric] |" in text
+
+
+@pytest.mark.parametrize("dies", ["while learning", "before its row"])
+def test_a_resumed_geometric_run_keeps_one_label_record_per_apartment_in_order(tmp_path, monkeypatch, dies):
+    """Killed during its third apartment (in the fit, or between the learner's saved state and
+    its row of losses), a run resumed on its folder reports the labels of every apartment once."""
+    from conftest import make_apartments
+    from cvo_ros.config import ExperimentConfig, ModelConfig, StrategyConfig, TrainConfig
+    from cvo_ros.continual import experiment as E
+    from cvo_ros.continual.engine import ContinualLearner
+
+    apartments = make_apartments(3, train=16, val=4, test=4)
+    data = E.SequenceData(ids=tuple(apartments), stores=apartments, align=apartments)
+    cfg = ExperimentConfig(model=ModelConfig(width=32, height=16), scratch=False,
+                           train=TrainConfig(epochs=1, batch_size=8, threads=1, supervision="geometric"),
+                           strategy=StrategyConfig(name="naive"))
+    # Only the statistics' bookkeeping is under test: each names the apartment it labelled.
+    monkeypatch.setattr(E, "supervised", lambda config, model, meta, data, apt: (data.stores[apt], {"apartment": apt}))
+    learn, save = ContinualLearner.learn, ContinualLearner.save_state
+
+    def learn_dies(self, exp, **kwargs):
+        if exp.index == 2:
+            raise KeyboardInterrupt
+        return learn(self, exp, **kwargs)
+
+    def save_dies(self, directory):
+        save(self, directory)
+        if len(self.seen) == 3:
+            raise KeyboardInterrupt
+
+    if dies == "while learning":
+        monkeypatch.setattr(ContinualLearner, "learn", learn_dies)
+    else:
+        monkeypatch.setattr(ContinualLearner, "save_state", save_dies)
+    with pytest.raises(KeyboardInterrupt):
+        E.run_sequence(cfg, data, progress=False, progress_dir=tmp_path)
+    monkeypatch.setattr(ContinualLearner, "learn", learn)
+    monkeypatch.setattr(ContinualLearner, "save_state", save)
+    r = E.run_sequence(cfg, data, progress=False, progress_dir=tmp_path)
+    assert r["labels"] == [{"apartment": apt} for apt in apartments]
+    assert len(r["loss_matrix"]) == 3
