@@ -2,7 +2,7 @@
 
 Per batch, exactly::
 
-    batch = strategy.extra_batch(batch)
+    batch = strategy.extra_batch(batch, world=world, rows=global_n)
     out = model(batch.x, batch.action)
     loss = strategy.loss(batch, out)   # + model.choice_loss for a model that chooses among the steps
     optimizer.zero_grad(); loss.backward(); optimizer.step()
@@ -184,7 +184,7 @@ class Trainer:
                 draws = None if draws is None else (draws[0][lo:hi], draws[1][lo:hi])
             batch = store.batch(idx, device=self.device, draws=draws)
             if self.strategy is not None:
-                batch = self.strategy.extra_batch(batch)
+                batch = self.strategy.extra_batch(batch, world=world, rows=global_n)
             if mixture:  # a model that chooses among the steps learns the choice from its own loss
                 out, choice = self.net(batch.x, batch.action, with_scores=True, target=batch.target)
                 loss = self._loss(batch, out) + self.model.choice_loss(choice.scores, batch.target, _labelled(batch))

@@ -146,6 +146,29 @@ def test_replay_draws_follow_the_run_s_seed_unless_pinned(apartments):
     assert learner.strategy.seed == 3
 
 
+def test_ranks_of_a_distributed_run_replay_what_one_process_would(apartments):
+    from cvo_ros.continual.distributed import World, shares
+
+    e0, e1 = exp(apartments, "apt_000"), exp(apartments, "apt_001", 1)
+
+    def replay():
+        r = make_strategy(StrategyConfig(name="replay", memory=16))
+        r.after_experience(e0, None)
+        r.before_experience(e1, None)
+        return r
+
+    alone, ranks = replay(), [replay(), replay()]
+    worlds = [World(rank=r, size=2) for r in range(2)]
+    for start in range(0, 32, 8):
+        want = alone.extra_batch(e1.train.batch(np.arange(start, start + 8))).index[8:].tolist()
+        got = []
+        for strategy, world in zip(ranks, worlds):
+            lo, hi = shares(8, world)[world.rank]
+            share = e1.train.batch(np.arange(start + lo, start + hi))
+            got += strategy.extra_batch(share, world=world, rows=8).index[hi - lo:].tolist()
+        assert got == want  # the ranks' memory rows together: one process's, none twice
+
+
 def test_derpp_stores_outputs_and_weights_terms(apartments):
     derpp = make_strategy(StrategyConfig(name="derpp", memory=8, derpp_alpha=0.3, derpp_beta=0.7))
     m = model()

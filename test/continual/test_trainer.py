@@ -75,7 +75,7 @@ class Recorder:
     def __init__(self):
         self.calls = []
 
-    def extra_batch(self, batch):
+    def extra_batch(self, batch, **share):
         self.calls.append("extra")
         from cvo_ros.model import Batch
 

@@ -3,7 +3,7 @@
 The trainer (``cvo_ros.continual.trainer``) alone runs forward, backward and the optimiser
 step; per batch it calls, in order::
 
-    batch = strategy.extra_batch(batch)      # e.g. mix in replayed samples
+    batch = strategy.extra_batch(batch, world=world, rows=global_n)  # e.g. mix in replayed samples
     out = model(batch.x, batch.action)       # (B, 3)
     loss = strategy.loss(batch, out)         # scalar tensor
     optimizer.zero_grad(); loss.backward(); optimizer.step()
@@ -70,8 +70,10 @@ class Strategy:
     def before_experience(self, exp, trainer) -> None:
         """Called with the experience about to be learned and its trainer."""
 
-    def extra_batch(self, batch):
-        """Return the batch to train on (the current one, possibly extended)."""
+    def extra_batch(self, batch, *, world=None, rows: int | None = None):
+        """Return the batch to train on (the current one, possibly extended). In a distributed
+        run ``batch`` is this rank's share of a global batch of ``rows`` current pairs and
+        ``world`` (``cvo_ros.continual.distributed.World``) says which share."""
         return batch
 
     def loss(self, batch, out: torch.Tensor) -> torch.Tensor:

@@ -30,11 +30,11 @@ class DerPP(Replay):
         self.alpha = float(self.config.derpp_alpha)
         self.beta = float(self.config.derpp_beta)
 
-    def extra_batch(self, batch):
+    def extra_batch(self, batch, *, world=None, rows: int | None = None):
         from ...model import Batch
 
-        logits = self._memory_batch(batch, with_outputs=True)
-        labels = self._memory_batch(batch, with_outputs=False)
+        logits = self._memory_batch(batch, world=world, rows=rows, with_outputs=True)
+        labels = self._memory_batch(batch, world=world, rows=rows, with_outputs=False)
         for mem in (logits, labels):
             if mem is not None:
                 batch = Batch.cat(batch, mem)

@@ -16,6 +16,7 @@ import json
 
 import numpy as np
 
+from .. import distributed
 from ..memory import MemorySampler, ReplayMemory, resolve_capacity
 from .base import Strategy
 
@@ -41,18 +42,25 @@ class Replay(Strategy):
         per_batch = self.config.options.get("replay_batch")
         self.sampler = MemorySampler(len(self.memory), len(exp.train), rng=self.rng, per_batch=per_batch)
 
-    def _memory_batch(self, batch, *, with_outputs: bool = False):
+    def _memory_batch(self, batch, *, world=None, rows: int | None = None, with_outputs: bool = False):
         if self.sampler is None or len(self.memory) == 0:
             return None
-        idx = self.sampler.draw(batch.x.shape[0])
+        if world is not None and world.distributed:
+            # Every rank holds the same memory and sampler state and draws for the whole global
+            # batch, then keeps its share: together the ranks replay what one process would.
+            idx = self.sampler.draw(rows)
+            lo, hi = distributed.shares(len(idx), world)[world.rank]
+            idx = idx[lo:hi]
+        else:
+            idx = self.sampler.draw(batch.x.shape[0])
         if len(idx) == 0:
             return None
         return self.memory.batch(idx, device=batch.x.device, with_outputs=with_outputs)
 
-    def extra_batch(self, batch):
+    def extra_batch(self, batch, *, world=None, rows: int | None = None):
         from ...model import Batch
 
-        mem = self._memory_batch(batch)
+        mem = self._memory_batch(batch, world=world, rows=rows)
         return batch if mem is None else Batch.cat(batch, mem)
 
     def after_experience(self, exp, trainer) -> None:
