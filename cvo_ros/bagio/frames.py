@@ -474,8 +474,11 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
 
     Raw images win over compressed ones when a bag has both. ``decode=False`` skips image
     decoding (frames then hold empty placeholder arrays: enough to count frames and pairs).
-    ``strict=False`` skips a message that cannot be converted or is out of order (counted in
-    ``sync.stats.rejected`` when it is an ordering error) instead of raising.
+    A message whose stamp is off the clock is skipped either way (counted in
+    ``sync.stats.rejected``), as a live node skips it: a bag whose clock jumps or starts over
+    (a recording of a looping player, a simulator reset) then reads on as a new episode once
+    the jump is confirmed. ``strict=False`` also skips a message that cannot be converted or
+    is out of order instead of raising.
     """
     from . import convert
 
@@ -524,6 +527,8 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
         try:
             msg = reader.deserialize(topic, typename, log_time, data)
             yield from handlers[topic](msg, _stamp(msg, log_time))
+        except StampError:
+            continue
         except MessageError as err:
             if strict:
                 if err.topic is None:

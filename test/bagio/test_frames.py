@@ -373,6 +373,31 @@ def test_unset_header_stamp_falls_back_to_log_time(tmp_path):
     assert [(f.action, f.episode) for f in frames] == [(e["action"], 0) for e in expected]
 
 
+def test_a_recording_of_a_looping_player_reads_on_as_a_new_episode(tmp_path):
+    """Log times keep rising while the header stamps start over: the messages off the clock are
+    counted and skipped until the jump is confirmed, then the bag reads on (offline as live)."""
+    period = 100_000_000
+    rgb, depth = np.zeros((4, 6, 3), np.uint8), np.ones((4, 6), np.float32)
+
+    class Replayed:  # the second pass logged 30 s later, with the first pass's stamps
+        def __init__(self, writer, offset):
+            self.writer, self.offset = writer, offset
+
+        def write(self, topic, msg, log_time):
+            self.writer.write(topic, msg, log_time + self.offset)
+
+    with BagWriter(tmp_path / "bag") as writer:
+        for loop in range(2):
+            for k in range(5):
+                write_frame(Replayed(writer, loop * 30_000_000_000), stamp_ns=period * (k + 1), rgb=rgb,
+                            depth_m=depth, period_ns=period, action=Action.FORWARD if k else None, pose=[k, 0, 0])
+    frames = list(read_frames(tmp_path / "bag"))
+    # The new pass's first frame is refused while its messages confirm the jump.
+    assert [(f.stamp // period, f.episode) for f in frames] == [(k, 0) for k in range(1, 6)] + [(k, 1) for k in range(2, 6)]
+    s = summary(tmp_path / "bag")
+    assert (s.frames, s.pairs, s.episodes) == (9, 7, 2) and s.rejected > 0
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_jittered_live_stream_never_mispairs(seed):
     """Each topic arrives in order but late by a random delay (up to 1.5 periods), so topics
