@@ -59,7 +59,8 @@ def split_episodes(sizes, rng: np.random.Generator, fractions=SPLIT_FRACTIONS) -
     """Assign whole episodes to train / val / test so that sample counts follow ``fractions``.
 
     Episodes are shuffled, then taken in turn by whichever split lags furthest behind its
-    share; every split gets at least one episode when there are three or more.
+    share; val and test get at least one episode each when their share is above 0 and there
+    are episodes enough (one of share 0 gets none).
     """
     sizes = [int(s) for s in sizes]
     order = rng.permutation(len(sizes))
@@ -69,7 +70,7 @@ def split_episodes(sizes, rng: np.random.Generator, fractions=SPLIT_FRACTIONS) -
     names = list(got)
     for rank, ep in enumerate(order):
         remaining = len(order) - rank
-        empty = [n for n in ("val", "test") if not got[n]]
+        empty = [n for n in ("val", "test") if not got[n] and fractions[names.index(n)] > 0]
         if empty and remaining <= len(empty):
             name = empty[0]
         else:
@@ -103,10 +104,15 @@ def load_dataset(path) -> Dataset:
             )
             for a in raw["apartments"]
         )
+        held_out = raw.get("held_out") or ()
+        held_out = tuple(str(h) for h in ([held_out] if isinstance(held_out, (str, int)) else held_out))
+        unknown = [h for h in held_out if h not in {a.id for a in apartments}]
+        if unknown:
+            raise DatasetError(f"{file}: held_out names {', '.join(unknown)}, not an apartment of the data set")
         return Dataset(
             root=root,
             apartments=apartments,
-            held_out=tuple(raw.get("held_out") or ()),
+            held_out=held_out,
             seed=raw.get("seed"),
             generator=str(raw.get("generator", "")),
             width=raw.get("width"),

@@ -21,6 +21,13 @@ def test_split_gives_every_part_an_episode():
     assert split.train and split.val and split.test
 
 
+def test_a_split_of_share_zero_gets_no_episode():
+    split = split_episodes([50] * 12, np.random.default_rng(1), fractions=(1.0, 0.0, 0.0))
+    assert split.train == tuple(range(12)) and not split.val and not split.test
+    split = split_episodes([50] * 12, np.random.default_rng(1), fractions=(0.9, 0.1, 0.0))
+    assert split.val and not split.test
+
+
 def test_round_trip(tmp_path):
     ds = Dataset(root=tmp_path, apartments=(ApartmentInfo("apt_000", "apt_000", Split((0, 1), (2,), (3,)), 4, 100),),
                  held_out=("apt_000",), seed=3, generator="test", width=34, height=19)
@@ -34,4 +41,15 @@ def test_round_trip(tmp_path):
 
 def test_missing_folder_is_a_clear_error(tmp_path):
     with pytest.raises(DatasetError, match="not a data set"):
+        load_dataset(tmp_path)
+
+
+def test_held_out_names_apartments_as_their_ids_and_nothing_else(tmp_path):
+    (tmp_path / "dataset.yaml").write_text("apartments:\n  - {id: 1}\n  - {id: 2}\n  - {id: 3}\nheld_out: [3]\n")
+    data = load_dataset(tmp_path)
+    assert data.held_out == ("3",) and data.sequence == ("1", "2")
+    (tmp_path / "dataset.yaml").write_text("apartments:\n  - {id: apt1}\n  - {id: apt2}\nheld_out: apt2\n")
+    assert load_dataset(tmp_path).held_out == ("apt2",)
+    (tmp_path / "dataset.yaml").write_text("apartments:\n  - {id: apt1}\nheld_out: [apt9]\n")
+    with pytest.raises(DatasetError, match="held_out names apt9"):
         load_dataset(tmp_path)

@@ -33,6 +33,7 @@ from ..bagio import iter_pairs
 from ..config import to_dict
 from ..dataset import split_episodes
 from ..errors import Cancelled, ConfigError
+from ..types import Split
 from .announce import CHECKPOINT_DIR, file_sha256
 from .samples import Apartment, SampleStore, atomic_write_bytes
 
@@ -191,12 +192,12 @@ class Lifelong:
         if len(episodes) >= 3:
             split = split_episodes(sizes, rng, fractions=(1.0 - p.val_fraction - p.test_fraction, p.val_fraction,
                                                           p.test_fraction))
-            names = ("train", "val", "test")
-            part = {episodes[i]: name for name in names for i in getattr(split, name)}
-        else:
-            # Too few episodes to hold any out: early stopping watches the training episodes.
-            names = ("train", "test")  # val is the train store itself
-            part = dict.fromkeys(episodes, "train")
+        else:  # too few episodes to hold any out
+            split = Split(tuple(range(len(episodes))))
+        # Without validation episodes (too few, or val_fraction 0), early stopping watches the
+        # training episodes: val is the train store itself.
+        names = ("train", "val", "test") if split.val else ("train", "test")
+        part = {episodes[i]: name for name in names for i in getattr(split, name)}
         route = {k: part[q.episode] for k, q in pairs}
         uses = {name: set() for name in names}   # positions of the frames each store holds
         for k, q in pairs:

@@ -65,6 +65,16 @@ def test_learn_splits_by_episode_and_a_crash_before_marking_is_recovered(tmp_pat
     assert set(again.tests) == {"apt_a", "apt_b"}  # held-out sets rebuilt for the next forgetting figures
 
 
+def test_an_apartment_learns_on_all_its_episodes_when_nothing_is_to_be_held_out(tmp_path):
+    params = dataclasses.replace(learner_params(tmp_path), val_fraction=0.0, test_fraction=0.0)
+    a = stored_apartment(tmp_path, SampleStore(params.state_dir), "apt_a", 1)
+    life = Lifelong(params)
+    stores = life.stores(a)
+    assert stores["episodes"]["train"] == [0, 1, 2, 3, 4] and len(stores["test"]) == 0
+    assert stores["val"] is stores["train"]  # early stopping watches the training episodes
+    assert life.learn(a).status == "published"
+
+
 def test_the_recovered_apartment_is_the_one_the_saved_experience_is_of(tmp_path):
     """An apartment whose learning failed waits, unmarked, before the one a kill left unmarked:
     the recovery marked the first waiting one (apt_a) with apt_c's experience, so apt_c was
