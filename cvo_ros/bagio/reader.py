@@ -44,7 +44,9 @@ def _normalise(name: str) -> str:
 class BagReader:
     """A rosbag2 reader; use it as a context manager.
 
-    ``path`` is a bag folder (with metadata.yaml) or a single .mcap / .db3 file. Storage errors
+    ``path`` is a bag folder (with metadata.yaml) or a single .mcap / .db3 file (a .db3 file
+    beside its bag's metadata.yaml reads as that bag: only the metadata says whether its
+    messages are compressed, and how). Storage errors
     (a truncated or malformed file) raise BagError naming the last message read; a message that
     does not deserialise raises MessageError naming its topic and log time.
 
@@ -66,8 +68,11 @@ class BagReader:
 
         if not self.path.exists():
             raise BagError(f"{self.path}: no such bag")
+        path = self.path
+        if path.suffix == ".db3" and path.is_file() and (path.parent / "metadata.yaml").is_file():
+            path = path.parent
         try:
-            reader = Reader(self.path)
+            reader = Reader(path)
             reader.open()
         except Exception as err:  # the storage plugins raise assorted errors on corrupt files
             salvage = self._scan()

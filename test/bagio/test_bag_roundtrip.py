@@ -200,10 +200,13 @@ def test_mixed_topics_in_time_order_and_raw_copy(tmp_path, storage):
             (t, s, int(cv.typestore().deserialize_cdr(d, ty).data)) for t, ty, s, d in raw]
 
 
-def test_single_mcap_file_is_readable(tmp_path):
-    with BagWriter(tmp_path / "bag") as writer:
+@pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
+def test_a_bag_s_single_file_is_readable(tmp_path, storage):
+    # A sqlite3 bag's messages are compressed one by one, which only its metadata.yaml says.
+    with BagWriter(tmp_path / "bag", storage=storage) as writer:
         writer.write("s", cv.string_msg("x"), 5)
-    with BagReader(tmp_path / "bag" / "bag.mcap") as reader:
+    suffix = {"mcap": ".mcap", "sqlite3": ".db3"}[storage]
+    with BagReader(next((tmp_path / "bag").glob(f"*{suffix}"))) as reader:
         assert [m.data for _, _, m in reader.messages()] == ["x"]
 
 
