@@ -472,7 +472,7 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
                strict: bool = True) -> Iterator[Frame]:
     """Feed the messages of an open :class:`BagReader` to ``sync`` and yield its frames.
 
-    Raw images win over compressed ones when a bag has both. ``decode=False`` skips image
+    Raw images win over compressed ones when a bag has messages of both. ``decode=False`` skips image
     decoding (frames then hold empty placeholder arrays: enough to count frames and pairs).
     A message whose stamp is off the clock is skipped either way (counted in
     ``sync.stats.rejected``), as a live node skips it: a bag whose clock jumps or starts over
@@ -482,9 +482,15 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
     """
     from . import convert
 
+    def images(raw: str, compressed: str) -> str | None:
+        # The raw topic unless it is empty and the compressed one is not (a recorder that
+        # subscribed to both while the camera published only one).
+        found = [t for t in (reader.find(raw), reader.find(compressed)) if t is not None]
+        return next((t for t in found if reader.topics[t].count), found[0] if found else None)
+
     handlers = {}
-    rgb_topic = reader.find(topics.rgb) or reader.find(topics.rgb_compressed)
-    depth_topic = reader.find(topics.depth) or reader.find(topics.depth_compressed)
+    rgb_topic = images(topics.rgb, topics.rgb_compressed)
+    depth_topic = images(topics.depth, topics.depth_compressed)
 
     if rgb_topic is not None:
         def on_rgb(msg, stamp, topic=rgb_topic):
@@ -531,7 +537,7 @@ def bag_stream(reader, *, topics: Topics = Topics(), sync: FrameSync, decode: bo
             continue
         except MessageError as err:
             if strict:
-                if err.topic is None:
+                if err.topic != topic:  # the synchroniser names a topic by its role, not as this bag spells it
                     stamp = err.stamp if err.stamp is not None else log_time
                     raise MessageError(err.reason, topic=topic, stamp=stamp) from err
                 raise

@@ -339,6 +339,32 @@ def test_bag_recorded_from_a_live_graph_has_absolute_topic_names(tmp_path):
     assert not frames[0].rgb.flags.writeable  # a view of the bag's buffer, as documented
 
 
+def test_an_error_of_the_synchroniser_names_the_topic_as_the_bag_spells_it(tmp_path):
+    img = np.zeros((H, W, 3), np.uint8)
+    with BagWriter(tmp_path / "bag") as writer:
+        for _ in range(2):
+            writer.write("/rgb/image", cv.image_msg(img, encoding="rgb8", stamp_ns=P, frame_id="c"), P)
+    with pytest.raises(MessageError, match="second rgb image") as err:
+        list(read_frames(tmp_path / "bag"))
+    assert err.value.topic == "/rgb/image"
+
+
+def test_an_empty_raw_image_topic_gives_way_to_the_compressed_one(tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = cv.typestore()
+    with Writer(tmp_path / "bag", version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP) as writer:
+        writer.add_connection("/rgb/image", "sensor_msgs/msg/Image", typestore=store)  # subscribed, never published
+        rgb = writer.add_connection("/rgb/image/compressed", "sensor_msgs/msg/CompressedImage", typestore=store)
+        depth = writer.add_connection("/depth/image", "sensor_msgs/msg/Image", typestore=store)
+        for k in range(1, 4):
+            msg = cv.compressed_image_msg(np.zeros((H, W, 3), np.uint8), format="png", stamp_ns=k * P, frame_id="c")
+            writer.write(rgb, k * P, store.serialize_cdr(msg, "sensor_msgs/msg/CompressedImage"))
+            msg = cv.image_msg(np.ones((H, W), np.float32), encoding="32FC1", stamp_ns=k * P, frame_id="c")
+            writer.write(depth, k * P, store.serialize_cdr(msg, "sensor_msgs/msg/Image"))
+    assert [f.stamp for f in read_frames(tmp_path / "bag")] == [P, 2 * P, 3 * P]
+
+
 def test_actions_without_images_do_not_pile_up():
     sync = FrameSync(max_pending=4)
     img, dep = np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.float32)
