@@ -83,6 +83,7 @@ def result_json(r: EvalResult) -> dict:
 
 
 def _subset_loss(r: EvalResult, target: np.ndarray, mask: np.ndarray) -> float | None:
+    mask = mask & np.isfinite(target).all(1)  # scored as summarise scores
     if not mask.any():
         return None
     return float(((r.predictions[mask].astype(np.float64) - target[mask]) ** 2).sum(1).mean())
@@ -420,7 +421,8 @@ def episode_json(t) -> dict:
 
 def format_trajectory_table(summary: dict) -> str:
     """APE, RPE per step and RPE per metre (RMSE, translation / rotation) per apartment and method."""
-    methods = list(next(iter(summary.values()))["methods"]) if summary else []
+    # Every method of any apartment: one without ground-truth trajectories has none.
+    methods = list(dict.fromkeys(m for s in summary.values() for m in s["methods"]))
     blocks = [("APE (RMSE): translation m / rotation deg", "ape", 1.0, "{:.3f}"),
               ("RPE per step (RMSE): translation m / rotation deg", "rpe_step", 1.0, "{:.4f}"),
               ("RPE per metre travelled (RMSE): translation % / rotation deg per m", "rpe_metre", 100.0, "{:.2f}")]

@@ -46,12 +46,16 @@ def _group(err: np.ndarray, mask: np.ndarray) -> GroupResult:
 def summarise(predictions: np.ndarray, target: np.ndarray, action: np.ndarray,
               collision: np.ndarray) -> EvalResult:
     """Eq. 1 / eq. 2 figures of ``predictions`` (N, 3) against ``target`` (N, 3), overall and
-    by action and by collision; shared by the network and the baselines of ``cvo eval``."""
+    by action and by collision; shared by the network and the baselines of ``cvo eval``. A
+    pair without ground truth (a NaN target: a bag whose poses have gaps) is not scored;
+    ``count`` counts the pairs scored."""
     predictions = np.asarray(predictions, np.float64).reshape(-1, 3)
-    err = predictions - np.asarray(target, np.float64).reshape(-1, 3)
+    target = np.asarray(target, np.float64).reshape(-1, 3)
+    known = np.isfinite(target).all(1)
+    err = (predictions - target)[known]
     n = len(err)
-    action = np.asarray(action)
-    collision = np.asarray(collision, bool)
+    action = np.asarray(action)[known]
+    collision = np.asarray(collision, bool)[known]
     by_action = {a.name.lower(): _group(err, action == int(a)) for a in Action if (action == int(a)).any()}
     by_collision = {"collision": _group(err, collision), "free": _group(err, ~collision)}
     if n:

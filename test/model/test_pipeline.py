@@ -186,3 +186,18 @@ def test_shipped_training_configurations_load(name):
     build_model(m.width, m.height, action=m.action, backbone=m.backbone, input=m.input,
                 camera=Intrinsics.from_hfov(cfg.data.width, cfg.data.height, 79.0), dropout=m.dropout,
                 mixture=m.mixture, refine=m.refine)
+
+
+def test_a_pair_without_ground_truth_is_estimated_but_not_scored():
+    from cvo_ros.model.evaluate import format_trajectory_table
+    from cvo_ros.model.metrics import summarise
+
+    target = np.array([[np.nan] * 3, [0.1, 0.0, 0.0], [0.2, 0.0, 0.3]])
+    r = summarise(np.zeros((3, 3)), target, np.array([1, 1, 2]), np.zeros(3, bool))
+    assert r.count == 2 and r.loss == pytest.approx((0.01 + 0.04 + 0.09) / 2)
+    assert r.by_action["forward"].count == 1 and len(r.predictions) == 3
+    # An apartment without ground-truth trajectories has no methods; the table still has the others'.
+    ape = {"ape_translation": {"rmse": 0.5}, "ape_rotation": {"rmse": 2.0}}
+    table = format_trajectory_table({"hand": {"episodes": 1, "poses": 9, "methods": {}},
+                                     "robot": {"episodes": 1, "poses": 9, "methods": {"learned": ape}}})
+    assert "learned" in table and "0.500 / 2.00" in table
