@@ -7,14 +7,21 @@ import argparse
 from ..config import ESTIMATE_MODES as MODES
 
 
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def _data_arguments(p: argparse.ArgumentParser, *, split: str) -> None:
     p.add_argument("checkpoint", help="model checkpoint (.pt)")
     p.add_argument("data", nargs="+", help="data set folders (with dataset.yaml) or plain bags with ground truth")
     p.add_argument("--split", default=split, choices=("train", "val", "test", "all"),
                    help=f"split of data set folders (plain bags: all their pairs; default {split})")
     p.add_argument("--apartments", nargs="*", help="only these apartment ids (bag names for plain bags)")
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    p.add_argument("--batch-size", type=_positive, default=64)
+    p.add_argument("--threads", type=_positive, help="torch threads (default: torch's)")
     p.add_argument("--no-progress", action="store_true")
 
 

@@ -178,7 +178,18 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
 
     from ..bagio import bag_pairs
     from ..dataset import DATASET_FILE, load_dataset
+    from ..errors import DatasetError
     from .data import PairStore, build_stores_at, load_apartment_at
+
+    seen: dict[str, Path] = {}
+
+    def checked(name: str, chosen: dict, where: Path) -> None:
+        # The name keys the figures, the ground truth and the trajectory folders of its pairs.
+        if name in seen:
+            raise DatasetError(f"{where} and {seen[name]} are both named {name!r}: evaluate them apart, or rename one")
+        seen[name] = where
+        if not len(next(iter(chosen.values()))):
+            raise DatasetError(f"{where}: no frame pairs to evaluate")
 
     for item in data:
         path = Path(item)
@@ -199,6 +210,7 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
                     names = ("train", "val", "test")
                     chosen = {s: PairStore.concat([st[n] for n in names]) for s, st in by_size.items()}
                     used = "all"
+                checked(apt, chosen, dataset.bag_path(apt))
                 if tracks is not None:
                     tracks[apt] = PairTracks.of([r for n in names for r in rows.get(n, [])])
                 yield apt, used, chosen, next(iter(by_size.values()))["train"]
@@ -214,6 +226,7 @@ def pair_sources(data, *, split: str, apartments=None, sizes, progress: bool = F
                       build_stores_at((("all", p) for p in pairs), ("all",), sizes=sizes).items()}
             for store in chosen.values():
                 store.scene = np.where(store.scene == "", name, store.scene)
+            checked(name, chosen, path)
             if tracks is not None:
                 tracks[name] = PairTracks.of(rows.get("all", []))
             yield name, "all", chosen, None
@@ -460,22 +473,25 @@ def calibrate_checkpoint(checkpoint, data, *, split: str = "all", apartments=Non
     model_size = (learned.width, learned.height)
     native = native_size(list(data))
     sizes = list(dict.fromkeys([model_size, native]))
-    parts = list(pair_sources(list(data), split=split, apartments=apartments, sizes=sizes, progress=progress))
-    if not parts:
+    sources = []  # per apartment: its pairs with ground truth at the model's and the frames' size
+    for _, _, s, _ in pair_sources(list(data), split=split, apartments=apartments, sizes=sizes, progress=progress):
+        known = np.flatnonzero(np.isfinite(s[model_size].target).all(1))
+        if len(known):
+            sources.append((s[model_size].subset(known), s[native].subset(known)))
+    if not sources:
         from ..errors import DatasetError
 
-        raise DatasetError(f"no pairs to calibrate on in {', '.join(map(str, data))}")
-    store = PairStore.concat([s[model_size] for _, _, s, _ in parts])
-    fine = PairStore.concat([s[native] for _, _, s, _ in parts])
-    known = np.isfinite(store.target).all(1)
-    store, fine = store.subset(np.flatnonzero(known)), fine.subset(np.flatnonzero(known))
+        raise DatasetError(f"no pairs with ground truth to calibrate on in {', '.join(map(str, data))}")
+    networks = [learned.predict_store(st, batch_size=batch_size, progress=progress) for st, _ in sources]
+    store, network = PairStore.concat([st for st, _ in sources]), np.concatenate(networks)
     target, action = store.target.astype(np.float64), store.action.astype(np.int64)
-    network = learned.predict_store(store, batch_size=batch_size, progress=progress)
     motion_mean = mean_by_action(target, action)
     draft = Calibration(spread_by_action(network - target, action), motion_mean,
                         spread_by_action(target - motion_mean[action], action), np.ones(3), len(store))
     hybrid = Estimator(learned.model, learned.meta, mode="hybrid", calibration=draft, align_options=options)
-    estimates = hybrid.estimate_store(store, network=network, align_store=fine, progress=progress)
+    # Each apartment aligned on its own: a concatenated store has the first one's camera only.
+    estimates = [e for (st, fine), net in zip(sources, networks)
+                 for e in hybrid.estimate_store(st, network=net, align_store=fine, progress=progress)]
     ok = np.array([e.verified for e in estimates], bool)
     errors = np.stack([e.delta for e in estimates]) - target
     sigmas = np.stack([np.sqrt(np.diag(e.covariance)) for e in estimates])

@@ -201,3 +201,53 @@ def test_a_pair_without_ground_truth_is_estimated_but_not_scored():
     table = format_trajectory_table({"hand": {"episodes": 1, "poses": 9, "methods": {}},
                                      "robot": {"episodes": 1, "poses": 9, "methods": {"learned": ape}}})
     assert "learned" in table and "0.500 / 2.00" in table
+
+
+def plain_bag(path, *, frames: int = 7, zoom: float = 1.0) -> Path:
+    """A bag of synthetic frames with actions and poses; ``zoom`` scales its camera's focal length."""
+    import dataclasses
+
+    from cvo_ros.bagio import BagWriter, write_frame
+    from cvo_ros.geometry import compose
+
+    pairs = synthetic_pairs(max(frames - 1, 1), episode_length=frames, seed=3, width=W, height=H)
+    pose = np.zeros(3)
+    with BagWriter(path) as writer:
+        for k, frame in enumerate(([pairs[0].prev] + [p.curr for p in pairs])[:frames]):
+            if k:
+                pose = compose(pose, pairs[k - 1].target)
+            camera = dataclasses.replace(frame.intrinsics, fx=frame.intrinsics.fx * zoom, fy=frame.intrinsics.fy * zoom)
+            write_frame(writer, stamp_ns=(k + 1) * 10**8, rgb=frame.rgb, depth_m=frame.depth, period_ns=10**8,
+                        intrinsics=camera, pose=pose, action=pairs[k - 1].action if k else None)
+    return path
+
+
+def test_calibrate_aligns_each_source_with_its_own_camera(tmp_path, monkeypatch):
+    from cvo_ros.model import build_model, save_checkpoint
+    from cvo_ros.model.evaluate import calibrate_checkpoint
+    from cvo_ros.model.inference import Estimator as Est
+
+    torch.manual_seed(0)
+    checkpoint = save_checkpoint(tmp_path / "m.pt", build_model(W, H))
+    seen = []
+    estimate_store = Est.estimate_store
+    monkeypatch.setattr(Est, "estimate_store", lambda self, store, **kw: (
+        seen.append(kw["align_store"].intrinsics.fx), estimate_store(self, store, **kw))[1])
+    calibrate_checkpoint(checkpoint, [plain_bag(tmp_path / "a"), plain_bag(tmp_path / "b", zoom=2.0)])
+    assert len(seen) == 2 and seen[1] == pytest.approx(2 * seen[0])
+
+
+def test_eval_refuses_a_source_without_pairs_and_two_sources_of_one_name(tmp_path, capsys):
+    from cvo_ros.cli import main as cvo
+    from cvo_ros.model import build_model, save_checkpoint
+
+    torch.manual_seed(0)
+    checkpoint = str(save_checkpoint(tmp_path / "m.pt", build_model(W, H)))
+    robot = str(plain_bag(tmp_path / "run1" / "robot"))
+    assert cvo(["eval", checkpoint, robot, str(plain_bag(tmp_path / "one", frames=1)), "--modes", "learned"]) == 1
+    assert "one: no frame pairs to evaluate" in capsys.readouterr().err
+    assert cvo(["eval", checkpoint, robot, str(plain_bag(tmp_path / "run2" / "robot")), "--modes", "learned"]) == 1
+    assert "are both named 'robot'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit:
+        cvo(["eval", checkpoint, robot, "--modes", "learned", "--batch-size", "0"])
+    assert exit.value.code == 2 and "--batch-size: must be at least 1" in capsys.readouterr().err
