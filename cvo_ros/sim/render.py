@@ -193,6 +193,8 @@ class Renderer:
         axis, NaN where nothing was hit.
         """
         mj = self._mj
+        # Another renderer may have made its own context current since (7 us when it is ours).
+        self._gl.make_current()
         x, y, yaw = (float(v) for v in pose)
         dz, roll, pitch = (0.0, 0.0, 0.0) if tilt is None else (float(v) for v in tilt)
         fwd, left, up = camera_axes(yaw, roll, pitch)
@@ -236,6 +238,7 @@ class Renderer:
 
     def close(self) -> None:
         if getattr(self, "_gl", None) is not None:
+            self._gl.make_current()  # free our textures and buffers, not another renderer's
             self._ctx.free()
             if self._owns_gl:
                 self._gl.free()

@@ -156,3 +156,18 @@ def test_a_context_kept_from_scene_to_scene_renders_as_a_fresh_one():
         assert contexts.get(W, H) is contexts.get(W, H)
     assert np.array_equal(fresh[0], kept[0])
     assert np.array_equal(fresh[1], kept[1], equal_nan=True)
+
+
+def test_two_renderers_alive_at_once_each_draw_their_own_scene():
+    a, b = build_apartment(0, 0), build_apartment(0, 1)
+    grid = OccupancyGrid.build(a.footprints, a.size)
+    pose = (*grid.centre(np.argwhere(grid.largest_component())[0]), 0.7)
+    with Renderer(to_mjcf(a, width=W, height=H), width=W, height=H) as first:
+        alone = first.render(pose)
+        with Renderer(to_mjcf(b, width=W, height=H), width=W, height=H) as second:  # its context is current now
+            beside = first.render(pose)
+            theirs = second.render(pose)
+        after = first.render(pose)  # the second one's close freed its own textures, not these
+    for image in (beside, after):
+        assert np.array_equal(alone[0], image[0]) and np.array_equal(alone[1], image[1], equal_nan=True)
+    assert not np.array_equal(alone[0], theirs[0])
