@@ -8,6 +8,7 @@ held-out apartments, and a statistics table (frames and collisions per action). 
 
 from __future__ import annotations
 
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -147,5 +148,7 @@ def save_dataset(dataset: Dataset) -> Path:
     }
     dataset.root.mkdir(parents=True, exist_ok=True)
     file = dataset.root / DATASET_FILE
-    file.write_text(yaml.safe_dump(doc, sort_keys=False))
+    tmp = file.with_name(f".{file.name}.tmp")  # a reader never sees half a description
+    tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
+    os.replace(tmp, file)
     return file

@@ -264,6 +264,13 @@ def _run_parallel(jobs: list[ApartmentJob], workers: int, bar) -> list[Apartment
         return [f.result() for f in futures]
     except BrokenProcessPool as err:
         raise SimError(f"a simulator worker process died: {err}") from err
+    except BaseException:
+        # An error or Ctrl-C: stop the apartments in progress too. A worker would otherwise
+        # finish its apartment, and take the one queued next (the executor queues one ahead,
+        # beyond what cancel_futures reaches), before shutdown returned.
+        for process in list((pool._processes or {}).values()):
+            process.terminate()
+        raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
@@ -317,6 +324,9 @@ def generate_dataset(out, *, apartments: int, frames_per_apartment: int, seed: i
     assigned = assign_styles(names, apartments, held_out=held_out, seed=int(seed))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    # The bags are rewritten one by one: until the new description is written at the end, the
+    # folder is not a data set (an interrupted run must not leave the old one describing them).
+    (out / ds.DATASET_FILE).unlink(missing_ok=True)
     jobs = [ApartmentJob(i, int(seed), int(frames_per_apartment), int(width), int(height), bool(noise),
                          bool(compressed), str(out), int(jpeg_quality), actuation_noise, assigned[i], motion)
             for i in range(apartments)]

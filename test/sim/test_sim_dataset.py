@@ -181,3 +181,43 @@ def test_ensure_dataset_makes_what_the_config_names_once(tmp_path):
     with pytest.raises(DatasetError, match="refusing"):
         ensure_dataset(DataConfig(path=str(tmp_path / "other"), apartments=1, frames_per_apartment=12))
     assert (tmp_path / "other" / "notes.txt").read_text() == "mine"
+
+
+def test_an_interrupted_regeneration_leaves_no_description_of_its_bags(small, tmp_path, monkeypatch):
+    import shutil
+
+    from cvo_ros.errors import DatasetError
+    from cvo_ros.sim import generate as gen
+
+    out = tmp_path / "again"
+    shutil.copytree(small, out)
+    simulate = gen.simulate_apartment
+
+    def interrupted(job, **kwargs):
+        if job.index == 1:
+            raise KeyboardInterrupt
+        return simulate(job, **kwargs)
+
+    monkeypatch.setattr(gen, "simulate_apartment", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        generate_dataset(out, apartments=2, frames_per_apartment=FRAMES + 10, seed=3, width=W, height=H, held_out=1,
+                         progress=False)
+    with pytest.raises(DatasetError, match="not a data set"):
+        load_dataset(out)  # the old dataset.yaml would describe bags that are no longer those
+
+
+def test_ctrl_c_stops_the_workers_apartments_and_starts_no_other(tmp_path, monkeypatch):
+    import tqdm
+
+    class Interrupting(tqdm.tqdm):  # Ctrl-C reaches the main process once frames are coming in
+        def update(self, n=1):
+            if n:
+                raise KeyboardInterrupt
+
+    monkeypatch.setattr(tqdm, "tqdm", Interrupting)
+    with pytest.raises(KeyboardInterrupt):
+        generate_dataset(tmp_path, apartments=3, frames_per_apartment=3000, seed=0, width=16, height=12, workers=2,
+                         progress=False)
+    # Two workers had an apartment each, and the executor had queued the third for the first free one.
+    assert not (tmp_path / "apt_002_s0").exists()
+    assert not (tmp_path / "dataset.yaml").exists()
