@@ -202,7 +202,10 @@ def load_initial(model, path, *, drop_action_plane: bool = False) -> tuple[dict,
     if meta.get("input", "frames") != model.input:
         raise CheckpointError(f"{path}: checkpoint has input={meta.get('input', 'frames')!r}, the model to start "
                               f"has input={model.input!r}")
-    state = start.state_dict()
+    # The weights, not the camera: a warped-input model re-projects with the camera of the data
+    # it is built for (its buffers ``camera``, the refining stage's too), not the checkpoint's.
+    own = model.state_dict()
+    state = {k: own[k] if k.split(".")[-1] == "camera" and k in own else v for k, v in start.state_dict().items()}
     try:
         model.load_state_dict(without_plane(state) if dropping else state)
     except RuntimeError as err:  # another output (mixture, refining second stage) or width

@@ -213,6 +213,17 @@ def test_a_warped_input_model_needs_the_camera_and_keeps_it(tmp_path):
         load_initial(blind, chooser_path, drop_action_plane=True)
     with pytest.raises(CheckpointError, match="action='none'"):
         load_initial(model, chooser_path)
+    # Started from a checkpoint of another camera, a model keeps the camera of its own data (its
+    # refining stage's too) and takes every weight.
+    wide = Intrinsics.from_hfov(341, 192, 100.0)
+    other = build_model(64, 32, "none", input="warped", camera=wide, mixture=True, refine=True, seed=2)
+    load_initial(other, chooser_path)
+    for name, value in other.state_dict().items():
+        if name.split(".")[-1] == "camera":
+            w = wide.resized(64, 32)
+            assert value.tolist() == pytest.approx([w.fx, w.fy, w.cx, w.cy]), name
+        else:
+            assert torch.equal(value, chooser.state_dict()[name]), name
 
 
 def test_a_warped_input_model_with_the_action_outputs_the_correction_to_the_commanded_step(tmp_path):
