@@ -11,8 +11,8 @@
 # (naive -0.82, -1.11, +0.88, +0.23, +0.30), about the size of the effect it measures; here each
 # test split has 104-145 pairs.
 # Measured (x 1e-3, train.seed 0 / 1, i.e. --seed 1): naive ends at BWT -0.73 / -0.62, FR 24.7 / 20.6 %, Final
-# 3.89 / 3.58; replay of 390 pairs (half an apartment) at BWT -0.15 / -0.25, FR 9.9 / 9.0 %, Final
-# 3.15 / 3.17. The shipped model before any of it: 2.30, the mean of the apartments' test losses
+# 3.89 / 3.58; replay of 390 pairs (half an apartment) at BWT -0.15 / +0.05, FR 9.9 / 4.5 %, Final
+# 3.15 / 2.87 (seed 1 at e97e843, replay's memory drawn with the run's seed). The shipped model before any of it: 2.30, the mean of the apartments' test losses
 # (`cvo eval cvo_ros/data/pretrained.pt data/sim_shift_init --modes learned`; dead reckoning
 # 9.98): a few hundred steps at the paper's finetuning lr move it off its optimum for these
 # apartments, and each later block moves it further from the earlier ones.
