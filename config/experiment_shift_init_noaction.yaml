@@ -7,7 +7,8 @@
 #   cvo continual config/experiment_shift_init_noaction.yaml --strategy replay --out runs/shift_init_noaction/replay
 # About 30 minutes each, the two run at once on an idle 2-core CPU (twice the compute a pair of
 # the model with the action). Measured (x 1e-3), seeds 0 and 1 (--seed 1): naive BWT +0.70 and
-# -2.84, replay -4.40 and +3.39; a few wrong step choices swing each apartment's test loss by
+# -2.84, replay -4.40 and +3.39 (seed 1 before e97e843, which gave replay the run's seed: it had
+# replayed seed 0's memory); a few wrong step choices swing each apartment's test loss by
 # more than the forgetting, so two seeds do not show it (README, the style-shift study).
 name: shift_init_noaction
 data:
