@@ -71,7 +71,7 @@ def lock_state_dir(state_dir: Path) -> int:
 class LearnerNode(Node):
     def __init__(self):
         super().__init__(NODE_NAME)
-        self.params = p = declare(self, LearnerParams, read_only=True, refuse_unknown=True)
+        self.params = p = declare(self, LearnerParams)
         self.health = h.Health(NODE_NAME)
         for key in ("frames_stored", "scene_changes", h.SCENE_DURING_TRAINING, "model_updates", "experiences_kept",
                     "experiences_skipped", "experiences_failed"):

@@ -159,13 +159,13 @@ def build(cls, values: dict):
     return from_dict(cls, _nest(cls, {**defaults(cls), **values}))
 
 
-def declare(node, cls, *, read_only: bool = False, refuse_unknown: bool = False):
+def declare(node, cls):
     """Declare every field of ``cls`` on ``node`` (default = the dataclass default) and read them back.
 
-    ``read_only``: for a node that reads its parameters once, so that ``ros2 param set`` is
-    refused instead of reporting a change that does nothing. ``refuse_unknown``: a ``-p`` or
-    parameter-file value that names no parameter is an error, not silently ignored (a renamed
-    parameter, ``strategy`` -> ``strategy.name``, must not leave the old one without effect).
+    The nodes read their parameters once, so every one is read-only: ``ros2 param set`` is
+    refused instead of reporting a change that does nothing. A ``-p`` or parameter-file value
+    that names no parameter is an error, not silently ignored (a typo, or a renamed parameter,
+    ``strategy`` -> ``strategy.name``, must not leave the old one without effect).
     """
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.parameter import Parameter
@@ -177,10 +177,9 @@ def declare(node, cls, *, read_only: bool = False, refuse_unknown: bool = False)
         if isinstance(default, float) and given is not None and given.type_ == Parameter.Type.INTEGER:
             # `-p switch_interval:=1` means 1.0: rclpy would refuse an integer for a double parameter.
             overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
-        values[name] = node.declare_parameter(name, default, ParameterDescriptor(read_only=read_only)).value
-    if refuse_unknown:
-        # rclpy has no public list of the overrides it was given; QoS overrides are declared later.
-        unknown = sorted(n for n in overrides if not node.has_parameter(n) and not n.startswith("qos_overrides."))
-        if unknown:
-            raise ConfigError(f"unknown parameters {unknown} (known: {', '.join(values)})")
+        values[name] = node.declare_parameter(name, default, ParameterDescriptor(read_only=True)).value
+    # rclpy has no public list of the overrides it was given; QoS overrides are declared later.
+    unknown = sorted(n for n in overrides if not node.has_parameter(n) and not n.startswith("qos_overrides."))
+    if unknown:
+        raise ConfigError(f"unknown parameters {unknown} (known: {', '.join(values)})")
     return build(cls, values)

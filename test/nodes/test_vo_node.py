@@ -167,10 +167,23 @@ def test_bad_parameters_stop_the_node_at_start_with_their_reason(tmp_path, ros_e
     for params, message in (({"threads": -1}, r"threads: expected 0 \(torch's default\) or more, got -1"),
                             ({"max_queue": 0}, "max_queue: expected at least 1 pair, got 0"),
                             ({"switch_interval": 0.0}, "switch_interval: expected seconds > 0"),
-                            ({"mode": "fast"}, "mode: expected one of")):
+                            ({"mode": "fast"}, "mode: expected one of"),
+                            ({"recrod": "out"}, r"unknown parameters \['recrod'\]")):
         rclpy.init(args=node_command("unused", {"checkpoint": ckpt, "mode": "learned", **params})[3:])
         try:
             with pytest.raises(ConfigError, match=message):
                 VoNode()
         finally:
             rclpy.try_shutdown()
+    # Read once: a later set is refused rather than reported as done and ignored.
+    from rclpy.parameter import Parameter
+
+    rclpy.init(args=node_command("unused", {"checkpoint": ckpt, "mode": "learned"})[3:])
+    try:
+        node = VoNode()
+        result = node.set_parameters([Parameter("mode", value="hybrid")])[0]
+        assert not result.successful and "read-only" in result.reason
+        assert node.get_parameter("mode").value == "learned" and node.params.mode == "learned"
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
