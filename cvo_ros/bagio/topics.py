@@ -22,3 +22,9 @@ class Topics:
     odom: str = "odom"
     model_updated: str = "cvo/model_updated"
 
+
+def names_one_of(topic: str, names) -> bool:
+    """Whether ``topic`` is one of ``names`` as spelt, or under a namespace (``/robot1/cvo/model_updated``
+    for ``cvo/model_updated``), with or without leading slashes."""
+    topic = topic.lstrip("/")
+    return any(topic == n or topic.endswith("/" + n) for n in (n.lstrip("/") for n in names))

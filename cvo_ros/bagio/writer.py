@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..errors import BagError, MessageError
 from .convert import typestore
-from .topics import Topics
+from .topics import Topics, names_one_of
 
 STORAGES = ("mcap", "sqlite3")
 COMPRESSIONS = ("zstd", None)
@@ -99,7 +99,7 @@ class BagWriter:
             if not self._open:
                 raise BagError(f"{self.path}: bag is not open (use BagWriter as a context manager)")
             try:
-                qos = offered_qos(latched=topic.lstrip("/") in self.latched)
+                qos = offered_qos(latched=names_one_of(topic, self.latched))
                 conn = self._writer.add_connection(topic, typename, typestore=typestore(), offered_qos_profiles=[qos])
             except (WriterError, KeyError) as err:
                 raise MessageError(f"cannot add a connection of type {typename!r}: {err}", topic=topic) from err

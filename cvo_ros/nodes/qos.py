@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from ..bagio.topics import names_one_of
+
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -20,14 +22,13 @@ ANNOUNCEMENTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliabilit
                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
-# Topic types that are latched by design (suffix match, so remapped prefixes still apply).
+# What is latched by design: intrinsics by type, model updates by name (under any namespace).
 _LATCHED_TYPES = {"sensor_msgs/msg/CameraInfo"}
 _LATCHED_TOPICS = {"cvo/model_updated"}
 
 
 def profile_for(topic: str, typename: str) -> QoSProfile:
     """The profile a topic of ``typename`` uses: latched for intrinsics and model updates."""
-    name = topic.lstrip("/")
-    if typename in _LATCHED_TYPES or name in _LATCHED_TOPICS:
+    if typename in _LATCHED_TYPES or names_one_of(topic, _LATCHED_TOPICS):
         return LATCHED
     return STREAM

@@ -297,6 +297,8 @@ def test_latched_topics_are_recorded_transient_local(tmp_path, storage):
     with BagWriter(tmp_path / "bag", storage=storage) as writer:
         writer.write("rgb/camera_info", cv.camera_info_msg(INTR, stamp_ns=STAMP), STAMP)
         writer.write("/cvo/model_updated", cv.string_msg("{}"), STAMP)
+        writer.write("/robot1/cvo/model_updated", cv.string_msg("{}"), STAMP)  # under a namespace too
+        writer.write("/robot1/xcvo/model_updated", cv.string_msg("{}"), STAMP)  # another name
         writer.write("rgb/image", cv.image_msg(RGB, encoding="rgb8", stamp_ns=STAMP, frame_id="cam"), STAMP)
     meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     qos = {t["topic_metadata"]["name"]: t["topic_metadata"]["offered_qos_profiles"]
@@ -306,6 +308,8 @@ def test_latched_topics_are_recorded_transient_local(tmp_path, storage):
     assert [(q["durability"], q["depth"]) for q in qos["rgb/image"]] == [("volatile", 10)]
     with BagReader(tmp_path / "bag") as reader:
         assert reader.transient_local("rgb/camera_info") and reader.transient_local("cvo/model_updated")
+        assert reader.transient_local("/robot1/cvo/model_updated")
+        assert not reader.transient_local("/robot1/xcvo/model_updated")
         assert not reader.transient_local("rgb/image") and not reader.transient_local("missing")
 
 

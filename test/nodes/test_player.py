@@ -70,3 +70,12 @@ def test_play_refuses_a_missing_bag(tmp_path, ros_env):
     res = subprocess.run([sys.executable, "-m", "cvo_ros.cli", "play", str(tmp_path / "nope")], env=ros_env, cwd=REPO,
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 1 and "no such bag" in res.stderr
+
+
+def test_model_updates_are_latched_under_any_namespace():
+    from cvo_ros.nodes.qos import LATCHED, STREAM, profile_for
+
+    for topic in ("cvo/model_updated", "/cvo/model_updated", "/robot1/cvo/model_updated"):
+        assert profile_for(topic, "std_msgs/msg/String") is LATCHED, topic
+    assert profile_for("/robot1/xcvo/model_updated", "std_msgs/msg/String") is STREAM
+    assert profile_for("/robot1/rgb/camera_info", "sensor_msgs/msg/CameraInfo") is LATCHED
