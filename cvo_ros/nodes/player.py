@@ -4,7 +4,8 @@ Messages go out exactly as recorded (``BagReader.raw_messages``: no decoding, no
 each at its log time divided by ``--rate`` after the bag's first message, with the QoS the
 design gives its topic. Unpaced bursts lose most messages in KEEP_LAST queues, hence the
 pacing; and nothing is sent before the subscribers are matched (``--wait-nodes``: those nodes'
-subscriptions, else at least one subscriber on the image topics), with a timeout.
+subscriptions, else at least one subscriber on the image topics, or on any topic of a bag
+without images), with a timeout.
 
     player bags/ --rate 1.0 --wait-nodes vo_node learner_node
 """
@@ -155,7 +156,12 @@ def _wait(node, pubs, types, wait_nodes, timeout) -> tuple[float, list[str]]:
 
     def needed() -> dict[str, int]:
         if not wait_nodes:
-            return {t: 1 for t in pubs if types[t] in IMAGE_TYPES}
+            images = {t: 1 for t in pubs if types[t] in IMAGE_TYPES}
+            if images or not pubs:
+                return images
+            # A bag without images (a VO node's recorded outputs): whichever topic is heard first.
+            heard = [t for t in pubs if pubs[t].get_subscription_count()]
+            return {heard[0]: 1} if heard else {"(any topic)": 1}
         need = collections.Counter()
         present = {name for name, _ns in node.get_node_names_and_namespaces()}
         for name in wait_nodes:
@@ -184,7 +190,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor (default 1)")
     parser.add_argument("--clock", action="store_true", help="publish /clock at the bag's time")
     parser.add_argument("--wait-nodes", nargs="*", default=[], metavar="NODE",
-                        help="wait until these nodes' subscriptions are matched (default: any image subscriber)")
+                        help="wait until these nodes' subscriptions are matched (default: a subscriber on each image topic, or on any topic of a bag without images)")
     parser.add_argument("--wait-timeout", type=float, default=10.0, help="seconds to wait for subscribers")
     parser.add_argument("--gap", type=float, default=0.5, help="seconds of silence between bags")
 

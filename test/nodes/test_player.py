@@ -79,3 +79,22 @@ def test_model_updates_are_latched_under_any_namespace():
         assert profile_for(topic, "std_msgs/msg/String") is LATCHED, topic
     assert profile_for("/robot1/xcvo/model_updated", "std_msgs/msg/String") is STREAM
     assert profile_for("/robot1/rgb/camera_info", "sensor_msgs/msg/CameraInfo") is LATCHED
+
+
+def test_a_bag_without_images_waits_for_a_subscriber_to_any_of_its_topics():
+    from cvo_ros.nodes.player import _wait
+
+    class Publisher:
+        def __init__(self, subscribed_after):
+            self.polls, self.after = 0, subscribed_after
+
+        def get_subscription_count(self):
+            self.polls += 1
+            return int(self.polls > self.after)
+
+    types = {"odom": "nav_msgs/msg/Odometry", "cvo/displacement": "geometry_msgs/msg/PoseWithCovarianceStamped"}
+    pubs = {"odom": Publisher(subscribed_after=10**9), "cvo/displacement": Publisher(subscribed_after=3)}
+    waited, short = _wait(None, pubs, types, [], timeout=30)
+    assert short == [] and pubs["cvo/displacement"].polls > 3  # it waited for the one that was heard
+    pubs = {"odom": Publisher(subscribed_after=10**9)}
+    assert _wait(None, pubs, {"odom": types["odom"]}, [], timeout=0.3)[1] == ["(any topic)"]  # then warned
