@@ -38,8 +38,10 @@ def _run_demo(args) -> int:
     earlier apartments, and writes plots and a report into --out (default runs/demo).
     """
     from .demo import run_demo
+    from .runner import sigterm_interrupts
 
-    return run_demo(args, say=lambda line: print(line, flush=True))
+    with sigterm_interrupts():  # its nodes run in sessions of their own: SIGTERM must stop them too
+        return run_demo(args, say=lambda line: print(line, flush=True))
 
 
 COMMANDS = {"play": (_add_play, _run_play), "demo": (_add_demo, _run_demo)}

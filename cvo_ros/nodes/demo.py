@@ -90,8 +90,11 @@ class Recorder:
 
         self.live = live
         self.lock = threading.Lock()
+        from rclpy.signals import SignalHandlerOptions
+
         self.context = rclpy.Context()
-        rclpy.init(context=self.context)
+        # Ctrl-C is the demo's to handle (its nodes are stopped in order), not rclpy's.
+        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node("cvo_demo", context=self.context)
         n = self.node
         n.create_subscription(String, "cvo/scene_change", self._scene, STREAM)

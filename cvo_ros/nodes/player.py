@@ -196,18 +196,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_player(args, *, ros_args=None, say=lambda line: None) -> int:
-    """Play ``args.bags`` in a fresh rclpy context; ``say`` receives the report lines."""
-    import rclpy
+    """Play ``args.bags`` in a fresh rclpy context; ``say`` receives the report lines.
 
-    rclpy.init(args=ros_args)
-    try:
-        report = play(args.bags, rate=args.rate, clock=args.clock, wait_nodes=args.wait_nodes,
-                      wait_timeout=args.wait_timeout, gap=args.gap, log=say)
-    except KeyboardInterrupt:
-        say("player: interrupted")
-        return 130
-    finally:
-        rclpy.try_shutdown()
+    Ctrl-C and SIGTERM stop it (rc 130) with its node destroyed before the context goes: rclpy's
+    own handlers would shut the context down under the playing loop, which then failed."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from .runner import sigterm_interrupts
+
+    with sigterm_interrupts():
+        rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            report = play(args.bags, rate=args.rate, clock=args.clock, wait_nodes=args.wait_nodes,
+                          wait_timeout=args.wait_timeout, gap=args.gap, log=say)
+        except KeyboardInterrupt:
+            say("player: interrupted")
+            return 130
+        finally:
+            rclpy.try_shutdown()
     total = sum(b.total for b in report.bags)
     say(f"player: sent {total} messages from {len(report.bags)} bag(s)")
     say(report.lines()[0])

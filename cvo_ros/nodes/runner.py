@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import threading
@@ -16,6 +17,26 @@ def _usage(name: str, doc: str, params_cls) -> str:
              (doc or "").strip(), "", "parameters (defaults; set with -p NAME:=VALUE or --params-file):"]
     lines += [f"  {key} = {value!r}" for key, value in defaults(params_cls).items()]
     return "\n".join(lines)
+
+
+@contextlib.contextmanager
+def sigterm_interrupts():
+    """While inside, SIGTERM raises KeyboardInterrupt as Ctrl-C does, so that a command stopped
+    by a service manager, ``timeout`` or a cancelled CI job cleans up as on Ctrl-C (the demo
+    stops its nodes, the player its node) instead of dying where it stands. Signals reach the
+    main thread only: elsewhere this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(_sig, _frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_node(node_cls, *, name: str, doc: str, params_cls, args=None) -> int:

@@ -98,3 +98,28 @@ def test_a_bag_without_images_waits_for_a_subscriber_to_any_of_its_topics():
     assert short == [] and pubs["cvo/displacement"].polls > 3  # it waited for the one that was heard
     pubs = {"odom": Publisher(subscribed_after=10**9)}
     assert _wait(None, pubs, {"odom": types["odom"]}, [], timeout=0.3)[1] == ["(any topic)"]  # then warned
+
+
+def test_sigterm_stops_the_player_as_ctrl_c_does(tmp_path, ros_env):
+    """While it waits for subscribers: rc 130 and its report, not rclpy's invalid-context error."""
+    import rclpy
+
+    write_bag(tmp_path / "bag", scene="apt_a", episodes=(2,))
+    proc = subprocess.Popen([sys.executable, "-m", "cvo_ros.cli", "play", str(tmp_path / "bag"), "--wait-timeout", "60"],
+                            env=ros_env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("play_watch", context=ctx)
+    try:
+        # Its node in the graph: its handlers are in place (rclpy.init comes first).
+        deadline = time.monotonic() + 60
+        while "cvo_player" not in {n for n, _ in node.get_node_names_and_namespaces()}:
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stdout.read() if proc.poll() else "no node"
+            time.sleep(0.1)
+        proc.terminate()
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert proc.returncode == 130 and "player: interrupted" in out and "Traceback" not in out, out

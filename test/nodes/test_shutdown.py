@@ -73,3 +73,52 @@ def test_stop_under_load_with_updates_in_flight_exits_0_every_time(tmp_path, ros
     assert rcs == [0] * CYCLES
     bad = [{k: v for k, v in d.items() if k.startswith("bad.") and v != "0"} for d in seen]
     assert bad == [{}] * CYCLES  # every message and announcement was acceptable
+
+
+def test_sigterm_to_the_demo_stops_its_nodes(tmp_path, ros_env):
+    """The demo's nodes run in sessions of their own, out of reach of a signal to the demo's
+    process group: SIGTERM to the demo (a service manager, `timeout`, a cancelled CI job) must
+    stop them as Ctrl-C does. Here the nodes are long sleeps, so only the demo's cleanup ends them."""
+    import os
+    import subprocess
+    import sys
+
+    from graph_tools import REPO
+
+    children = tmp_path / "children.txt"
+    script = f"""
+import subprocess, sys
+from cvo_ros.nodes import demo
+
+def spawn(args, env, log):
+    proc = subprocess.Popen(["sleep", "300"], stdout=open(log, "wb"), stderr=subprocess.STDOUT, start_new_session=True)
+    with open({str(children)!r}, "a") as f:
+        f.write(f"{{proc.pid}}\\n")
+    return proc
+
+demo._spawn = spawn
+from cvo_ros.cli import main
+sys.exit(main(["demo", "--bags", {str(REPO / "bags")!r}, "--out", {str(tmp_path / "out")!r},
+               "--domain", {ros_env["ROS_DOMAIN_ID"]!r}]))
+"""
+    proc = subprocess.Popen([sys.executable, "-c", script], env=ros_env, cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    pids = []
+    try:
+        deadline = time.monotonic() + 120
+        while len(pids) < 2:  # both nodes started: the demo now waits for them to come up
+            assert proc.poll() is None and time.monotonic() < deadline, "the demo did not start its nodes"
+            time.sleep(0.1)
+            pids = [int(p) for p in children.read_text().split()] if children.exists() else []
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        for pid in pids:
+            try:
+                os.killpg(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    assert proc.returncode == 130 and "interrupted" in out, out
+    for pid in pids:
+        assert not os.path.exists(f"/proc/{pid}") or "zombie" in open(f"/proc/{pid}/status").read().lower(), pid
