@@ -8,8 +8,9 @@ within one bag), to rosbag2 bags (mcap, zstd) through ``bagio.BagWriter``, one p
 ``bag2`` / ``mcap`` commands and ``cvo_ros.bagio`` read them.
 
 Log times are the stream's: a stamped output is logged at its header stamp (the frame's), and
-diagnostics and model updates at the newest frame stamp recorded so far (the node's clock
-before the first one), so that input and output share one time line when opened together.
+diagnostics and model updates at the newest stamp of their bag; before a bag's first stamp they
+wait for it (the node's clock is used only for a bag that never gets one), so that input and
+output share one time line when opened together.
 
 ``open_recorder("")`` is a ``NullRecorder``: the node calls the same methods either way.
 """
@@ -47,6 +48,26 @@ class _Bag:
     def __init__(self, writer, path: Path):
         self.writer, self.path = writer, path
         self.newest_ns: int | None = None
+        self.waiting: list[tuple[str, str, bytes]] = []  # unstamped, before the bag's first stamp
+
+    def write(self, topic: str, typename: str, data: bytes, stamp_ns: int | None) -> None:
+        if stamp_ns is None:
+            if self.newest_ns is None:
+                self.waiting.append((topic, typename, data))
+                return
+            stamp_ns = self.newest_ns
+        else:
+            self.newest_ns = max(int(stamp_ns), self.newest_ns or 0)
+            for waiting in self.waiting:
+                self.writer.write_raw(*waiting, int(stamp_ns))
+            self.waiting.clear()
+        self.writer.write_raw(topic, typename, data, int(stamp_ns))
+
+    def close(self, clock_ns) -> None:
+        for waiting in self.waiting:  # a bag of unstamped messages only: the node's clock it is
+            self.writer.write_raw(*waiting, int(clock_ns()))
+        self.waiting.clear()
+        self.writer.close()
 
 
 class OutputRecorder:
@@ -59,7 +80,7 @@ class OutputRecorder:
     force, ``scene()``), so the estimates of an apartment's last pairs, published after the next
     apartment began, still land in their own bag; the two newest bags stay open. Thread-safe (the
     VO node publishes from its inference thread and its executor thread). ``clock_ns`` gives the
-    log time of unstamped messages in a bag that has no stamped one yet."""
+    log time of unstamped messages in a bag that never gets a stamped one."""
 
     OPEN = 2
 
@@ -94,11 +115,12 @@ class OutputRecorder:
             bag = self._open[scene] = _Bag(BagWriter(path, storage="mcap", compression="zstd").open(), path)
             self.bags.append(path)
             while len(self._open) > self.OPEN:
-                self._open.pop(next(iter(self._open))).writer.close()
+                self._open.pop(next(iter(self._open))).close(self._clock_ns)
         return bag
 
     def write(self, topic: str, msg, stamp_ns: int | None = None, *, scene: str | None = None) -> None:
-        """Record ``msg`` on ``topic`` at ``stamp_ns`` (default: the newest stamp of its bag)."""
+        """Record ``msg`` on ``topic`` at ``stamp_ns`` (default: the newest stamp of its bag, or its
+        first, when that comes)."""
         from rclpy.serialization import serialize_message
 
         data = serialize_message(msg)
@@ -106,12 +128,7 @@ class OutputRecorder:
             if self._closed:
                 return
             try:
-                bag = self._bag(self._scene if scene is None else scene)
-                if stamp_ns is None:
-                    stamp_ns = bag.newest_ns if bag.newest_ns is not None else int(self._clock_ns())
-                else:
-                    bag.newest_ns = max(int(stamp_ns), bag.newest_ns or 0)
-                bag.writer.write_raw(topic, _typename(msg), data, int(stamp_ns))
+                self._bag(self._scene if scene is None else scene).write(topic, _typename(msg), data, stamp_ns)
             except Exception as err:  # noqa: BLE001 - a full disk must not stop the odometry: recording stops
                 self.error = f"{type(err).__name__}: {err}"
                 self._closed = True
@@ -125,7 +142,7 @@ class OutputRecorder:
             if not self._closed:
                 self._closed = True
                 for b in self._open.values():
-                    b.writer.close()
+                    b.close(self._clock_ns)
                 self._open.clear()
 
 

@@ -81,3 +81,36 @@ def test_an_existing_bag_is_not_overwritten(tmp_path):
     with pytest.raises(ConfigError, match="exists"):
         OutputRecorder(tmp_path / "taken", clock_ns=lambda: 0)
     assert isinstance(open_recorder("", node=None), NullRecorder)
+
+
+def test_what_comes_before_a_bag_s_first_stamp_is_logged_on_the_stream_s_time_line(tmp_path):
+    """A diagnostics round between a scene change and its apartment's first pose waits for
+    that pose's stamp (it had been logged at the node's wall clock: a bag 25 years long)."""
+    from builtin_interfaces.msg import Time
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseStamped
+
+    from cvo_ros.bagio import BagReader, convert
+    from cvo_ros.nodes.record import OutputRecorder
+
+    def pose(ns):
+        msg = PoseStamped()
+        msg.header.stamp = convert.ns_to_stamp(ns, Time)
+        return msg
+
+    t0, wall = 10**9, 1_800_000_000 * 10**9
+    rec = OutputRecorder(tmp_path / "rec", clock_ns=lambda: wall)
+    for scene in ("apt_a", "apt_b"):
+        rec.scene(scene)
+        rec.write("/diagnostics", DiagnosticArray())
+        for k in range(3):
+            rec.write("/ground_truth/pose", pose(t0 + k * 10**8), t0 + k * 10**8)
+            rec.write("/diagnostics", DiagnosticArray())
+    rec.scene("apt_c")
+    rec.write("/diagnostics", DiagnosticArray())  # a bag that never gets a stamp: the node's clock
+    rec.close()
+    logged = []
+    for bag in rec.bags:
+        with BagReader(bag) as reader:
+            logged.append(sorted({stamp for _, _, stamp, _ in reader.raw_messages()}))
+    assert logged == [[t0, t0 + 10**8, t0 + 2 * 10**8]] * 2 + [[wall]]
