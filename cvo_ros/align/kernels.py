@@ -383,6 +383,27 @@ def photometric_line_cost(gray, fx, fy, cx, cy, points, intensity, pose, axis, o
     return out / points.shape[0]
 
 
+@njit(cache=True, nogil=True)
+def photometric_point_costs(gray, fx, fy, cx, cy, points, intensity, pose, depth_min, truncation):
+    """Per point of frame k, ``min(|I_{k-1}(pi(p)) - I_k|, truncation)`` at ``pose`` (6,), NaN
+    for a point that leaves the image or comes closer than ``depth_min`` (N,)."""
+    h, w = gray.shape
+    out = np.full(points.shape[0], np.nan)
+    r = _rotation(pose[2], pose[4], pose[5])
+    for n in range(points.shape[0]):
+        qx, qy, qz = points[n, 0], points[n, 1], points[n, 2]
+        px = r[0, 0] * qx + r[0, 1] * qy + r[0, 2] * qz + pose[0]
+        py = r[1, 0] * qx + r[1, 1] * qy + r[1, 2] * qz + pose[1]
+        pz = r[2, 0] * qx + r[2, 1] * qy + r[2, 2] * qz + pose[3]
+        if not px > depth_min:
+            continue
+        u = cx - fx * py / px
+        v = cy - fy * pz / px
+        if 0.0 <= u < w - 1 and 0.0 <= v < h - 1:
+            out[n] = min(abs(_bilinear(gray, u, v) - intensity[n]), truncation)
+    return out
+
+
 # -- pyramid levels ------------------------------------------------------------------------------
 # float32 throughout, each constant rounded to float32 first and each sum taken in the order
 # of the whole-array numpy code these loops replaced, so that the levels (and every figure made

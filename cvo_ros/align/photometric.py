@@ -10,7 +10,11 @@ a depth, their grey levels blurred by ``blur`` px) are warped into frame k-1 by 
 poses that differ in one translation component at a time (the lateral, then the forward,
 then the lateral again, within ``search`` metres, ``step`` apart; the rotation and tilt kept),
 and the pose whose mean truncated grey-level difference is lowest is kept when it is at
-least ``margin`` (relative) below the alignment's own.
+least ``margin`` (relative) below the alignment's own, and lower on the points seen from both
+poses by ``significance`` standard errors of the mean of their differences. The second test
+stops a move that the first rewards only for keeping more points in view (a point out of view
+costs the full truncation, a wrong match on a blank wall only the noise): on grey walls with
+sensor noise, 12 of 20 millimetre-accurate alignments had moved by 5 to 19 cm.
 
 With it (paper loss, x 1e-3, `cvo eval`): on every pair of the shipped bags the hybrid estimate
 went from 0.080 to 0.017 (their test split 0.059 to 0.014); on a simulated hand-held data set
@@ -31,6 +35,10 @@ from . import kernels
 # the size, the same stride left a quarter of the points, and a wobbling hand-held stream at
 # 170 x 96 came out worse refined than not (0.19e-3 against 0.067e-3; scaled, 0.050e-3).
 REFERENCE_WIDTH = 341
+# Points seen from both poses that a move needs at least, for their mean difference to mean
+# anything. Their share of frame k's points is no test: a turn or a step forward takes half of
+# them out of view, and the shipped bags' right moves (6 to 26 standard errors) kept 45 %.
+MIN_SUPPORT = 30
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,7 @@ class PhotoOptions:
     step: float = 0.005          # spacing (m) of its candidates
     truncation: float = 10.0     # grey levels: a difference counts at most this much (occlusions)
     margin: float = 0.05         # relative: the refinement moves the estimate only for a clearly lower cost
+    significance: float = 3.0    # ... and lower on the points both poses see, by this many standard errors
     depth_min: float = 0.1
     depth_max: float = 10.0
 
@@ -124,9 +133,24 @@ def refine_translation(prev: PhotoFrame, curr: PhotoFrame, pose, options: PhotoO
         x = x.copy()
         x[axis] += offsets[best]
     before, after = photometric_costs(prev, curr, np.stack([start, x]), options)
-    if after < (1.0 - options.margin) * before:
+    if after < (1.0 - options.margin) * before and _supported(prev, curr, start, x, options):
         return x, True
     return start, False
+
+
+def _supported(prev: PhotoFrame, curr: PhotoFrame, start: np.ndarray, moved: np.ndarray,
+               options: PhotoOptions) -> bool:
+    """Whether the points seen from both poses match better at ``moved`` than at ``start``:
+    their paired differences' mean ``significance`` standard errors above 0."""
+    k = prev.intrinsics
+    costs = [kernels.photometric_point_costs(prev.gray, k.fx, k.fy, k.cx, k.cy, curr.points, curr.intensity,
+                                             np.ascontiguousarray(pose, np.float64), float(options.depth_min),
+                                             float(options.truncation)) for pose in (start, moved)]
+    gain = (costs[0] - costs[1])[np.isfinite(costs[0]) & np.isfinite(costs[1])]
+    if len(gain) < MIN_SUPPORT:
+        return False
+    spread = float(gain.std(ddof=1))
+    return float(gain.mean()) > options.significance * spread / np.sqrt(len(gain))
 
 
 def warm_up() -> None:

@@ -43,6 +43,27 @@ def test_a_slide_along_a_blank_wall_s_texture_is_found_and_a_right_start_is_kept
     assert not moved and off[1] == -0.03
 
 
+def test_on_blank_walls_an_accurate_alignment_is_left_where_it_is():
+    """Grey walls with the simulator's sensor noise: a candidate that keeps more points in view
+    costs less (a point out of view costs the full truncation, a wrong match only the noise),
+    but on the points both poses see it matches no better, so the alignment is not moved
+    (without that test, 12 of these 20 had moved by 5 to 19 cm)."""
+    from cvo_ros.align import align
+    from cvo_ros.sim.noise import depth_noise, rgb_noise
+    from scenes import K, pair
+
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        delta = np.array([0.2, rng.normal(0, 0.03), rng.normal(0, 0.05)])
+        prev, curr = pair((-1.2, -0.5, 0.3), delta)
+        a, b = depth_noise(prev, rng), depth_noise(curr, rng)
+        grey = np.full(prev.shape + (3,), 128, np.uint8)
+        start = align(a, b, K, delta + 0.02).pose
+        pose, moved = refine_translation(photo_frame(rgb_noise(grey, rng), a, K),
+                                         photo_frame(rgb_noise(grey, rng), b, K), start)
+        assert not moved and np.array_equal(pose, start)
+
+
 def test_on_a_shipped_apartment_the_refined_hybrid_is_several_times_closer_to_the_truth():
     """Turns of the shipped bags where the robot slipped sideways: depth alone left the
     translation centimetres off along the walls."""
