@@ -15,8 +15,8 @@ def _run_play(args) -> int:
     """Replay bags (or data set folders, in dataset.yaml's order) into the live graph as raw CDR.
 
     Messages are paced by their log times (divided by --rate) and sent only once the
-    subscribers are matched (--wait-nodes, else any subscriber of the image topics), with the
-    design's QoS per topic. Prints what it sent.
+    subscribers are matched (--wait-nodes, else one on each image topic, or on any topic of a
+    bag without images), with the design's QoS per topic. Prints what it sent.
     """
     from .player import run_player
 
