@@ -63,9 +63,12 @@ class RawFile:
         for lo, hi in zip(np.concatenate([[0], breaks]), np.concatenate([breaks, [n]])):
             p0 = int(positions[lo])
             view = memoryview(out[p0:p0 + (hi - lo)]).cast("B")
-            got = os.preadv(fd, [view], int(rows[lo]) * self.row_bytes)
-            if got != len(view):
-                raise DatasetError(f"{self.path}: short read ({got} of {len(view)} bytes): file changed?")
+            start, done = int(rows[lo]) * self.row_bytes, 0
+            while done < len(view):  # Linux reads at most 2 GiB - 4 KiB a call
+                got = os.preadv(fd, [view[done:]], start + done)
+                if got == 0:
+                    raise DatasetError(f"{self.path}: short read ({done} of {len(view)} bytes): file changed?")
+                done += got
 
     def close(self) -> None:
         if self._fd is not None and self._pid == os.getpid():

@@ -157,6 +157,24 @@ def test_a_truncated_shard_is_refused(tmp_path, pairs):
         PairStore.open(folder)
 
 
+def test_a_read_the_system_cuts_short_goes_on_where_it_stopped(tmp_path, pairs, monkeypatch):
+    """Linux reads at most 2 GiB - 4 KiB a call: a split or a replay memory larger than that,
+    read whole (``--in-memory``, ``PairStore.save``), had failed as a short read."""
+    import os
+
+    from cvo_ros.model import shards
+
+    store = PairStore.from_pairs(pairs, width=20, height=10)
+    shard = PairStore.open(store.save_shard(tmp_path / "s"))
+    preadv = os.preadv
+
+    def at_most_1000_bytes(fd, buffers, offset):
+        return preadv(fd, [memoryview(buffers[0])[:1000]], offset)
+
+    monkeypatch.setattr(shards.os, "preadv", at_most_1000_bytes)
+    np.testing.assert_array_equal(np.asarray(shard.rgb), store.rgb)
+
+
 def test_load_apartments_builds_shards_once_and_streams_them(tmp_path):
     import os
 
