@@ -143,8 +143,12 @@ class Lifelong:
         if self.learner.version != len(learned) + 1 or not pending:
             return  # nothing in that window (learning is sequential: at most one apartment can be in it)
         result = self.learner.results[-1]
-        # The one the saved experience is of: an earlier apartment whose learning failed waits too.
-        apt = next((a for a in pending if a.scene == result.experience), None)
+        # The one the saved experience is of, by its mark: an earlier visit of the same scene
+        # whose learning failed may wait too. (A state saved before apartments were marked: by scene.)
+        index = self.learner.version - 1
+        apt = next((a for a in pending if a.experience == index), None)
+        if apt is None:
+            apt = next((a for a in pending if a.experience is None and a.scene == result.experience), None)
         if apt is None:
             return
         outcome = self._finish(apt, result, {"recovered": True, "epochs": result.epochs,
@@ -321,6 +325,7 @@ class Lifelong:
         if apt.scene in after:
             self.own_after[apt.scene] = after[apt.scene]
         forgetting = {s: after[s] - self.own_after[s] for s in after if s != apt.scene and s in self.own_after}
+        apt.mark_learned(self.learner.experiences - 1)
         self.learner.save_state(self.learner_dir)
         metrics = {
             "pairs": {**{k: len(stores[k]) for k in ("train", "val", "test")}, "total": stores["total"]},

@@ -104,6 +104,17 @@ class Apartment:
     def mark_closed(self) -> None:
         atomic_write_bytes(self.path / "closed", b"")
 
+    @property
+    def experience(self) -> int | None:
+        """The experience index its learning was saved as (``mark_learned``), None before."""
+        file = self.path / "experience"
+        return int(file.read_text()) if file.exists() else None
+
+    def mark_learned(self, experience: int) -> None:
+        """Its learning is about to be saved as ``experience`` (the learner's index): what a
+        restart finds when the kill came before ``mark_trained``."""
+        atomic_write_bytes(self.path / "experience", str(int(experience)).encode())
+
     def mark_trained(self, info: dict) -> None:
         atomic_write_bytes(self.path / "trained.json", json.dumps(info, indent=1).encode())
 
@@ -140,7 +151,9 @@ class SampleStore:
         for path in self.samples.iterdir():
             m = _APT.match(path.name)
             if m and path.is_dir():
-                out.append(Apartment(path, int(m.group(1)), m.group(2)))
+                # The scene as it came: the folder's name is only a file-safe spelling of it.
+                scene = path / "scene"
+                out.append(Apartment(path, int(m.group(1)), scene.read_text() if scene.exists() else m.group(2)))
         # By number, not by name: 1000_b comes after 999_a (the next one is numbered after the last).
         return sorted(out, key=lambda apt: apt.seq)
 
@@ -159,6 +172,7 @@ class SampleStore:
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", scene) or "unnamed"
         path = self.samples / f"{seq:03d}_{safe}"
         path.mkdir()
+        atomic_write_bytes(path / "scene", scene.encode())
         fsync_dir(self.samples)
         self.current = Apartment(path, seq, scene)
         self._next_file, self._episode_offset, self._max_episode = 0, 0, -1

@@ -91,6 +91,31 @@ def test_the_recovered_apartment_is_the_one_the_saved_experience_is_of(tmp_path)
     assert a.trained is None and c.trained["metrics"]["recovered"] and c.trained["version"] == 2
 
 
+def test_a_kill_before_marking_is_recovered_whatever_the_scene_is_called(tmp_path):
+    """A scene name that is no file name (a slash) reads back as it came after a restart, so the
+    apartment the saved experience is of is found and marked, not learned a second time."""
+    params = learner_params(tmp_path)
+    scene = "hm3d/00800-TEEsavR23oF"
+    a = stored_apartment(tmp_path, SampleStore(params.state_dir), scene, 1)
+    assert SampleStore(params.state_dir).apartments()[0].scene == scene
+    assert Lifelong(params).learn(a).status == "published"
+    (a.path / "trained.json").unlink()  # killed after the learner's state was saved, before the mark
+    again = Lifelong(dataclasses.replace(params))
+    again.last_announcement(SampleStore(params.state_dir))
+    assert a.trained["metrics"]["recovered"] and again.learner.seen == [scene]
+
+
+def test_of_two_visits_of_one_scene_the_one_learned_before_the_kill_is_marked(tmp_path):
+    params = learner_params(tmp_path)
+    store = SampleStore(params.state_dir)
+    first = stored_apartment(tmp_path / "1", store, "apt_a", 1)   # waits: its learning failed, say
+    second = stored_apartment(tmp_path / "2", store, "apt_a", 2)  # the robot came back
+    assert Lifelong(params).learn(second).status == "published"
+    (second.path / "trained.json").unlink()
+    Lifelong(dataclasses.replace(params)).last_announcement(SampleStore(params.state_dir))
+    assert second.trained["metrics"]["recovered"] and first.trained is None  # first is still to be learned
+
+
 def test_a_learn_that_fails_half_way_leaves_the_learner_as_saved(tmp_path, monkeypatch):
     """The disk full when the state is saved, after the fit: the learner in memory held an
     experience its state did not, and the next apartment's save kept it."""
