@@ -18,6 +18,7 @@ from pathlib import Path
 from ..errors import CheckpointError
 from ..types import Intrinsics
 from .network import ACTION_MODES, BACKBONES, DROPOUT, build_model
+from .shards import fsync_dir
 
 FORMAT = "cvo_ros.checkpoint"
 FORMAT_VERSION = 1
@@ -70,7 +71,9 @@ def model_meta(model) -> dict:
 
 
 def save_checkpoint(path, model, *, meta: dict | None = None, half: bool = False) -> Path:
-    """Write ``model`` and ``meta`` to ``path`` atomically (temp file + os.replace)."""
+    """Write ``model`` and ``meta`` to ``path`` atomically (temp file + os.replace), on the disk
+    when this returns: the learner marks an apartment learned with the checkpoint's path next,
+    and a power cut must not leave that mark naming a torn file."""
     import torch
 
     path = Path(path)
@@ -83,8 +86,11 @@ def save_checkpoint(path, model, *, meta: dict | None = None, half: bool = False
     try:
         with os.fdopen(fd, "wb") as f:
             torch.save(doc, f)
+            f.flush()
+            os.fsync(f.fileno())
         os.chmod(tmp, 0o644)  # mkstemp makes it private; a checkpoint is meant to be shared
         os.replace(tmp, path)
+        fsync_dir(path.parent)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

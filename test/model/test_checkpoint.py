@@ -38,6 +38,18 @@ def test_round_trip_keeps_weights_and_meta(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["m.pt"]  # the temp file is gone
 
 
+def test_a_saved_checkpoint_is_on_the_disk_file_and_folder(tmp_path, monkeypatch):
+    import os
+
+    synced = []
+    fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(os.readlink(f"/proc/self/fd/{fd}")), fsync(fd))[1])
+    path = save_checkpoint(tmp_path / "m.pt", build_model(32, 16))
+    # The file before its rename (its temporary name), then the folder that holds the rename.
+    assert len(synced) == 2 and synced[0].endswith(".tmp") and synced[1] == str(tmp_path)
+    assert load_checkpoint(path)[1]["width"] == 32
+
+
 def test_half_precision_file_is_smaller_and_loads_as_float32(tmp_path):
     model = build_model(64, 32)
     full = save_checkpoint(tmp_path / "full.pt", model)
