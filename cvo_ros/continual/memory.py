@@ -145,6 +145,9 @@ class ReplayMemory:
         for p in self.directory.glob("memory-*"):
             if p != current:
                 shutil.rmtree(p, ignore_errors=True)
+        from ..model.data import remove_dead_writers
+
+        remove_dead_writers(self.directory)  # a memory shard a killed run was writing
 
     def batch(self, indices, *, device="cpu", with_outputs: bool = False):
         """A ``Batch`` of the memory's pairs ``indices``, marked ``is_memory``; with

@@ -329,6 +329,7 @@ class PairStore:
         positions in it: ``subset``'s use)."""
         directory = Path(directory)
         directory.parent.mkdir(parents=True, exist_ok=True)
+        remove_dead_writers(directory.parent, f".*-{directory.name}-*")
         tmp = directory.with_name(f".tmp-{directory.name}-{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
@@ -385,6 +386,26 @@ def _write_shard_index(directory: Path, index: dict, *, frames: int, width: int,
     os.replace(tmp, directory / PAIRS_FILE)
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_dead_writers(folder: Path, pattern: str = ".*-*") -> None:
+    """Remove the temporary folders in ``folder`` matching ``pattern`` whose writer (the
+    process id their name ends in) is dead: a kill while a shard was written leaves one, as
+    large as the shard, and another run's writer may be at work beside it (two runs share a cache)."""
+    for path in Path(folder).glob(pattern):
+        pid = path.name.rsplit("-", 1)[-1]
+        if path.name.startswith((".tmp-", ".old-")) and pid.isdigit() and not _pid_alive(int(pid)):
+            shutil.rmtree(path, ignore_errors=True)
+
+
 def _replace_dir(tmp: Path, final: Path) -> None:
     """Rename the finished folder ``tmp`` to ``final`` (an older ``final`` goes first)."""
     if final.exists():
@@ -412,6 +433,8 @@ class _StoreBuilder:
         self.scene = scene
         self.directory = None if directory is None else Path(directory)
         if self.directory is not None:
+            self.directory.parent.mkdir(parents=True, exist_ok=True)
+            remove_dead_writers(self.directory.parent, f".*-{self.directory.name}-*")
             self._tmp = self.directory.with_name(f".tmp-{self.directory.name}-{os.getpid()}")
             shutil.rmtree(self._tmp, ignore_errors=True)
             self._tmp.mkdir(parents=True)

@@ -175,6 +175,25 @@ def test_a_read_the_system_cuts_short_goes_on_where_it_stopped(tmp_path, pairs, 
     np.testing.assert_array_equal(np.asarray(shard.rgb), store.rgb)
 
 
+def test_a_killed_writer_s_half_shard_goes_and_a_live_one_s_stays(tmp_path, pairs):
+    import subprocess
+
+    dead = subprocess.Popen(["true"])  # a writer that is gone
+    dead.wait()
+    live = subprocess.Popen(["sleep", "60"])  # another run writing into the same cache
+    try:
+        left = [tmp_path / f".tmp-train-{dead.pid}", tmp_path / f".old-train-{dead.pid}"]
+        working = tmp_path / f".tmp-train-{live.pid}"
+        for folder in left + [working]:
+            folder.mkdir()
+            (folder / "rgb.u8").write_bytes(b"x" * 100)
+        PairStore.from_pairs(pairs, width=20, height=10).save_shard(tmp_path / "train")
+        assert not any(f.exists() for f in left) and working.exists() and (tmp_path / "train").exists()
+    finally:
+        live.kill()
+        live.wait()
+
+
 def test_load_apartments_builds_shards_once_and_streams_them(tmp_path):
     import os
 
