@@ -14,6 +14,7 @@ batch, whatever the size of the data set.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import zipfile
@@ -28,7 +29,7 @@ from ..geometry import inverse
 from ..types import Action, Intrinsics, Pair
 from .preprocess import pack, prepare_frame
 from .shards import (DEPTH_DTYPE, DEPTH_FILE, PAIRS_FILE, RGB_DTYPE, RGB_FILE, Frames, FrameWriter, RawFile,
-                     concat_frames, fsync_dir, write_frames)
+                     atomic_write_bytes, concat_frames, fsync_dir, write_frames)
 
 STORE_FORMAT = 1
 SHARD_FORMAT = 1
@@ -579,6 +580,7 @@ def load_apartment_at(dataset, apartment_id: str, *, sizes, progress: bool = Fal
 
 
 SPLITS = ("train", "val", "test")
+SOURCES_FILE = "sources.json"  # beside an apartment's shards: the files they were built from
 
 
 def shard_folder(cache_dir, apartment_id: str, *, width: int, height: int) -> Path:
@@ -593,7 +595,9 @@ def load_apartments(dataset, apartment_ids, *, width: int, height: int, cache_di
     With ``cache_dir`` each apartment's splits are written once as shards under
     ``shard_folder(cache_dir, apt, ...)`` (straight from the bag, a frame at a time) and
     opened: the stores returned hold their pair index, not their frames. A shard is reused
-    only when it is newer than the apartment's bag and dataset.yaml. ``in_memory`` reads the
+    only when the apartment's bag and dataset.yaml are what it was built from (each file's
+    path, size and modification time, as recorded beside it: a copy that keeps older times,
+    ``cp -p`` or ``rsync -a``, is no longer taken for the old bag). ``in_memory`` reads the
     shards' frames into memory (small runs that want the fastest random access).
     """
     from ..dataset import DATASET_FILE, Dataset, load_dataset
@@ -608,16 +612,19 @@ def load_apartments(dataset, apartment_ids, *, width: int, height: int, cache_di
         folder = shard_folder(cache_dir, apt, width=width, height=height)
         bag = dataset.bag_path(apt)
         sources = [dataset.root / DATASET_FILE, *(bag.rglob("*") if bag.is_dir() else [bag])]
-        newest = max((p.stat().st_mtime for p in sources if p.exists()), default=0.0)
-        index = [folder / n / PAIRS_FILE for n in SPLITS]
+        built_from = [[str(p.resolve()), s.st_size, s.st_mtime_ns] for p in sorted(sources) if p.is_file()
+                      for s in [p.stat()]]
+        record = folder / SOURCES_FILE
         stores = None
-        if all(f.is_file() and f.stat().st_mtime > newest for f in index):
+        if record.is_file() and json.loads(record.read_text()) == built_from:
             try:
                 stores = {n: PairStore.open(folder / n) for n in SPLITS}
             except DatasetError:
                 stores = None  # unreadable shard: rebuild it
         if stores is None:
+            record.unlink(missing_ok=True)
             stores = load_apartment_at(dataset, apt, sizes=[(width, height)], progress=progress,
                                        directories={(width, height): folder})[(width, height)]
+            atomic_write_bytes(record, json.dumps(built_from).encode())
         out[apt] = {n: s.in_memory() for n, s in stores.items()} if in_memory else stores
     return out

@@ -216,6 +216,17 @@ def test_load_apartments_builds_shards_once_and_streams_them(tmp_path):
     memory = load_apartments(dataset, ["apt_000"], width=32, height=16, cache_dir=tmp_path / "cache",
                              in_memory=True)["apt_000"]
     assert not memory["train"].streamed
+    # Another bag in its place with older times (cp -p, rsync -a): the shards are built again.
+    import shutil
+
+    other = write_synthetic_dataset(tmp_path / "other", apartments=1, pairs=20, width=32, height=16, seed=5)
+    bag = dataset.bag_path("apt_000")
+    shutil.rmtree(bag)
+    shutil.copytree(other.bag_path("apt_000"), bag)
+    for f in [*bag.rglob("*"), bag]:
+        os.utime(f, ns=(1, 1))
+    replaced = load_apartments(dataset, ["apt_000"], width=32, height=16, cache_dir=tmp_path / "cache")["apt_000"]
+    assert sum(map(len, replaced.values())) < sum(map(len, again.values()))
 
 
 def test_loss_weights_follow_their_pairs_everywhere(tmp_path, pairs):

@@ -62,7 +62,7 @@ def test_cache_is_reused(dataset, tmp_path):
     first = load_apartments(dataset, ["apt_000"], width=16, height=8, cache_dir=tmp_path)
     folder = tmp_path / "apt_000_16x8"
     assert sorted(p.name for p in tmp_path.iterdir()) == [folder.name]
-    assert sorted(p.name for p in folder.iterdir()) == ["test", "train", "val"]   # one shard per split
+    assert sorted(p.name for p in folder.iterdir()) == ["sources.json", "test", "train", "val"]  # a shard per split
     stamp = (folder / "test" / "pairs.npz").stat().st_mtime_ns
     again = load_apartments(dataset, ["apt_000"], width=16, height=8, cache_dir=tmp_path)
     assert (folder / "test" / "pairs.npz").stat().st_mtime_ns == stamp               # reused, not rebuilt
