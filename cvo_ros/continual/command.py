@@ -239,8 +239,12 @@ def _train(args, world) -> int:
     config = load_config(args.config)
     config = with_overrides(config, **_overrides(
         args, model={"action": args.action} if args.action else None,
-        train={k: v for k, v in (("epochs", args.epochs), ("threads", args.threads), ("max_steps", args.max_steps)) if v}))
-    _require_checkpoint(args.init, "--init")
+        train={k: v for k, v in (("epochs", args.epochs), ("threads", args.threads), ("max_steps", args.max_steps))
+               if v is not None}))  # 0 is a value (threads: torch's default), checked as --set's are
+    # --init, else the configuration's model.init: a start the output records must be the start it had.
+    from_config = args.init is None and config.model.init is not None
+    init = config.model.init if from_config else args.init
+    _require_checkpoint(init, "model.init" if from_config else "--init")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     import logging
@@ -249,8 +253,10 @@ def _train(args, world) -> int:
     try:
         with distributed.main_first(world):
             ensure_dataset(config.data, progress=not args.no_progress and world.is_main)
-        result = train_joint(config, out, progress=not args.no_progress, half=args.half, init=args.init,
-                             drop_action_plane=args.drop_action_plane, in_memory=args.in_memory)
+        result = train_joint(config, out, progress=not args.no_progress, half=args.half, init=init,
+                             # model.init starts a model without the action as every continual run's does
+                             drop_action_plane=args.drop_action_plane or from_config,
+                             in_memory=args.in_memory)
     finally:
         for h in handlers:
             logging.getLogger("cvo_ros").removeHandler(h)

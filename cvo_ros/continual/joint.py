@@ -74,6 +74,9 @@ def train_joint(config: ExperimentConfig, out_dir, *, progress: bool = True, hal
                                  in_memory=in_memory)
     train = PairStore.concat([stores[a]["train"] for a in ids])
     val = PairStore.concat([stores[a]["val"] for a in ids])
+    if not len(train):
+        raise DatasetError(f"{dataset.root}: no training pairs in {', '.join(ids)} (too few episodes an apartment: "
+                           "more frames per apartment?)")
     log.info("loaded %d apartments in %.1f s: %d train, %d val pairs (%.0f MB of frames, %.0f MB in memory)",
              len(ids), time.perf_counter() - t0, len(train), len(val), (train.nbytes + val.nbytes) / 1e6,
              (train.resident_bytes + val.resident_bytes) / 1e6)

@@ -131,6 +131,10 @@ def test_train_then_eval(dataset, tmp_path):
                  "--epochs", "1", "--init", str(out / "model.pt"), "--drop-action-plane", "--no-progress"]) == 0
     started = load_checkpoint(tmp_path / "plain" / "model.pt", action="none")[1]["started_from"]
     assert started == str(out / "model.pt") + " (action plane dropped)"
+    # The configuration's model.init starts it as --init does (it had been recorded and ignored).
+    assert main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "configured"), "--epochs", "1",
+                 "--set", f"model.init={out / 'model.pt'}", "--no-progress"]) == 0
+    assert load_checkpoint(tmp_path / "configured" / "model.pt")[1]["started_from"] == str(out / "model.pt")
 
 
 def test_a_warped_input_model_trains_on_the_data_sets_camera_and_evaluates_alike(dataset, tmp_path):
@@ -251,3 +255,18 @@ def test_eval_refuses_a_source_without_pairs_and_two_sources_of_one_name(tmp_pat
     with pytest.raises(SystemExit) as exit:
         cvo(["eval", checkpoint, robot, "--modes", "learned", "--batch-size", "0"])
     assert exit.value.code == 2 and "--batch-size: must be at least 1" in capsys.readouterr().err
+
+
+def test_train_refuses_what_it_cannot_train_on_or_with(tmp_path):
+    """No training pair (an apartment too short for a training episode) is an error, not an
+    untrained model.pt; --epochs 0 is refused as train.epochs=0 is, not dropped."""
+    from cvo_ros.errors import ConfigError, DatasetError
+
+    config = with_overrides(load_config(CONFIG_DIR / "train_tiny.yaml"),
+                            data={"path": str(tmp_path / "data"), "frames_per_apartment": 40})
+    save_config(config, tmp_path / "cfg.yaml")
+    with pytest.raises(DatasetError, match="no training pairs"):
+        main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "run"), "--no-progress"])
+    assert not (tmp_path / "run" / "model.pt").exists()
+    with pytest.raises(ConfigError, match="epochs"):
+        main(["train", str(tmp_path / "cfg.yaml"), "--out", str(tmp_path / "zero"), "--epochs", "0", "--no-progress"])
