@@ -101,6 +101,8 @@ class TrainConfig:
         require(self.max_steps is None or self.max_steps >= 1, "train.max_steps", "at least 1 (none: no limit)",
                 self.max_steps)
         require(math.isfinite(self.lr) and self.lr >= 0, "train.lr", "a learning rate >= 0", self.lr)
+        require(re.fullmatch(r"cpu|cuda(:\d+)?|mps", str(self.device)) is not None, "train.device",
+                "cpu, cuda, cuda:N or mps", self.device)
 
 
 @dataclass(frozen=True)
@@ -213,6 +215,8 @@ def load_config(path, cls=ExperimentConfig):
         raw = yaml.safe_load(path.read_text()) or {}
     except FileNotFoundError as err:
         raise ConfigError(f"no configuration file {path}") from err
+    except (OSError, UnicodeDecodeError) as err:  # a folder, an unreadable or binary file
+        raise ConfigError(f"{path}: cannot read the configuration: {err}") from err
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: invalid YAML: {err}") from err
     try:

@@ -49,12 +49,19 @@ def test_a_wrong_type_is_refused_with_the_keys_path(tmp_path, text, message):
     ("train:\n  lr: .nan\n", r"train\.lr: expected a learning rate >= 0, got nan"),
     ("strategy:\n  memory: -5\n", r"strategy\.memory: expected a number >= 0, got -5\.0"),
     ("strategy:\n  ewc_lambda: -1.0\n", r"strategy\.ewc_lambda: expected a number >= 0"),
+    ("train:\n  device: gpu\n", r"train\.device: expected cpu, cuda, cuda:N or mps, got 'gpu'"),
 ])
 def test_a_value_out_of_range_is_refused_at_load(tmp_path, text, message):
     """Caught where the configuration is read: in a fit it failed every apartment (no batches) or
     learned nothing and used the apartment up (no epoch)."""
     with pytest.raises(ConfigError, match=message):
         load_config(write(tmp_path, text))
+
+
+def test_a_configuration_that_is_no_file_is_a_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read the configuration"):
+        load_config(tmp_path)
+    assert load_config(write(tmp_path, "train:\n  device: cuda:1\n")).train.device == "cuda:1"
 
 
 def test_node_parameters_out_of_range_are_refused():

@@ -73,10 +73,14 @@ def plot_run(results: dict, out_dir) -> list[Path]:
         names = list(var)
         x = np.arange(len(names))
         for i, (ax, comp) in enumerate(zip(axes, ("dx (m)", "dy (m)", "dyaw (rad)"))):
-            ax.errorbar(x - 0.1, [var[n]["true_mean"][i] for n in names], yerr=[var[n]["true_2std"][i] for n in names],
-                        fmt="o", capsize=4, label="ground truth")
-            ax.errorbar(x + 0.1, [var[n]["pred_mean"][i] for n in names], yerr=[var[n]["pred_2std"][i] for n in names],
-                        fmt="s", capsize=4, label="prediction")
+            # A diverged run's figures are None (NaN in the JSON): a gap, not a failed plot.
+            def column(key, i=i):
+                return _none_to_nan([var[n][key][i] for n in names])
+
+            ax.errorbar(x - 0.1, column("true_mean"), yerr=column("true_2std"), fmt="o", capsize=4,
+                        label="ground truth")
+            ax.errorbar(x + 0.1, column("pred_mean"), yerr=column("pred_2std"), fmt="s", capsize=4,
+                        label="prediction")
             ax.set_xticks(x, names)
             ax.set(title=comp)
         axes[0].legend()

@@ -124,6 +124,18 @@ def test_compare_tables_and_plots(tiny_runs, capsys):
     assert capsys.readouterr().out.startswith("# Comparison")
 
 
+def test_a_diverged_run_s_figures_plot_as_gaps(tiny_runs, tmp_path):
+    from cvo_ros.continual.plots import plot_run
+
+    _, runs = tiny_runs
+    results = json.loads((runs[("naive", ())] / "results.json").read_text())
+    for figures in results["prediction_variability"].values():
+        for key in ("true_mean", "true_2std", "pred_mean", "pred_2std"):
+            figures[key] = [None] * len(figures[key])  # NaN in the run, None in its JSON
+    written = plot_run(results, tmp_path)
+    assert tmp_path / "prediction_variability.png" in written
+
+
 def test_compare_without_folders_is_an_error(capsys):
     assert main(["continual", "compare"]) == 1
     assert "at least one run folder" in capsys.readouterr().err
