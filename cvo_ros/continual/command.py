@@ -90,7 +90,8 @@ def run(args) -> int:
 
         if not args.dirs:
             raise ConfigError("compare: name at least one run folder")
-        runs = [load_results(f) for f in find_results(args.dirs)]
+        # Each results file once: a folder named twice is not a repeat.
+        runs = [load_results(f) for f in dict.fromkeys(Path(f).resolve() for f in find_results(args.dirs))]
         text = compare_report(runs)
         print(text)
         if args.out:

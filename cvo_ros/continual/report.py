@@ -42,12 +42,24 @@ def _rank(r) -> tuple:
     return (ORDER.index(name) if name in ORDER else len(ORDER), memory if name in ("replay", "derpp") else 0.0)
 
 
+def _action_kind(r) -> str:
+    return str(((r.get("config") or {}).get("model") or {}).get("action", "none"))
+
+
 def _by_label(runs):
     """``{label: {False: [results...], True: [results...]}}`` in the paper's row order;
-    several runs of one label and side (repeats with other seeds) are kept together."""
+    several runs of one label and side (repeats with other seeds) are kept together. Where one
+    label has runs with both kinds of action input, the channel ones get a row of their own
+    (``Naive [channel]``): they are other models, not repeats."""
+    kinds: dict[str, set] = {}
+    for r in runs:
+        kinds.setdefault(r.get("label", r["strategy"]), set()).add(_action_kind(r))
     out = {}
     for r in sorted(runs, key=_rank):
-        out.setdefault(r.get("label", r["strategy"]), {}).setdefault(bool(r.get("action")), []).append(r)
+        label = r.get("label", r["strategy"])
+        if _action_kind(r) == "channel" and {"channel", "embedding"} <= kinds[label]:
+            label += " [channel]"
+        out.setdefault(label, {}).setdefault(bool(r.get("action")), []).append(r)
     return out
 
 

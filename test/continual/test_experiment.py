@@ -136,6 +136,23 @@ def test_a_diverged_run_s_figures_plot_as_gaps(tiny_runs, tmp_path):
     assert tmp_path / "prediction_variability.png" in written
 
 
+def test_compare_keeps_runs_of_two_action_kinds_apart_and_counts_a_folder_once(tiny_runs, capsys):
+    from cvo_ros.continual.report import _by_label
+
+    def run(kind, action=True):
+        return {"label": "Naive", "strategy": "naive", "action": action, "config": {"model": {"action": kind}}}
+
+    rows = _by_label([run("channel"), run("embedding"), run("embedding"), run("none", False)])
+    assert {k: {side: len(v) for side, v in sides.items()} for k, sides in rows.items()} == {
+        "Naive [channel]": {True: 1}, "Naive": {True: 2, False: 1}}
+    assert list(_by_label([run("channel"), run("none", False)])) == ["Naive"]  # one kind: no tag
+    _, runs = tiny_runs
+    naive = str(runs[("naive", ())])
+    assert main(["continual", "compare", naive, naive]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| Naive |"))
+    assert "±" not in row  # the same run twice is one run, not two seeds
+
+
 def test_compare_without_folders_is_an_error(capsys):
     assert main(["continual", "compare"]) == 1
     assert "at least one run folder" in capsys.readouterr().err
