@@ -329,11 +329,7 @@ class PairStore:
         ``frames``: write only these frames, in this order (the pair index then refers to
         positions in it: ``subset``'s use)."""
         directory = Path(directory)
-        directory.parent.mkdir(parents=True, exist_ok=True)
-        remove_dead_writers(directory.parent, f".*-{directory.name}-*")
-        tmp = directory.with_name(f".tmp-{directory.name}-{os.getpid()}")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
+        tmp = _writing_folder(directory)
         try:
             count = write_frames(tmp / RGB_FILE, self.rgb, RGB_DTYPE, rows=frames)
             write_frames(tmp / DEPTH_FILE, self.depth, DEPTH_DTYPE, rows=frames)
@@ -392,8 +388,8 @@ def _pid_alive(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except PermissionError:
-        return True
+    except PermissionError:  # alive, another user's
+        pass
     return True
 
 
@@ -405,6 +401,17 @@ def remove_dead_writers(folder: Path, pattern: str = ".*-*") -> None:
         pid = path.name.rsplit("-", 1)[-1]
         if path.name.startswith((".tmp-", ".old-")) and pid.isdigit() and not _pid_alive(int(pid)):
             shutil.rmtree(path, ignore_errors=True)
+
+
+def _writing_folder(directory: Path) -> Path:
+    """A fresh, empty folder of this process's beside ``directory`` to write its shard into
+    (``_replace_dir`` then puts it in place), with what killed writers of it left removed."""
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    remove_dead_writers(directory.parent, f".*-{directory.name}-*")
+    tmp = directory.with_name(f".tmp-{directory.name}-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    return tmp
 
 
 def _replace_dir(tmp: Path, final: Path) -> None:
@@ -434,11 +441,7 @@ class _StoreBuilder:
         self.scene = scene
         self.directory = None if directory is None else Path(directory)
         if self.directory is not None:
-            self.directory.parent.mkdir(parents=True, exist_ok=True)
-            remove_dead_writers(self.directory.parent, f".*-{self.directory.name}-*")
-            self._tmp = self.directory.with_name(f".tmp-{self.directory.name}-{os.getpid()}")
-            shutil.rmtree(self._tmp, ignore_errors=True)
-            self._tmp.mkdir(parents=True)
+            self._tmp = _writing_folder(self.directory)
             self.rgb = FrameWriter(self._tmp / RGB_FILE, RGB_DTYPE, (height, width, 3))
             self.depth = FrameWriter(self._tmp / DEPTH_FILE, DEPTH_DTYPE, (height, width))
         elif frames is None:
