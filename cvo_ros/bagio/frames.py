@@ -320,8 +320,10 @@ class FrameSync:
         return self._infos[-1][1] if self._infos else self._intrinsics
 
     def has_intrinsics(self, stamp: int) -> bool:
-        """Whether intrinsics are in force at ``stamp`` (one came at or before it, or carried over)."""
-        return self._intrinsics is not None or bool(self._infos and self._infos[0][0] <= stamp)
+        """Whether intrinsics are in force at ``stamp``: one came at or before it, or carried over,
+        or it is before the stream's first, which then holds (a reader that keeps only the newest
+        latched camera info may get its first one stamped at a later frame)."""
+        return self._intrinsics is not None or bool(self._infos)
 
     def _kinds_at(self, stamp: int, slot: _Slot) -> set:
         kinds = slot.kinds & _EXPECTABLE
@@ -366,6 +368,8 @@ class FrameSync:
         if n_infos:
             self._intrinsics = self._infos[n_infos - 1][1]
             del self._infos[:n_infos]
+        # Before the stream's first intrinsics: those (see has_intrinsics).
+        intrinsics = self._intrinsics if self._intrinsics is not None or not self._infos else self._infos[0][1]
 
         changed = False
         while self._scenes and self._scenes[0][0] <= stamp:
@@ -387,7 +391,7 @@ class FrameSync:
             stamp=stamp,
             rgb=slot.rgb,
             depth=slot.depth,
-            intrinsics=self._intrinsics,
+            intrinsics=intrinsics,
             action=action,
             pose=slot.pose,
             collision=slot.collision,

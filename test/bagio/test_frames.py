@@ -548,3 +548,16 @@ def test_latched_intrinsics_and_scene_changes_say_nothing_about_the_clock():
     assert refused == {"back": 0, "forward": 0} and sync.stats.restarts == 0
     assert [f.stamp for f in frames] == [e["stamp"] for e in expected]
     assert all(f.intrinsics == INTR and f.scene == "a" for f in frames)
+
+
+def test_frames_before_the_first_camera_info_take_it_when_it_comes_stamped_later():
+    """A live reader keeping only the newest latched camera info may first get one stamped at a
+    later frame (under load the learner lost a stream's first frames so)."""
+    intr = Intrinsics.from_hfov(W, H, 70.0)
+    sync = FrameSync(require_intrinsics=True)
+    out = []
+    for k in range(3):
+        out += sync.add_rgb(k * P, np.zeros((H, W, 3), np.uint8)) + sync.add_depth(k * P, np.zeros((H, W), np.float32))
+    out += sync.add_camera_info(2 * P, intr) + sync.flush()
+    assert [f.stamp for f in out] == [0, P, 2 * P] and all(f.intrinsics == intr for f in out)
+    assert sync.stats.dropped == 0
